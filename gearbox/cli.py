@@ -1,0 +1,113 @@
+"""Command-line interface: ``gearbox <command> ...``.
+
+Every user mistake (bad description, bad option, unreadable log) prints its problems and exits
+with status 2, never a traceback; status 1 means a solver could not give a trustworthy answer.
+Commands are thin: they parse options, call the library, and print or write results.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import GearboxError, SolverError, SpecError
+
+
+def _load(source):
+    from .description_io import load
+    return load(source)
+
+
+# --- commands ---------------------------------------------------------------------------------
+def cmd_check(args) -> int:
+    tx = _load(args.spec)
+    print(f"{args.spec}: ok ({len(tx.gears)} gears, {len(tx.shafts)} shafts, "
+          f"{len(tx.meshes)} meshes, {6 * len(tx.gears)} DOF)")
+    return 0
+
+
+def cmd_modes(args) -> int:
+    from .modes import format_table, modal_analysis
+    result = modal_analysis(_load(args.spec))
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=1))
+    else:
+        print(format_table(result))
+    return 0
+
+
+def cmd_paper(args) -> int:
+    """Main job on the embedded default: the paper's tables, Fig. 5 and the plots."""
+    from . import paper_report
+    out = Path(args.out)
+    paper_report.run(out, quick=args.quick)
+    return 0
+
+
+COMMANDS = {}
+
+
+def _register_core(sub):
+    p = sub.add_parser("check", help="validate a transmission description")
+    p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
+    p.set_defaults(func=cmd_check)
+    p = sub.add_parser("modes", help="natural frequencies and mode types (eq. 30)")
+    p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
+    p.add_argument("--json", action="store_true", help="print a JSON object")
+    p.set_defaults(func=cmd_modes)
+    p = sub.add_parser("paper", help="reproduce the paper's tables and figures into a folder")
+    p.add_argument("--out", default="out", help="output folder (default: out)")
+    p.add_argument("--quick", action="store_true", help="fewer speed-map points")
+    p.set_defaults(func=cmd_paper)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gearbox", description=__doc__.splitlines()[0])
+    from . import __version__
+    parser.add_argument("--version", action="version", version=f"gearbox {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _register_core(sub)
+    for register in _extra_registrars():
+        register(sub)
+    return parser
+
+
+def _extra_registrars():
+    """Sub-commands defined next to the features they drive (speed maps, FMU, logs)."""
+    regs = []
+    for modname in ("cli_response", "cli_log", "cli_fmu"):
+        try:
+            mod = __import__(f"gearbox.{modname}", fromlist=["register"])
+        except ModuleNotFoundError as err:
+            if err.name != f"gearbox.{modname}":
+                raise
+            continue
+        regs.append(mod.register)
+    return regs
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except SpecError as err:
+        print(f"gearbox {args.command}: invalid input, {len(err.problems)} problem(s):",
+              file=sys.stderr)
+        for p in err.problems:
+            print(f"  {p}", file=sys.stderr)
+        return 2
+    except SolverError as err:
+        print(f"gearbox {args.command}: {err}", file=sys.stderr)
+        return 1
+    except GearboxError as err:
+        print(f"gearbox {args.command}: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,63 @@
+"""Published tier: the analytical columns of Tables 2, 3 and 4 of
+Vinayak, Singh & Padmanabhan, J. Sound Vib. 185(1), 1-32 (1995), row by row, with the parameter
+reading of MODEL.md §7 (examples/config*.toml). Tolerance: 1 % per mode (the reading reproduces
+the tables to < 1 %); rigid modes below 1e-3 Hz; rigid-mode counts 1, 4 and 2 (§4.2-4.4).
+"""
+import pytest
+
+from gearbox import paper
+from gearbox.description_io import load
+from gearbox.modes import modal_analysis
+from gearbox.reduced import pair_model
+
+_RESULTS = {}
+
+
+def result(config):
+    if config not in _RESULTS:
+        _RESULTS[config] = modal_analysis(load(config))
+    return _RESULTS[config]
+
+
+ROWS = [pytest.param(cfg, k, f, id=f"{paper.TABLES[cfg][0].replace(' ', '')}-mode{k + 1}-{f}Hz")
+        for cfg, (_, table) in paper.TABLES.items() for k, f in enumerate(table)]
+
+
+@pytest.mark.parametrize("config, k, paper_hz", ROWS)
+def test_natural_frequency_row(config, k, paper_hz):
+    ours = result(config).frequencies_hz[k]
+    if paper_hz == 0:
+        assert ours < 1e-3
+    else:
+        assert abs(ours - paper_hz) <= 0.01 * paper_hz, f"{ours:.2f} Hz vs paper {paper_hz} Hz"
+
+
+@pytest.mark.parametrize("config, count", list(paper.RIGID_MODES.items()))
+def test_rigid_mode_count(config, count):
+    assert result(config).rigid_modes == count
+    assert len(result(config).modes) == len(paper.TABLES[config][1])
+
+
+def test_three_dof_model_config1():
+    """§4.2, Fig. 4b: 656, 1126, 1445 Hz within 1 Hz (MODEL.md §7 gives 656.0, 1126.7, 1445.5)."""
+    f = pair_model(load("config1")).natural_frequencies_hz()
+    for ours, ref in zip(f, (656.0, 1126.0, 1445.0)):
+        assert abs(ours - ref) <= 1.0
+
+
+# MODEL.md §7: mode types of configuration 1 found with this reading
+CONFIG1_KINDS = ["rigid", "torsion", "bending_normal_loa", "bending_along_loa",
+                 "bending_normal_loa", "bending_along_loa", "rocking", "rocking", "rocking",
+                 "rocking", "axial", "axial"]
+
+
+@pytest.mark.parametrize("k, kind", list(enumerate(CONFIG1_KINDS)),
+                         ids=[f"mode{k + 1}-{kd}" for k, kd in enumerate(CONFIG1_KINDS)])
+def test_config1_mode_type(k, kind):
+    assert result("config1").modes[k].kind == kind
+
+
+def test_config1_torsion_mode_is_mesh_dominated():
+    """MODEL.md §7: the 656 Hz torsional mode holds about 72 % of its strain energy in the mesh."""
+    share = result("config1").modes[1].strain_shares["mesh:mesh"]
+    assert 0.70 <= share <= 0.74
