@@ -261,12 +261,12 @@ def _prepare(fmus, connections, parameters, outputs, step_size, stop_time) -> di
         source_instance, source_name, target_instance, target_name = connection
         source = lookup(where + ".source", source_instance, source_name)
         target = lookup(where + ".target", target_instance, target_name)
+        if source is not None and source[2] != "output":
+            problems.append(Problem(where + ".source", "must be an output", source_name))
+        if target is not None and target[2] != "input":
+            problems.append(Problem(where + ".target", "must be an input", target_name))
         if source is None or target is None:
             continue
-        if source[2] != "output":
-            problems.append(Problem(where + ".source", "must be an output", source_name))
-        if target[2] != "input":
-            problems.append(Problem(where + ".target", "must be an input", target_name))
         if source[1] != target[1]:
             problems.append(Problem(where, "source and target types must match",
                                     f"{source[1]} -> {target[1]}"))
@@ -368,14 +368,17 @@ def _dispatch(master: str, request: dict, isolate: bool, timeout: float) -> dict
     with tempfile.TemporaryDirectory(prefix=f"gearbox_cosim_{master}_") as work:
         request_file, result_file = Path(work) / "request.json", Path(work) / "result.npz"
         request_file.write_text(json.dumps(request))
+        # libcosim unpacks FMUs under $TMPDIR and leaves them behind when a run fails; point
+        # it (and fmpy's extract) into the folder removed here.
         _run_child([sys.executable, "-m", "gearbox.cosim", master, str(request_file),
-                    str(result_file)], cwd=work, timeout=timeout, what=f"{master} run")
+                    str(result_file)], cwd=work, timeout=timeout, what=f"{master} run",
+                   extra_env={"TMPDIR": work})
         with np.load(result_file) as data:
             return {key: data[key] for key in data.files}
 
 
-def _run_child(command, cwd, timeout, what) -> subprocess.CompletedProcess:
-    env = dict(os.environ)
+def _run_child(command, cwd, timeout, what, extra_env=None) -> subprocess.CompletedProcess:
+    env = {**os.environ, **(extra_env or {})}
     package_root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join([package_root] + [p for p in
                                          env.get("PYTHONPATH", "").split(os.pathsep) if p])
