@@ -81,13 +81,18 @@ def stiffness_coefficients(K: float, contact_length, offset):
     return a0, a1, a2
 
 
-def mesh_stiffness_matrix(tx: Transmission, mesh: Mesh, contact_length=None, offset=None):
-    """Mean mesh matrix K_m = W^T [[a0, a1], [a1, a2]] W (eq. 15), n x n. [N/m, N, N m]"""
+def mesh_mean_S(mesh: Mesh, contact_length=None, offset=None) -> np.ndarray:
+    """Mean 2x2 coefficient matrix [[a0, a1], [a1, a2]] of a mesh. [N/m, N, N m]"""
     G = mesh.contact_length if contact_length is None else contact_length
     h = mesh.offset if offset is None else offset
     a0, a1, a2 = stiffness_coefficients(mesh.stiffness_per_length, G, h)
+    return np.array([[a0, a1], [a1, a2]])
+
+
+def mesh_stiffness_matrix(tx: Transmission, mesh: Mesh, contact_length=None, offset=None):
+    """Mean mesh matrix K_m = W^T [[a0, a1], [a1, a2]] W (eq. 15), n x n. [N/m, N, N m]"""
     W = mesh_w_rows(tx, mesh)
-    return W.T @ np.array([[a0, a1], [a1, a2]]) @ W
+    return W.T @ mesh_mean_S(mesh, contact_length, offset) @ W
 
 
 # ---------------------------------------------------------------------------------------------
@@ -241,9 +246,15 @@ def assemble_support(tx: Transmission) -> np.ndarray:
 
 
 def assemble_mesh(tx: Transmission) -> np.ndarray:
-    """Global mean mesh stiffness K_m,o (eq. 25)."""
-    return sum((mesh_stiffness_matrix(tx, m) for m in tx.meshes),
-               np.zeros((6 * len(tx.gears),) * 2))
+    """Global mean mesh stiffness K_m,o (eq. 25), scattered block by block: a mesh only touches
+    the 12 DOFs of its two gears, which keeps a 200-gear chain cheap."""
+    n = 6 * len(tx.gears)
+    K = np.zeros((n, n))
+    for m in tx.meshes:
+        idx = np.concatenate([gear_dofs(tx, m.gears[0]), gear_dofs(tx, m.gears[1])])
+        Wl = mesh_w_rows(tx, m)[:, idx]
+        K[np.ix_(idx, idx)] += Wl.T @ mesh_mean_S(m) @ Wl
+    return K
 
 
 def assemble_stiffness(tx: Transmission) -> np.ndarray:

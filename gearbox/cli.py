@@ -45,7 +45,12 @@ def cmd_paper(args) -> int:
     return 0
 
 
-COMMANDS = {}
+def cmd_demo(args) -> int:
+    """The README's main job, end to end on the embedded default (configuration 1)."""
+    from . import demo
+    demo.run(Path(args.out), quick=args.quick)
+    return 0
+
 
 
 def _register_core(sub):
@@ -60,6 +65,10 @@ def _register_core(sub):
     p.add_argument("--out", default="out", help="output folder (default: out)")
     p.add_argument("--quick", action="store_true", help="fewer speed-map points")
     p.set_defaults(func=cmd_paper)
+    p = sub.add_parser("demo", help="main job end to end on the embedded default (config1)")
+    p.add_argument("--out", default="out", help="output folder (default: out)")
+    p.add_argument("--quick", action="store_true", help="fewer points, shorter runs")
+    p.set_defaults(func=cmd_demo)
 
 
 def build_parser() -> argparse.ArgumentParser:

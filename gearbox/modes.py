@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import linalg
 
-from .assembly import (assemble_mass, assemble_support, dof_names, gear_dofs,
-                       mesh_stiffness_matrix)
+from .assembly import (assemble_mass, assemble_mesh, assemble_support, dof_names, gear_dofs,
+                       mesh_mean_S, mesh_w_rows)
 from .kinematics import mesh_geometry
 from .spec import Transmission
 
@@ -69,7 +69,17 @@ class ModalResult:
 
 def eigen(M: np.ndarray, K: np.ndarray):
     """Generalized symmetric eigenproblem. Returns (omega^2 clipped, Phi mass-normalised, n_rigid)."""
-    lam, phi = linalg.eigh(K, M)
+    # reduce to a standard problem with M = L L^T; numpy's eigh on the reduced matrix is an
+    # order of magnitude faster here than LAPACK's generalized driver for a 1200-DOF chain
+    if np.count_nonzero(M - np.diag(np.diagonal(M))) == 0:
+        inv_l = 1.0 / np.sqrt(np.diagonal(M))
+        lam, v = np.linalg.eigh(inv_l[:, None] * K * inv_l[None, :])
+        phi = inv_l[:, None] * v
+    else:
+        L = linalg.cholesky(M, lower=True)
+        A = linalg.solve_triangular(L, linalg.solve_triangular(L, K, lower=True).T, lower=True)
+        lam, v = np.linalg.eigh(0.5 * (A + A.T))
+        phi = linalg.solve_triangular(L.T, v, lower=False)
     scale = max(abs(lam).max(), 1e-300)
     rigid = lam < RIGID_TOL * scale
     lam = np.where(rigid, 0.0, lam)
@@ -91,38 +101,40 @@ def modal_analysis(tx: Transmission) -> ModalResult:
     """Natural frequencies, shapes and classification of a train (eq. 30, §4)."""
     M = assemble_mass(tx)
     Ksb = assemble_support(tx)
-    Km = {m.name: mesh_stiffness_matrix(tx, m) for m in tx.meshes}
-    K = Ksb + sum(Km.values(), np.zeros_like(M))
+    # per mesh only W (2 x n) and S (2 x 2): its strain energy is (W v)^T S (W v)
+    Ws = {m.name: (mesh_w_rows(tx, m), mesh_mean_S(m)) for m in tx.meshes}
+    K = Ksb + assemble_mesh(tx)
     lam, phi, n_rigid = eigen(M, 0.5 * (K + K.T))
     loa = _loa_directions(tx)
+    mdiag = np.diag(M)
+    energies = {}
+    for name, (W, S) in Ws.items():
+        Wp = W @ phi
+        energies[f"mesh:{name}"] = ((S @ Wp) * Wp).sum(0)
+    energies["shafts"] = ((Ksb @ phi) * phi).sum(0)
+    total_U = ((K @ phi) * phi).sum(0)
+    # kinetic-energy shares, vectorised over modes: (gear, dof, mode)
+    ng = len(tx.gears)
+    P = phi.reshape(ng, 6, -1)
+    m6 = mdiag.reshape(ng, 6)
+    D = np.array([loa.get(g.name, np.array([1.0, 0.0])) for g in tx.gears])      # (ng, 2)
+    along = D[:, 0, None] * P[:, 0] + D[:, 1, None] * P[:, 1]
+    normal = -D[:, 1, None] * P[:, 0] + D[:, 0, None] * P[:, 1]
+    ke_all = {"torsion": (m6[:, 5, None] * P[:, 5] ** 2).sum(0),
+              "bending_along_loa": (m6[:, 0, None] * along ** 2).sum(0),
+              "bending_normal_loa": (m6[:, 0, None] * normal ** 2).sum(0),
+              "rocking": (m6[:, 3, None] * P[:, 3] ** 2 + m6[:, 4, None] * P[:, 4] ** 2).sum(0),
+              "axial": (m6[:, 2, None] * P[:, 2] ** 2).sum(0)}
+    total_T = sum(ke_all.values())
     modes = []
     for k in range(lam.size):
-        v = phi[:, k]
-        ke = {kind: 0.0 for kind in KINDS}
-        for g in tx.gears:
-            idx = gear_dofs(tx, g.name)
-            mvec = np.diag(M)[idx]
-            x = v[idx]
-            d = loa.get(g.name, np.array([1.0, 0.0]))
-            along = x[0] * d[0] + x[1] * d[1]
-            normal = -x[0] * d[1] + x[1] * d[0]
-            ke["bending_along_loa"] += mvec[0] * along ** 2
-            ke["bending_normal_loa"] += mvec[0] * normal ** 2
-            ke["axial"] += mvec[2] * x[2] ** 2
-            ke["rocking"] += mvec[3] * x[3] ** 2 + mvec[4] * x[4] ** 2
-            ke["torsion"] += mvec[5] * x[5] ** 2
-        total = sum(ke.values())
-        ke = {kk: float(vv / total) for kk, vv in ke.items()}
+        ke = {kind: float(ke_all[kind][k] / total_T[k]) for kind in KINDS}
         rigid = k < n_rigid
-        se = {}
-        if not rigid:
-            U = float(v @ K @ v)
-            se = {f"mesh:{name}": float(v @ Km_ @ v / U) for name, Km_ in Km.items()}
-            se["shafts"] = float(v @ Ksb @ v / U)
+        se = {} if rigid else {name: float(e[k] / total_U[k]) for name, e in energies.items()}
         kind = "rigid" if rigid else max(ke, key=ke.get)
         f = 0.0 if rigid else float(np.sqrt(lam[k]) / (2 * np.pi))
         modes.append(Mode(index=k + 1, frequency_hz=f, kind=kind, kinetic_shares=ke,
-                          strain_shares=se, shape=v.copy()))
+                          strain_shares=se, shape=phi[:, k].copy()))
     return ModalResult(modes=tuple(modes), dof_names=dof_names(tx), rigid_modes=n_rigid)
 
 
