@@ -78,21 +78,30 @@ class GearboxTestIntegrator(Fmi2Slave):
         return root
 '''
 
-# An FMU whose step dereferences NULL: stands for a native crash in a master or an FMU.
-CRASH_SCRIPT = '''
+# A probe FMU: reports whether the host had imported the gearbox package before the FMU was
+# instantiated (it must not have: an FMU may ship its own copy), and dereferences NULL at
+# crash_time, standing for a native crash in a master or an FMU.
+PROBE_SCRIPT = '''
 import ctypes
+import sys
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
 
-class GearboxTestCrash(Fmi2Slave):
+class GearboxTestProbe(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.u = 0.0
+        self.u, self.crash_time = 0.0, 1e9
+        self.preloaded = float("gearbox" in sys.modules)
         self.register_variable(Real("u", causality=Fmi2Causality.input,
                                     variability=Fmi2Variability.continuous))
+        self.register_variable(Real("crash_time", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.fixed))
+        self.register_variable(Real("gearbox_preloaded", causality=Fmi2Causality.output,
+                                    variability=Fmi2Variability.discrete,
+                                    getter=lambda: self.preloaded))
 
     def do_step(self, current_time, step_size):
-        if current_time >= 0.2:
+        if current_time >= self.crash_time:
             ctypes.string_at(0)
         return True
 '''
@@ -104,11 +113,11 @@ def fmus(tmp_path_factory):
     (folder / "src").mkdir()
     integrator = folder / "src" / "gearbox_test_integrator.py"
     integrator.write_text(INTEGRATOR_SCRIPT)
-    crash = folder / "src" / "gearbox_test_crash.py"
-    crash.write_text(CRASH_SCRIPT)
+    probe = folder / "src" / "gearbox_test_probe.py"
+    probe.write_text(PROBE_SCRIPT)
     return {"source": build_signal_source_fmu(folder),
             "integrator": build_python_fmu(integrator, folder),
-            "crash": build_python_fmu(crash, folder)}
+            "probe": build_python_fmu(probe, folder)}
 
 
 def test_built_fmus_pass_fmpy_validate(fmus):
@@ -268,9 +277,12 @@ def test_invalid_parameter_is_reported_by_name(fmus, run):
 
 @MASTERS
 def test_native_crash_fails_one_call(fmus, run):
+    system = ({"src": fmus["source"], "probe": fmus["probe"]}, [("src", "speed", "probe", "u")])
     with pytest.raises(CosimulationError, match="SIGSEGV"):
-        run({"src": fmus["source"], "crash": fmus["crash"]}, [("src", "speed", "crash", "u")],
-            {}, [("src", "speed")], 0.1, 1.0)
+        run(*system, {("probe", "crash_time"): 0.2}, [("src", "speed")], 0.1, 1.0)
+    # Without the crash the same system runs, and the host had not imported gearbox.
+    result = run(*system, {}, [("probe", "gearbox_preloaded")], 0.1, 0.3)
+    np.testing.assert_array_equal(result["probe.gearbox_preloaded"], 0.0)
 
 
 def test_bad_description_lists_every_problem(fmus):
