@@ -72,8 +72,7 @@ def libcosim_worker(request: dict) -> dict:
     observer = CosimObserver.create_time_series(buffer_size=n_steps + 1)
     if not execution.add_observer(observer=observer):
         fail("adding the observer")
-    kinds = {"Real": CosimVariableType.REAL, "Integer": CosimVariableType.INTEGER,
-             "Boolean": CosimVariableType.BOOLEAN}
+    kinds = {"Real": CosimVariableType.REAL, "Integer": CosimVariableType.INTEGER}
     for instance, vr, kind, _ in request["outputs"]:
         if not observer.start_time_series(index[instance], vr, kinds[kind]):
             fail(f"observing {instance}[{vr}]")
@@ -81,7 +80,7 @@ def libcosim_worker(request: dict) -> dict:
         fail(f"stepping (status {execution.status()})")
     if execution.status().current_time != n_steps * step_ns:
         raise WorkerError(f"libcosim stopped at {execution.status().current_time} ns, "
-                                f"expected {n_steps * step_ns} ns")
+                          f"expected {n_steps * step_ns} ns")
 
     # libcosimpy 0.0.6 trims its sample arrays by counting step numbers equal to 0, which
     # drops one real sample whenever step 0 is included; read the C API directly instead.
@@ -92,12 +91,10 @@ def libcosim_worker(request: dict) -> dict:
         ctype = ctypes.c_double if kind == "Real" else ctypes.c_int
         function = "cosim_observer_slave_get_real_samples" if kind == "Real" else \
             "cosim_observer_slave_get_integer_samples"
-        if kind == "Boolean":
-            function, ctype = "cosim_observer_slave_get_boolean_samples", ctypes.c_bool
         samples = (ctype * count)()
         steps = (ctypes.c_int64 * count)()
         times = (ctypes.c_int64 * count)()
-        read = getattr(library, function)
+        read = library[function]  # a fresh function pointer: libcosimpy's keeps its argtypes
         read.restype = ctypes.c_int64
         read.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_int64,
                          ctypes.c_size_t, ctypes.POINTER(ctype), ctypes.POINTER(ctypes.c_int64),
@@ -106,7 +103,7 @@ def libcosim_worker(request: dict) -> dict:
                    samples, steps, times)
         if got != count or list(steps) != list(range(count)):
             raise WorkerError(f"libcosim observer returned {got} samples of {key}, "
-                                    f"expected steps 0..{n_steps}")
+                              f"expected steps 0..{n_steps}")
         if list(times) != [k * step_ns for k in range(count)]:
             raise WorkerError(f"libcosim observer time points of {key} are not k*h")
         result[key] = np.array(samples[:], dtype=float)
@@ -115,7 +112,7 @@ def libcosim_worker(request: dict) -> dict:
 
 
 def fmpy_worker(request: dict) -> dict:
-    """Step fmpy FMU2Slave instances in libcosim's order (see the module docstring)."""
+    """Step fmpy FMU2Slave instances in libcosim's order (see :mod:`gearbox.cosim`)."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 

@@ -171,7 +171,8 @@ def run_with_second_master(fmus, connections, parameters, outputs, step_size, st
     -------
     dict[str, numpy.ndarray]
         ``"time"`` -> (n_steps + 1,) communication points [s], and ``"instance.variable"`` ->
-        (n_steps + 1,) recorded values (float64; integers and booleans converted).
+        (n_steps + 1,) recorded values (float64; Integer variables converted; Real and Integer
+        variables only).
 
     Raises
     ------
@@ -306,8 +307,9 @@ def _prepare(fmus, connections, parameters, outputs, step_size, stop_time) -> di
         found = lookup(where, *item)
         if found is None:
             continue
-        if found[1] == "String":
-            problems.append(Problem(where, "String variables cannot be recorded as arrays",
+        if found[1] not in ("Real", "Integer"):
+            # libcosim's time-series observer records Real and Integer variables only.
+            problems.append(Problem(where, "only Real and Integer variables can be recorded",
                                     ".".join(item)))
             continue
         resolved_outputs.append([item[0], found[0], found[1], f"{item[0]}.{item[1]}"])

@@ -259,10 +259,11 @@ def test_libcosim_and_fmpy_agree_bit_for_bit(fmus):
     """Same FMUs, same scheme, same double time points: identical results, sine included."""
     parameters = {**CHAIN_PARAMETERS, ("src", "speed_waveform"): 3,
                   ("src", "speed_frequency"): 7.3, ("src", "speed_amplitude"): 3.0}
-    arguments = (_chain(fmus), CHAIN, parameters, CHAIN_OUTPUTS + [("src", "angle")],
-                 2.5e-4, 0.5)
+    outputs = CHAIN_OUTPUTS + [("src", "angle"), ("src", "speed_waveform")]  # Integer too
+    arguments = (_chain(fmus), CHAIN, parameters, outputs, 2.5e-4, 0.5)
     by_fmpy, by_libcosim = run_with_fmpy(*arguments), run_with_second_master(*arguments)
     assert by_fmpy.keys() == by_libcosim.keys()
+    np.testing.assert_array_equal(by_libcosim["src.speed_waveform"], 3.0)
     for key in by_fmpy:
         assert by_fmpy[key].shape == (2001,)
         np.testing.assert_array_equal(by_libcosim[key], by_fmpy[key], err_msg=key)
