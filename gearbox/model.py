@@ -1,0 +1,139 @@
+"""From a transmission description and model settings to the equations of motion.
+
+This is the one place where a description's per-mesh ``excitation`` tables become the
+FourierSeries of the LTV system (eq. 29), so scripts, the CLI, the FMU and replays all build
+the same system from the same inputs:
+
+- ``model = "LTV"``: contact length, offset and STE vary with the reference angle; stiffness
+  a0, a1, a2 and the STE force a0 e, a1 e follow (eqs. 11, 15).
+- ``model = "LTI"``: the time-averaged mesh stiffness (mean contact length and offset of the
+  same excitation) with the same STE, i.e. excitation kbar e(theta) (paper §6, MODEL.md §6).
+
+``case`` applies one of the paper's Table 5 cases to every mesh instead of the description's
+own excitation (see :func:`gearbox.excitation.paper_case`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from .assembly import build_system, contact_ratio, mesh_base_orders
+from .errors import Problem, SpecError
+from .fourier import FourierSeries
+from .spec import Mesh, Transmission
+
+MODELS = ("LTV", "LTI")
+CASES = ("I", "II", "III", "IV")
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """How to turn a description into equations of motion.
+
+    Attributes
+    ----------
+    model : {"LTV", "LTI"}
+    damping : float or None
+        c_d [s] for every mesh, overriding the description (None: keep the description's).
+    case : {"I", "II", "III", "IV"} or None
+        The paper's Table 5 excitation case for every mesh, instead of the description's.
+    n_mesh_harmonics, n_shaft_harmonics : int
+        Harmonics kept by the paper cases (n_m, n_s of eq. 38).
+    """
+
+    model: str = "LTV"
+    damping: float | None = None
+    case: str | None = None
+    n_mesh_harmonics: int = 4
+    n_shaft_harmonics: int = 2
+
+    def problems(self) -> list:
+        out = []
+        if self.model not in MODELS:
+            out.append(Problem("model", "must be LTV or LTI", self.model))
+        if self.damping is not None and not (isinstance(self.damping, (int, float))
+                                             and math.isfinite(self.damping)
+                                             and self.damping >= 0):
+            out.append(Problem("damping", "must be a finite number >= 0 [s]", self.damping))
+        if self.case is not None and self.case not in CASES:
+            out.append(Problem("case", "must be one of I, II, III, IV", self.case))
+        for key in ("n_mesh_harmonics", "n_shaft_harmonics"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if "mesh" in key else 0):
+                out.append(Problem(key, "must be an integer >= 1" if "mesh" in key
+                                   else "must be an integer >= 0", v))
+        return out
+
+    def as_dict(self) -> dict:
+        return {"model": self.model, "damping": self.damping, "case": self.case,
+                "n_mesh_harmonics": self.n_mesh_harmonics,
+                "n_shaft_harmonics": self.n_shaft_harmonics}
+
+
+def mesh_kinematics(tx: Transmission, mesh: Mesh):
+    """The :class:`~gearbox.excitation.MeshKinematics` of one mesh of a train."""
+    from .excitation import MeshKinematics
+
+    orders = mesh_base_orders(tx)[mesh.name]
+    gi, gj = tx.gear(mesh.gears[0]), tx.gear(mesh.gears[1])
+    beta_b = abs(gi.base_helix_angle)
+    if gi.transverse_pressure_angle > 0 and gi.module is not None:
+        eps = contact_ratio(tx, mesh)
+    else:
+        # no involute geometry to go by (e.g. the paper's reading, pressure angle 0): the mean
+        # contact length of the description fixes the transverse contact ratio
+        eps = max(1.0, mesh.contact_length * math.cos(beta_b) / gi.face_width)
+    base_pitch = 2 * math.pi * gi.base_radius / gi.teeth
+    width = min(gi.face_width, gj.face_width)
+    return MeshKinematics(teeth_i=gi.teeth, teeth_j=gj.teeth, shaft_order_i=orders["shaft_i"],
+                          shaft_order_j=orders["shaft_j"], period_revs=orders["period_revs"],
+                          face_width=width, contact_ratio=eps,
+                          nominal_contact_length=mesh.contact_length, nominal_offset=mesh.offset,
+                          overlap_ratio=width * math.tan(beta_b) / base_pitch,
+                          base_helix_angle=beta_b, pressure_angle=gi.transverse_pressure_angle,
+                          name=mesh.name)
+
+
+def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) -> dict:
+    """``{mesh name: (Gamma, h, e)}`` FourierSeries for every mesh, per the settings."""
+    from . import excitation as ex
+
+    out, problems = {}, []
+    for k, m in enumerate(tx.meshes):
+        kin = mesh_kinematics(tx, m)
+        if settings.case is not None:
+            exc = ex.paper_case(settings.case, kin, n_mesh_harmonics=settings.n_mesh_harmonics,
+                                n_shaft_harmonics=settings.n_shaft_harmonics)
+        elif m.excitation:
+            exc, probs = ex.excitation_from_dict(m.excitation, f"meshes[{k}].excitation",
+                                                 base_dir=base_dir)
+            if probs:
+                problems.extend(probs)
+                continue
+        else:
+            exc = ex.MeshExcitation.constant(f"meshes[{k}].excitation")
+        try:
+            f = ex.mesh_functions(exc, kin)
+        except SpecError as err:
+            problems.extend(err.problems)
+            continue
+        G, h, e = f.contact_length, f.offset, f.ste
+        if settings.model == "LTI":
+            G = FourierSeries.constant(G.mean, G.period_revs)
+            h = FourierSeries.constant(h.mean, h.period_revs)
+        out[m.name] = (G, h, e)
+    if problems:
+        raise SpecError(problems)
+    return out
+
+
+def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None):
+    """The LTV (or LTI) system of a train under the given settings (eq. 29)."""
+    settings = settings or ModelSettings()
+    problems = settings.problems()
+    if problems:
+        raise SpecError(problems)
+    if settings.damping is not None:
+        tx = replace(tx, meshes=tuple(replace(m, damping=float(settings.damping))
+                                      for m in tx.meshes))
+    return build_system(tx, mesh_functions_of(tx, settings, base_dir=base_dir))
