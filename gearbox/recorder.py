@@ -43,6 +43,12 @@ from .errors import LogError, Problem, SpecError
 from .mcapio import (CDR_HEADER, MAX_TIME_NS, MESSAGE_PREFIX, McapFile, idl_schema,
                      sanitize_field_names, schema_name_for)
 
+_monotonic = time.monotonic  # bound once: write() is on the hot path
+
+__all__ = ["Recorder", "Channel", "CDR_HEADER", "TOPIC_INPUTS", "TOPIC_STATE", "TOPIC_OUTPUTS",
+           "TOPIC_SOLVER_STATS", "TOPIC_LOG", "TOPIC_SPEED_MAP_POINTS",
+           "TOPIC_STEADY_STATE_HARMONICS", "sanitize_field_names", "sha256_hex"]
+
 TOPIC_INPUTS = "/gear/inputs"
 TOPIC_STATE = "/gear/state"
 TOPIC_OUTPUTS = "/gear/outputs"
@@ -162,7 +168,7 @@ class Channel:
             if not isinstance(time_ns, np.integer) or isinstance(time_ns, np.bool_):
                 raise self._bad_time(time_ns)
             time_ns = int(time_ns)
-        if time_ns < 0 or time_ns > MAX_TIME_NS:
+        if not 0 <= time_ns <= MAX_TIME_NS:
             raise self._bad_time(time_ns)
         try:
             n = len(values)
@@ -185,7 +191,7 @@ class Channel:
             self._count = i + 1
             if i + 1 == self._capacity:
                 self._drain()
-            if time.monotonic() >= self._recorder._next_flush:
+            if _monotonic() >= self._recorder._next_flush:
                 self._recorder._flush_locked()
 
     def write_many(self, times_ns, values) -> None:

@@ -4,9 +4,7 @@ The independent references are ``mcap``'s own reader (which decodes every messag
 through its record parser and must agree bit for bit with the columnar reader), the values the
 tests generate themselves, and a child process killed with SIGKILL mid-run.
 """
-import os
 import signal
-import struct
 import subprocess
 import sys
 import textwrap
