@@ -16,7 +16,7 @@ import numpy as np
 
 from gearbox.assembly import assemble_mass, assemble_stiffness
 from gearbox.modes import modal_analysis
-from gearbox.spec import transmission_from_dict
+from gearbox.validation import transmission_from_dict
 
 
 def chain(n_gears: int) -> dict:

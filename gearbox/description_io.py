@@ -11,7 +11,8 @@ from importlib import resources
 from pathlib import Path
 
 from .errors import Problem, SpecError
-from .spec import Transmission, transmission_from_dict
+from .spec import Transmission
+from .validation import transmission_from_dict
 
 EMBEDDED = ("config1", "config2", "config3")
 DEFAULT = "config1"

@@ -17,7 +17,7 @@ from gearbox.description_io import load
 from gearbox.kinematics import common_period_revs, mesh_geometry, speed_ratios
 from gearbox.modes import modal_analysis
 from gearbox.reduced import pair_model
-from gearbox.spec import transmission_from_dict
+from gearbox.validation import transmission_from_dict
 
 from conftest import pair_dict
 

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from gearbox.errors import SpecError
-from gearbox.spec import transmission_from_dict
+from gearbox.validation import transmission_from_dict
 
 from conftest import pair_dict
 
