@@ -186,10 +186,13 @@ def _table(r: _Reader, d, path, base_dir) -> ExcitationTable | None:
         if mapping is not None:
             if r.table(mapping, f"{path}.columns") is None:
                 return None
+            before = len(r.problems)
             r.keys(mapping, {"angle", *FUNCTION_NAMES}, f"{path}.columns")
             for k, v in mapping.items():
                 if not isinstance(v, str):
                     r.problems.append(Problem(f"{path}.columns.{k}", "must be a header name", v))
+            if len(r.problems) > before:
+                return None
         from .excitation_io import read_excitation_csv
         full = f if base_dir is None or os.path.isabs(f) else os.path.join(base_dir, f)
         try:

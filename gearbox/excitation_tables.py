@@ -142,7 +142,14 @@ def _period(table: ExcitationTable, kin):
 
 
 def table_problems(table: ExcitationTable, kin, path: str) -> list:
-    """Problems that need the kinematics (the span against the mesh cycle / revolutions)."""
+    """Problems of a table against the kinematics (span against mesh cycle / revolutions).
+
+    The array checks are repeated so that a table built directly is as safe as one from
+    :func:`table_excitation` or a file.
+    """
+    problems = table_array_problems(table.angle_deg, dict(table.columns), path)
+    if problems:
+        return problems
     got = _period(table, kin)
     if isinstance(got, Problem):
         return [Problem(f"{path}.{got.path}", got.rule, got.value)]

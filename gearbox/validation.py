@@ -95,7 +95,7 @@ class _Reader:
     def array(self, d, key, path):
         v = d.get(key, [])
         if not isinstance(v, list):
-            self.bad(f"{path}.{key}", "must be an array of tables", v)
+            self.bad(f"{path}.{key}" if path else key, "must be an array of tables", v)
             return []
         return v
 

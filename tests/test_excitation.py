@@ -455,3 +455,11 @@ def test_stiffness_coefficients_pointwise(kin):
     np.testing.assert_allclose(a0(theta), 2.56e7 * G, rtol=1e-12)
     np.testing.assert_allclose(a1(theta), 2.56e7 * G * h, rtol=1e-10)
     np.testing.assert_allclose(a2(theta), 2.56e7 * (G * h ** 2 + G ** 3 / 12), rtol=1e-10)
+
+
+def test_bad_column_map_is_reported_not_raised(tmp_path):
+    (tmp_path / "t.csv").write_text("a,b\n0,0\n")
+    exc, problems = excitation_from_dict({"model": "table", "file": "t.csv",
+                                          "columns": {"angle": 3, "stress": "b"}}, "m",
+                                         base_dir=str(tmp_path))
+    assert exc is None and {p.path for p in problems} == {"m.columns.angle", "m.columns.stress"}
