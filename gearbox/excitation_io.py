@@ -26,6 +26,7 @@ CANONICAL = ("angle", "contact_length", "offset", "ste")
 _ANGLE_UNITS = {"deg": 1.0, "degree": 1.0, "degrees": 1.0, "°": 1.0, "rad": 180.0 / np.pi}
 _LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "µm": 1e-6, "μm": 1e-6, "micron": 1e-6,
                  "microns": 1e-6}
+_WHITESPACE_HEADER = re.compile(r"[^\s\[(]+(?:\s*[\[(][^\])]*[\])])?")
 _UNIT = re.compile(r"^(.*?)\s*[\[(]\s*([^\])]*)\s*[\])]\s*$")
 
 
@@ -78,8 +79,11 @@ def read_excitation_csv(file, field_path: str = "excitation.file", columns: dict
     def split(line):
         return [c.strip() for c in (line.split(sep) if sep else line.split())]
 
-    header = split(rows[0][1])
-    problems, wanted = [], {}
+    if sep:
+        header = split(rows[0][1])
+    else:  # whitespace-separated: keep "name [unit]" together
+        header = [h.strip() for h in _WHITESPACE_HEADER.findall(rows[0][1])]
+    problems, wanted, seen_angle = [], {}, False
     inverse = None if columns is None else {v.strip().lower(): k for k, v in columns.items()}
     for col, raw in enumerate(header):
         name, unit = _split_header(raw)
@@ -90,6 +94,7 @@ def read_excitation_csv(file, field_path: str = "excitation.file", columns: dict
             problems.append(Problem(f"{field_path}: column {raw!r}", "unknown column (known: "
                                     + ", ".join(CANONICAL) + ", or give columns = {...})", raw))
             continue
+        seen_angle = seen_angle or key == "angle"
         if key in wanted:
             problems.append(Problem(f"{field_path}: column {raw!r}", "duplicate column", raw))
             continue
@@ -100,8 +105,7 @@ def read_excitation_csv(file, field_path: str = "excitation.file", columns: dict
                                     + ", ".join(units) + ")", unit))
             continue
         wanted[key] = (col, units[u])
-    if "angle" not in wanted and not any(p.value and "angle" in str(p.value).lower()
-                                         for p in problems):
+    if not seen_angle:
         problems.append(Problem(f"{field_path}: header", "needs an angle column", header))
     if problems:
         raise SpecError(problems)

@@ -463,3 +463,11 @@ def test_bad_column_map_is_reported_not_raised(tmp_path):
                                           "columns": {"angle": 3, "stress": "b"}}, "m",
                                          base_dir=str(tmp_path))
     assert exc is None and {p.path for p in problems} == {"m.columns.angle", "m.columns.stress"}
+
+
+def test_whitespace_csv_keeps_units_with_names(tmp_path):
+    path = tmp_path / "ws.txt"
+    path.write_text("angle (deg)   ste [um]\n0 1.5\n1 2.5\n")
+    data = read_excitation_csv(path)
+    np.testing.assert_allclose(data["ste"], [1.5e-6, 2.5e-6])
+    np.testing.assert_allclose(data["angle"], [0.0, 1.0])
