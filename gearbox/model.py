@@ -102,8 +102,8 @@ def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) 
     for k, m in enumerate(tx.meshes):
         kin = mesh_kinematics(tx, m)
         if settings.case is not None:
-            exc = ex.paper_case(settings.case, kin, n_mesh_harmonics=settings.n_mesh_harmonics,
-                                n_shaft_harmonics=settings.n_shaft_harmonics)
+            exc = ex.paper_case(settings.case, kin, mesh_harmonics=settings.n_mesh_harmonics,
+                                shaft_harmonics=settings.n_shaft_harmonics)
         elif m.excitation:
             exc, probs = ex.excitation_from_dict(m.excitation, f"meshes[{k}].excitation",
                                                  base_dir=base_dir)
