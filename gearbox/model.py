@@ -44,8 +44,8 @@ class ModelSettings:
     model: str = "LTV"
     damping: float | None = None
     case: str | None = None
-    n_mesh_harmonics: int = 4
-    n_shaft_harmonics: int = 2
+    n_mesh_harmonics: int = 3
+    n_shaft_harmonics: int = 4
 
     def problems(self) -> list:
         out = []
@@ -112,6 +112,10 @@ def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) 
                 continue
         else:
             exc = ex.MeshExcitation.constant(f"meshes[{k}].excitation")
+        probs = ex.validate_excitation(exc, kin)
+        if probs:
+            problems.extend(probs)
+            continue
         try:
             f = ex.mesh_functions(exc, kin)
         except SpecError as err:
