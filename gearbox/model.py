@@ -6,8 +6,8 @@ the same system from the same inputs:
 
 - ``model = "LTV"``: contact length, offset and STE vary with the reference angle; stiffness
   a0, a1, a2 and the STE force a0 e, a1 e follow (eqs. 11, 15).
-- ``model = "LTI"``: the time-averaged mesh stiffness (mean contact length and offset of the
-  same excitation) with the same STE, i.e. excitation kbar e(theta) (paper §6, MODEL.md §6).
+- ``model = "LTI"``: the time-averaged mesh stiffness (the means of a0, a1, a2 of the same
+  excitation) with the same STE, i.e. excitation kbar e(theta) (paper §6, MODEL.md §6).
 
 ``case`` applies one of the paper's Table 5 cases to every mesh instead of the description's
 own excitation (see :func:`gearbox.excitation.paper_case`).
@@ -121,11 +121,7 @@ def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) 
         except SpecError as err:
             problems.extend(err.problems)
             continue
-        G, h, e = f.contact_length, f.offset, f.ste
-        if settings.model == "LTI":
-            G = FourierSeries.constant(G.mean, G.period_revs)
-            h = FourierSeries.constant(h.mean, h.period_revs)
-        out[m.name] = (G, h, e)
+        out[m.name] = (f.contact_length, f.offset, f.ste)
     if problems:
         raise SpecError(problems)
     return out
@@ -140,4 +136,13 @@ def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None
     if settings.damping is not None:
         tx = replace(tx, meshes=tuple(replace(m, damping=float(settings.damping))
                                       for m in tx.meshes))
-    return build_system(tx, mesh_functions_of(tx, settings, base_dir=base_dir))
+    system = build_system(tx, mesh_functions_of(tx, settings, base_dir=base_dir))
+    if settings.model == "LTI":
+        # the time-averaged mesh stiffness (paper §6): the mean of each coefficient a0, a1, a2,
+        # not the coefficients of the mean contact length (mean(Gamma^3) != mean(Gamma)^3)
+        N = system.period_revs
+        system = replace(system, meshes=tuple(
+            replace(m, a0=FourierSeries.constant(m.a0.mean, N),
+                    a1=FourierSeries.constant(m.a1.mean, N),
+                    a2=FourierSeries.constant(m.a2.mean, N)) for m in system.meshes))
+    return system
