@@ -1,0 +1,39 @@
+"""Build dist/Gearbox.fmu, the FMI 2.0 co-simulation FMU of the gearbox library.
+
+    python build_fmu.py                          # the paper's configuration 1 (embedded)
+    python build_fmu.py --description my.toml    # another transmission description
+    python build_fmu.py --dest build             # another output folder
+
+The description, the gearbox package and the slave ship inside the FMU (see docs/fmu.md).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from gearbox.errors import GearboxError, SpecError
+from gearbox.fmu_build import DEFAULT_DESCRIPTION, build_fmu, fmu_sha256
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--description", default=DEFAULT_DESCRIPTION,
+                        help="TOML file or embedded name (default: embedded:config1)")
+    parser.add_argument("--dest", default="dist", help="output folder (default: dist)")
+    args = parser.parse_args(argv)
+    try:
+        fmu = build_fmu(args.dest, args.description)
+    except SpecError as err:
+        print(f"build_fmu: invalid description, {len(err.problems)} problem(s):", file=sys.stderr)
+        for problem in err.problems:
+            print(f"  {problem}", file=sys.stderr)
+        return 2
+    except GearboxError as err:
+        print(f"build_fmu: {err}", file=sys.stderr)
+        return 1
+    print(f"{fmu}  sha256 {fmu_sha256(fmu)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

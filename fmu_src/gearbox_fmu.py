@@ -1,0 +1,481 @@
+"""FMI 2.0 co-simulation slave of the gearbox library: a thin adapter over its stepper.
+
+Built by ``build_fmu.py`` under the unique module name ``gearbox_fmu_slave`` (all pythonfmu FMUs
+in a process share ``sys.modules``) into ``dist/Gearbox.fmu``; the FMU's ``resources/`` holds the
+``gearbox`` package, the build-time transmission description and ``gearbox_fmu.json`` (its label,
+SHA-256, gear and mesh names, which fix the variables). Variable names, units and order come
+from :mod:`gearbox.fmu_variables`; the physics is the library's: the system from
+:func:`gearbox.model.build`, time integration by :class:`gearbox.stepper.Stepper`, the steady
+state by :func:`gearbox.harmonic_balance.solve`. See docs/fmu.md.
+
+Rules this adapter keeps (ECOSYSTEM.md): no exception ever leaves a setter, ``do_step`` or an
+initialisation call (pythonfmu turns it into fmi2Fatal and a corrupt instance); a problem is
+logged at error level naming its cause and ``do_step`` returns False (fmi2Discard); the
+instance stays usable (a later step, a state restore or a reset works). Run-time imports are
+numpy and the gearbox modules; the harmonic balance (scipy) is imported only in steady_state
+mode, the MCAP recorder only when ``log_path`` is set.
+"""
+import hashlib
+import json
+import math
+import os
+import struct
+import time
+import traceback
+from pathlib import Path
+from xml.etree.ElementTree import SubElement
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+BUILD_INFO = "gearbox_fmu.json"
+_STATE_MAGIC = b"GEARBOX-FMU-STATE\x00"
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAUSALITY = {"input": Fmi2Causality.input, "output": Fmi2Causality.output,
+              "parameter": Fmi2Causality.parameter}
+
+
+def _resources_sha256(folder: Path) -> str:
+    """SHA-256 over the shipped resources (relative path and bytes of every file, sorted)."""
+    digest = hashlib.sha256()
+    for path in sorted(p for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts):
+        digest.update(path.relative_to(folder).as_posix().encode() + b"\x00")
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+class Gearbox(Fmi2Slave):
+    """Vibration of a multi-mesh gear train (Vinayak, Singh & Padmanabhan 1995), FMI 2.0 CS."""
+
+    author = "gearbox"
+    description = ("Linear time-varying vibration of a multi-mesh gear transmission: 6-DOF rigid "
+                   "gears, distributed mesh stiffness, transient or harmonic-balance steady state")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        from gearbox import fmu_variables as fv
+
+        self._resources = Path(self.resources)
+        self._build = json.loads((self._resources / BUILD_INFO).read_text(encoding="utf-8"))
+        self._gears = list(self._build["gear_names"])
+        self._meshes = list(self._build["mesh_names"])
+        self._params = {name: start for name, _, start, _, _ in fv.PARAMETERS}
+        self._params["description"] = self._build["label"]
+        self._speed = 0.0
+        self._torque = [0.0] * len(self._gears)
+        self._ste = [0.0] * len(self._meshes)
+        self._out = [0.0] * len(fv.output_names(self._gears, self._meshes))
+        self._start_time = 0.0
+        self._initialized = False   # after exit_initialization_mode: parameters are fixed
+        self._stepper = None
+        self._config_error = ""     # why the instance cannot step (bad parameters, description)
+        self._refused = []          # parameters set after initialisation, reported by do_step
+        self._steady_cache = {}
+        self._recorder = None
+        self._log_channels = None
+        self._failures = 0
+        inputs = iter(range(len(self._torque) + len(self._ste) + 1))
+        outputs = iter(range(len(self._out)))
+        for var in fv.fmu_variables(self._gears, self._meshes, self._build["label"]):
+            kind = _TYPES[var.type]
+            text = f"{var.description} [{var.unit}]" if var.unit else var.description
+            extra = {}
+            if var.causality == "output":
+                i = next(outputs)
+                extra["getter"] = lambda i=i: self._out[i]
+                variability = Fmi2Variability.continuous
+            elif var.causality == "input":
+                i = next(inputs)
+                extra["getter"] = lambda i=i: self._get_input(i)
+                extra["setter"] = lambda value, i=i: self._set_input(i, value)
+                variability = Fmi2Variability.continuous
+            else:
+                extra["getter"] = lambda name=var.name: self._params[name]
+                extra["setter"] = lambda value, name=var.name: self._set_param(name, value)
+                variability = Fmi2Variability.fixed  # refused after initialisation
+            self.register_variable(kind(var.name, causality=_CAUSALITY[var.causality],
+                                        variability=variability, description=text, **extra))
+
+    # -- variable access (never raises) ----------------------------------------------------
+    def _get_input(self, i):
+        if i == 0:
+            return self._speed
+        i -= 1
+        return self._torque[i] if i < len(self._torque) else self._ste[i - len(self._torque)]
+
+    def _set_input(self, i, value):
+        value = float(value)
+        if i == 0:
+            self._speed = value
+        elif i - 1 < len(self._torque):
+            self._torque[i - 1] = value
+        else:
+            self._ste[i - 1 - len(self._torque)] = value
+
+    def _set_param(self, name, value):
+        if self._initialized:
+            if value != self._params[name]:
+                message = (f"parameter {name!r} cannot change after initialisation; the value "
+                           f"{value!r} is ignored (it stays {self._params[name]!r})")
+                self.log(message, Fmi2Status.error)
+                self._refused.append(message)
+            return
+        self._params[name] = value
+
+    # -- configuration -------------------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._start_time = float(start_time)
+
+    def exit_initialization_mode(self):
+        try:
+            self._configure()
+        except Exception as exc:  # noqa: BLE001 - reported by every do_step, never raised
+            self._config_error = self._describe(exc)
+            self.log(f"cannot initialise: {self._config_error}", Fmi2Status.error)
+        self._initialized = True
+        if self._recorder is not None:
+            self._log_step_outputs()
+
+    @staticmethod
+    def _describe(exc):
+        from gearbox.errors import SpecError
+        if isinstance(exc, SpecError):
+            return "; ".join(str(p) for p in exc.problems)
+        if type(exc).__module__.startswith("gearbox"):
+            return str(exc)
+        return "".join(traceback.format_exception(exc)).strip()
+
+    def _problems(self):
+        from gearbox.stepper import Stepper
+        p, out = self._params, []
+        choices = {"model": ("LTV", "LTI"), "mode": ("transient", "steady_state"),
+                   "ste_mode": ("add", "replace"), "case": ("", "I", "II", "III", "IV"),
+                   "method": tuple(sorted(Stepper.registry))}
+        for key, allowed in choices.items():
+            if p[key] not in allowed:
+                out.append(f"parameter {key}: must be one of {list(allowed)}, got {p[key]!r}")
+        if not math.isfinite(p["damping"]):
+            out.append(f"parameter damping: must be finite (negative keeps the description's), "
+                       f"got {p['damping']!r}")
+        if not (math.isfinite(p["max_step"]) and p["max_step"] > 0):
+            out.append(f"parameter max_step: must be a finite number > 0 [s], got {p['max_step']!r}")
+        if not (0 < p["rtol"] < 1):
+            out.append(f"parameter rtol: must be in (0, 1), got {p['rtol']!r}")
+        if p["n_mesh_harmonics"] < 1:
+            out.append(f"parameter n_mesh_harmonics: must be >= 1, got {p['n_mesh_harmonics']!r}")
+        if p["n_shaft_harmonics"] < 0:
+            out.append(f"parameter n_shaft_harmonics: must be >= 0, got {p['n_shaft_harmonics']!r}")
+        return out
+
+    def _load_description(self):
+        """(text, label, base_dir) of the ``description`` parameter."""
+        from gearbox.description_io import description_text
+        value = self._params["description"]
+        if value in ("", self._build["label"]):
+            text = (self._resources / self._build["description_file"]).read_text(encoding="utf-8")
+            return text, self._build["label"], str(self._resources)
+        text, label = description_text(value)
+        base = str(Path(label).resolve().parent) if not label.startswith("embedded:") else None
+        return text, label, base
+
+    def _configure(self):
+        from gearbox import model as gm
+        from gearbox.description_io import parse_text, text_hash
+        from gearbox.errors import SpecError
+        from gearbox.stepper import Stepper
+
+        problems = self._problems()
+        if problems:
+            raise SpecError([("parameters", "; ".join(problems), "")])
+        text, label, base_dir = self._load_description()
+        tx = parse_text(text, label)
+        gears, meshes = list(tx.gear_names), [m.name for m in tx.meshes]
+        if gears != self._gears or meshes != self._meshes:
+            raise SpecError([("description", f"must have the gears {self._gears} and meshes "
+                              f"{self._meshes} this FMU was built with (its variables are fixed); "
+                              f"{label} has gears {gears} and meshes {meshes}", label)])
+        p = self._params
+        self._settings = gm.ModelSettings(model=p["model"],
+                                          damping=None if p["damping"] < 0 else float(p["damping"]),
+                                          case=p["case"] or None)
+        self._system = gm.build(tx, self._settings, base_dir=base_dir)
+        self._tx, self._description_text, self._description_label = tx, text, label
+        self._description_sha256 = text_hash(text)
+        options = {"max_step": float(p["max_step"])}
+        if p["method"] != "fast":
+            options["rtol"] = float(p["rtol"])
+        self._stepper = Stepper.create(self._system, p["method"], t0=self._start_time, **options)
+        self._steady_cache = {}
+        self._config_error = ""
+        # outputs at the start time reflect the inputs set during initialisation
+        self._hold_inputs()
+        if p["mode"] == "steady_state" and self._speed > 0:
+            self._steady(self._stepper.t, self._stepper.theta)
+        self._update_outputs()
+        if p["log_path"]:
+            self._open_log()
+
+    # -- stepping ----------------------------------------------------------------------------
+    def _inputs(self):
+        import numpy as np
+        from gearbox.stepper import StepInputs
+        torque, ste = np.array(self._torque, dtype=float), np.array(self._ste, dtype=float)
+        torque.flags.writeable = ste.flags.writeable = False  # states share them
+        return StepInputs(float(self._speed), torque, ste, self._params["ste_mode"])
+
+    def _hold_inputs(self):
+        """Make the stepper's held inputs the current ones (they define the outputs' STE)."""
+        from dataclasses import replace
+        st = self._stepper
+        st.set_state(replace(st.get_state(), inputs=self._inputs()))
+
+    def _bad_inputs(self):
+        bad = [("speed", self._speed)] if not math.isfinite(self._speed) else []
+        bad += [(f"{g}.torque", v) for g, v in zip(self._gears, self._torque) if not math.isfinite(v)]
+        bad += [(f"{m}.ste", v) for m, v in zip(self._meshes, self._ste) if not math.isfinite(v)]
+        return ", ".join(f"{n} = {v!r}" for n, v in bad)
+
+    def do_step(self, current_time, step_size):
+        try:
+            return self._do_step(current_time, step_size)
+        except Exception as exc:  # noqa: BLE001 - an exception here would be fmi2Fatal
+            return self._discard(f"step from t = {current_time!r} s failed: {self._describe(exc)}")
+
+    def _discard(self, message):
+        self._failures += 1
+        self.log(message, Fmi2Status.error)
+        if self._recorder is not None:
+            self._event(message, "error")
+        return False
+
+    def _do_step(self, current_time, step_size):
+        from gearbox.errors import SolverError
+        if self._config_error:
+            return self._discard(f"the instance is not configured: {self._config_error}")
+        if not self._initialized or self._stepper is None:
+            return self._discard("doStep before exitInitializationMode")
+        if self._refused:
+            message = "; ".join(self._refused)
+            self._refused = []
+            return self._discard(f"step refused: {message}")
+        if not (math.isfinite(step_size) and step_size > 0):
+            return self._discard(f"step size must be a finite number > 0 [s], got {step_size!r}")
+        st = self._stepper
+        if not math.isfinite(current_time) or abs(current_time - st.t) > 1e-9 * max(1.0, abs(st.t)):
+            return self._discard(f"communication time t = {current_time!r} s differs from the "
+                                 f"FMU's time {st.t!r} s (restore a state to step from elsewhere)")
+        bad = self._bad_inputs()
+        if bad:
+            return self._discard(f"non-finite inputs at t = {current_time!r} s: {bad}")
+        t1 = current_time + step_size
+        wall = time.perf_counter()
+        before = (st.steps, st.rhs_evaluations, st.rejected_steps)
+        try:
+            if self._params["mode"] == "transient":
+                st.advance(t1, self._inputs())
+            else:
+                # theta: the exact integral of the held speed, as the stepper would compute it
+                theta = st.theta + math.pi * (t1 - st.t) * (2.0 * self._speed)
+                self._steady(t1, theta)
+        except SolverError as exc:
+            return self._discard(f"solver failed at t = {current_time!r} s: {exc}")
+        self._update_outputs()
+        if self._recorder is not None:
+            self._log_step(current_time, step_size, before, time.perf_counter() - wall)
+        return True
+
+    def _steady(self, t, theta):
+        """Set the stepper's state to the harmonic-balance solution at the held inputs."""
+        import numpy as np
+        from dataclasses import replace
+        from gearbox.errors import SolverError
+        if not self._speed > 0:
+            raise SolverError(f"steady_state mode needs a speed > 0 Hz, got {self._speed!r}")
+        key = (self._speed, tuple(self._torque), tuple(self._ste))
+        solution = self._steady_cache.get(key)
+        if solution is None:
+            solution = self._steady_solution()
+            if len(self._steady_cache) > 64:
+                self._steady_cache.clear()
+            self._steady_cache[key] = solution
+        # the harmonic balance's phase is theta = 2 pi f t: sample it at the current angle
+        t_equiv = [theta / (2.0 * math.pi * self._speed)]
+        q = solution.time_history(t_equiv)[1][:, 0]
+        v = solution.time_history(t_equiv, derivative=1)[1][:, 0]
+        st = self._stepper
+        q, v = np.array(q), np.array(v)
+        q.flags.writeable = v.flags.writeable = False
+        st.set_state(replace(st.get_state(), t=float(t), theta=float(theta), q=q, qdot=v,
+                             inputs=self._inputs()))
+
+    def _steady_solution(self):
+        """Harmonic balance (eqs. 31-38) at the current speed with the held inputs as constants."""
+        from dataclasses import replace
+        from gearbox import harmonic_balance as hb
+        from gearbox.assembly import mesh_base_orders
+        from gearbox.fourier import FourierSeries
+        system, N = self._system, self._system.period_revs
+        add = self._params["ste_mode"] == "add"
+        meshes = tuple(replace(m, ste=(m.ste + e) if add else FourierSeries.constant(e, N))
+                       if (e != 0.0 or not add) else m for m, e in zip(system.meshes, self._ste))
+        system = replace(system, meshes=meshes)
+        force = {f"{g}.theta_z": FourierSeries.constant(tau, N)
+                 for g, tau in zip(self._gears, self._torque) if tau != 0.0}
+        harmonics = None
+        for o in mesh_base_orders(self._tx).values():
+            h = hb.HarmonicSet.paper(int(self._params["n_mesh_harmonics"]),
+                                     int(self._params["n_shaft_harmonics"]), o["mesh"],
+                                     (o["shaft_i"], o["shaft_j"]))
+            harmonics = h if harmonics is None else harmonics | h
+        return hb.solve(system, self._speed, harmonics, external_force=force or None)
+
+    def _update_outputs(self):
+        import numpy as np
+        o = self._stepper.outputs()
+        mesh = np.column_stack([o.transmission_error, o.mesh_force]).ravel()
+        self._out = np.concatenate([[o.theta], o.displacement, o.velocity, mesh]).tolist()
+
+    # -- state --------------------------------------------------------------------------------
+    def _get_fmu_state(self):
+        return {"stepper": None if self._stepper is None else self._stepper.serialize(),
+                "adapter": {"params": dict(self._params), "speed": self._speed,
+                            "torque": list(self._torque), "ste": list(self._ste),
+                            "start_time": self._start_time, "initialized": self._initialized,
+                            "config_error": self._config_error, "refused": list(self._refused),
+                            "out": list(self._out)}}
+
+    def _set_fmu_state(self, state):
+        try:
+            a = state["adapter"]
+            changed = a["params"] != self._params or self._stepper is None
+            self._params = dict(a["params"])
+            self._speed, self._torque, self._ste = a["speed"], list(a["torque"]), list(a["ste"])
+            self._start_time = a["start_time"]
+            self._refused = list(a["refused"])
+            if a["initialized"] and changed and not a["config_error"]:
+                recorder, self._recorder = self._recorder, None
+                self._configure_keep_log(recorder)
+            self._initialized, self._config_error = a["initialized"], a["config_error"]
+            if state["stepper"] is not None and self._stepper is not None:
+                self._stepper.deserialize(state["stepper"])
+            self._out = list(a["out"])
+            if self._recorder is not None:
+                self._event(f"state restored to t = {self._stepper.t!r} s", "info")
+        except Exception as exc:  # noqa: BLE001 - never raise out of an FMI call
+            self._config_error = f"restoring a state failed: {self._describe(exc)}"
+            self.log(self._config_error, Fmi2Status.error)
+
+    def _configure_keep_log(self, recorder):
+        log_path, self._params["log_path"] = self._params["log_path"], ""
+        try:
+            self._configure()
+        finally:
+            self._params["log_path"] = log_path
+            self._recorder = recorder
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        header = json.dumps(state["adapter"]).encode("utf-8")
+        stepper = state["stepper"] or b""
+        return _STATE_MAGIC + struct.pack("<II", len(header), len(stepper)) + header + stepper
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        data = bytes(data)
+        m = len(_STATE_MAGIC)
+        if data[:m] != _STATE_MAGIC:
+            raise ValueError("not a serialized gearbox FMU state")
+        n_header, n_stepper = struct.unpack("<II", data[m:m + 8])
+        header = json.loads(data[m + 8:m + 8 + n_header].decode("utf-8"))
+        stepper = data[m + 8 + n_header:m + 8 + n_header + n_stepper]
+        return {"adapter": header, "stepper": stepper or None}
+
+    # -- logging ------------------------------------------------------------------------------
+    def _open_log(self):
+        from gearbox import fmu_variables as fv
+        from gearbox.recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
+                                      Recorder)
+        p = self._params
+        metadata = {f"parameter.{k}": v for k, v in p.items()}
+        metadata.update({
+            "instance_name": self.instance_name, "fmu_guid": self._guid(),
+            "fmu_resources_sha256": _resources_sha256(self._resources),
+            "build_description_label": self._build["label"],
+            "description_label": self._description_label, "start_time": self._start_time,
+            "settings": json.dumps(self._settings.as_dict()),
+            "stepper_options": json.dumps(self._stepper.options),
+            "speed_interpolation": "hold", "gear_names": json.dumps(self._gears),
+            "mesh_names": json.dumps(self._meshes),
+            "log_time": "round(t * 1e9) of the master's communication time; t and step_size "
+                        "fields are the exact doubles"})
+        self._recorder = Recorder(p["log_path"], kind="fmu_cosimulation", metadata=metadata,
+                                  description_toml=self._description_text)
+        inputs = ["t", "step_size"] + fv.input_names(self._gears, self._meshes)
+        self._log_channels = (
+            self._recorder.add_channel(TOPIC_INPUTS, inputs),
+            self._recorder.add_channel(TOPIC_OUTPUTS, ["t"] + fv.output_names(self._gears,
+                                                                               self._meshes)),
+            self._recorder.add_channel(TOPIC_SOLVER_STATS, ["t", "steps", "rhs_evaluations",
+                                                            "rejected_steps", "wall_time_s"]))
+        self._event(f"initialised: {self._description_label}, mode {p['mode']}, model "
+                    f"{p['model']}, method {p['method']}", "info")
+
+    def _guid(self):
+        try:
+            import xml.etree.ElementTree as ET
+            root = ET.parse(self._resources.parent / "modelDescription.xml").getroot()
+            return root.get("guid", "")
+        except Exception:  # noqa: BLE001 - the build-time instance has no model description yet
+            return ""
+
+    @staticmethod
+    def _ns(t):
+        return max(0, int(round(t * 1e9)))
+
+    def _event(self, message, level):
+        try:
+            t = self._stepper.t if self._stepper is not None else self._start_time
+            self._recorder.log(self._ns(t), message, level=level, name=self.instance_name)
+        except Exception:  # noqa: BLE001 - logging must never break the simulation
+            pass
+
+    def _log_step_outputs(self):
+        t = self._stepper.t if self._stepper is not None else self._start_time
+        self._log_channels[1].write(self._ns(t), [t] + self._out)
+
+    def _log_step(self, t0, dt, before, wall):
+        st = self._stepper
+        inputs, outputs, stats = self._log_channels
+        inputs.write(self._ns(t0), [t0, dt, self._speed] + self._torque + self._ste)
+        self._log_step_outputs()
+        stats.write(self._ns(st.t), [st.t, st.steps - before[0], st.rhs_evaluations - before[1],
+                                     st.rejected_steps - before[2], wall])
+
+    def _close_log(self):
+        recorder, self._recorder = self._recorder, None
+        if recorder is not None and not recorder.finished:
+            t = self._stepper.t if self._stepper is not None else self._start_time
+            recorder.finish("ok" if not self._failures else "error",
+                            {"end_time_s": t, "failed_steps": self._failures})
+
+    def terminate(self):
+        try:
+            self._close_log()
+        except Exception as exc:  # noqa: BLE001
+            self.log(f"finishing the log failed: {self._describe(exc)}", Fmi2Status.error)
+
+    def __del__(self):
+        try:
+            self._close_log()
+        except Exception:  # noqa: BLE001 - interpreter shutdown or a reset
+            pass
+
+    def to_xml(self, model_options=None):
+        # pythonfmu writes no ModelStructure/InitialUnknowns, which fmpy validate requires
+        root = super().to_xml(model_options if model_options is not None else {})
+        structure = root.find("ModelStructure")
+        initial_unknowns = SubElement(structure, "InitialUnknowns")
+        for index, variable in enumerate(self.vars.values(), start=1):
+            if variable.causality == Fmi2Causality.output:
+                SubElement(initial_unknowns, "Unknown", attrib={"index": str(index)})
+        return root
