@@ -1,0 +1,627 @@
+"""The log layout of every kind of run, and the one adapter between runs and the recorder.
+
+Scripts, the CLI, the FMU and replays write and read logs only through this module, so a log
+of each kind of run has one layout (Foxglove conventions; field names are the library's DOF,
+gear and mesh names):
+
+``run`` metadata (strings; JSON where structured)
+    ``kind`` (``transient``, ``steady_state``, ``speed_map``, ``fmu``), ``gearbox_version``,
+    ``description_sha256`` (by :class:`~gearbox.recorder.Recorder`), ``description_label``,
+    ``model_settings`` (JSON of :meth:`ModelSettings.as_dict`), ``solver_settings`` (JSON:
+    method, options, communication step, harmonic set, ...), ``dof_names``, ``gear_names``,
+    ``mesh_names`` (JSON lists), ``log_time``: how log times were derived. Callers (the FMU)
+    may add keys of their own, e.g. ``fmu.*`` parameters; the FMU's hash comes from
+    ``fmu_path``.
+attachments
+    ``description.toml`` (the description verbatim; its SHA-256 is checked on reading),
+    every excitation table the description references by a relative ``file`` path (under
+    that path), and for time integration ``stepper_state.bin``: the stepper's exact state
+    (:meth:`Stepper.serialize`) at the start of the log.
+``/gear/inputs``  (time integration; one message per communication point)
+    ``t`` [s] (end of the interval, the exact float64 the stepper reached), ``speed_hz``,
+    ``speed_hz_end`` (NaN: no ramp), ``<gear>.torque`` [N m], ``<mesh>.ste`` [m], ``ste_mode``
+    (0 add, 1 replace): the inputs held over the interval that ends at ``t``.
+``/gear/outputs``
+    ``t``, ``theta`` [rad], ``speed_hz``, displacements ``<dof>``, ``<mesh>.dte`` [m],
+    ``<mesh>.force`` [N] (:class:`~gearbox.stepper.StepOutputs` at ``t``).
+``/gear/state``
+    ``t``, q ``<dof>`` and q' ``<dof>_dot``.
+``/solver/stats``
+    ``t``, ``steps``, ``rhs_evaluations``, ``rejected_steps`` (cumulative counters of the
+    stepper), ``interval_wall_time_s``, ``wall_time_s`` (since the log started).
+``/sim/log``
+    ``foxglove.Log`` events (start, end, failures).
+``/steady_state/harmonics``  (steady state; one message per base order, log time = the order)
+    ``order``, ``frequency_hz``, then ``<dof>.re``, ``<dof>.im`` for every DOF: the complex
+    coefficient Q_k of q(t) = Q_0 + 2 Re sum_k Q_k exp(i k w0 t) [m, rad].
+``/speed_map/points``  (speed map; one message per speed, log time = the point index)
+    ``speed_hz``, ``<dof>.rms`` per mapped DOF, ``harmonic_set`` (index into the solver
+    settings' ``harmonic_sets``), ``stable`` (1, 0, NaN = not computed), ``max_multiplier``
+    (max |Floquet multiplier|, NaN = not computed).
+``run_end`` metadata
+    ``status`` (``ok``, ``error``, ``solver_error``, ``recovered``) and results such as
+    ``residual_norm``.
+
+Log times are integer nanoseconds computed from the point counter: ``t0_ns + k * dt_ns``
+for a fixed communication step, ``round(t * 1e9)`` of the recorded end time otherwise; they
+are never a float sum. Point 0 of a time integration is the initial state (``t`` = t0).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import LogError, Problem, SolverError, SpecError
+from .logfile import TopicData, read_log
+from .model import ModelSettings
+from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
+                       TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS,
+                       Recorder)
+
+__all__ = ["KINDS", "STE_MODES", "STATE_ATTACHMENT", "TransientLog", "log_steady_state",
+           "log_speed_map", "compute_speed_map", "SpeedMapResult", "simulate",
+           "SimulationSummary", "load_run", "Run", "input_fields", "output_fields",
+           "state_fields", "STATS_FIELDS"]
+
+KINDS = ("transient", "steady_state", "speed_map", "fmu")
+STE_MODES = ("add", "replace")                # encoded as their index in /gear/inputs
+STATE_ATTACHMENT = "stepper_state.bin"
+STATS_FIELDS = ("t", "steps", "rhs_evaluations", "rejected_steps", "interval_wall_time_s",
+                "wall_time_s")
+
+
+def input_fields(gear_names, mesh_names) -> list[str]:
+    return (["t", "speed_hz", "speed_hz_end"] + [f"{g}.torque" for g in gear_names]
+            + [f"{m}.ste" for m in mesh_names] + ["ste_mode"])
+
+
+def output_fields(dof_names, mesh_names) -> list[str]:
+    return (["t", "theta", "speed_hz"] + list(dof_names)
+            + [f"{m}.{k}" for m in mesh_names for k in ("dte", "force")])
+
+
+def state_fields(dof_names) -> list[str]:
+    return ["t"] + list(dof_names) + [f"{d}_dot" for d in dof_names]
+
+
+def _json(value) -> str:
+    """JSON text of settings; numpy values become Python numbers, inf stays exact."""
+    def plain(v):
+        if isinstance(v, dict):
+            return {str(k): plain(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple, np.ndarray)):
+            return [plain(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v)]
+        if isinstance(v, np.generic):
+            return v.item()
+        return v
+    return json.dumps(plain(value), sort_keys=True)
+
+
+def _referenced_files(text: str, base_dir) -> dict:
+    """Excitation tables a description reads by relative ``file`` path, as attachments."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return {}
+    found = {}
+
+    def walk(node):
+        if isinstance(node, dict):
+            f = node.get("file")
+            if isinstance(f, str) and not os.path.isabs(f):
+                found[f] = None
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+    walk(data.get("meshes", []))
+    out = {}
+    for name in found:
+        path = Path(base_dir or ".") / name
+        try:
+            out[name] = ("text/csv", path.read_bytes())
+        except OSError:
+            pass  # the model build reports the missing file with its field path
+    return out
+
+
+def _common_metadata(kind, description_label, model_settings, solver_settings, names, extra):
+    if kind not in KINDS:
+        raise SpecError([Problem("kind", f"must be one of {list(KINDS)}", kind)])
+    if not isinstance(model_settings, ModelSettings):
+        raise SpecError([Problem("model_settings", "must be a ModelSettings",
+                                 type(model_settings).__name__)])
+    meta = {"description_label": str(description_label),
+            "model_settings": _json(model_settings.as_dict()),
+            "solver_settings": _json(solver_settings)}
+    for key, value in names.items():
+        meta[key] = _json(list(value))
+    for key, value in (extra or {}).items():
+        if key in meta:
+            raise SpecError([Problem(f"metadata.{key}", "is set by the run log", value)])
+        meta[key] = value
+    return meta
+
+
+# ---------------------------------------------------------------------------------------------
+# time integration (library runs and the FMU)
+# ---------------------------------------------------------------------------------------------
+class TransientLog:
+    """Log a time integration point by point; a context manager.
+
+    Point 0 (the initial state and held inputs) is recorded on creation; call :meth:`record`
+    after every :meth:`Stepper.advance`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    stepper : Stepper
+        The stepper, before its first advance of the logged run; its exact state is attached
+        so that replays restart from it.
+    description_text : str
+        The transmission description the system was built from, verbatim.
+    model_settings : ModelSettings
+        The settings the system was built with (:func:`gearbox.model.build`).
+    communication_step_s : float or None
+        Fixed communication step [s], a whole number of nanoseconds: log time of point k is
+        t0_ns + k dt_ns and every point is checked against it. None: the steps vary and the
+        log time is round(t * 1e9).
+    description_label : str
+    base_dir : str, optional
+        Folder the description's relative ``file`` paths refer to (those files are attached).
+    kind : {"transient", "fmu"}
+    metadata : mapping, optional
+        Further ``run`` metadata (e.g. ``fmu.<parameter>``).
+    fmu_path : optional
+        FMU file whose SHA-256 is recorded.
+    solver_extra : mapping, optional
+        Further solver settings (e.g. ``{"mode": "transient"}`` of the FMU).
+    **recorder_options
+        ``flush_interval_s``, ``compression``, ... of :class:`~gearbox.recorder.Recorder`.
+    """
+
+    def __init__(self, path, *, stepper, description_text: str, model_settings: ModelSettings,
+                 communication_step_s: float | None = None, description_label: str = "",
+                 base_dir=None, kind: str = "transient", metadata=None, fmu_path=None,
+                 solver_extra=None, **recorder_options):
+        if kind not in ("transient", "fmu"):
+            raise SpecError([Problem("kind", "must be 'transient' or 'fmu'", kind)])
+        if stepper.status != "ready":
+            raise SpecError([Problem("stepper", "must be ready (not failed)", stepper.status)])
+        self._dt_ns = None
+        if communication_step_s is not None:
+            dt = communication_step_s
+            ok = isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0
+            if not ok or abs(dt * 1e9 - round(dt * 1e9)) > 1e-6:
+                raise SpecError([Problem("communication_step_s", "must be a positive whole "
+                                         "number of nanoseconds [s] (or None)", dt)])
+            self._dt_ns = int(round(dt * 1e9))
+        t0 = stepper.t
+        if not t0 >= 0:
+            raise SpecError([Problem("stepper.t", "log times start at t >= 0 [s]", t0)])
+        self._t0_ns = int(round(t0 * 1e9))
+        self.stepper_options = dict(stepper.options)
+        solver = {"method": stepper.method, "options": self.stepper_options,
+                  "communication_step_s": communication_step_s, "t0": t0,
+                  **dict(solver_extra or {})}
+        names = {"dof_names": stepper.dof_names, "gear_names": stepper.gear_names,
+                 "mesh_names": stepper.mesh_names}
+        meta = _common_metadata(kind, description_label, model_settings, solver, names, metadata)
+        meta["log_time"] = ("t0_ns + k * dt_ns (k = point counter)" if self._dt_ns else
+                            "round(t * 1e9) of the recorded end time t")
+        files = _referenced_files(description_text, base_dir)
+        files[STATE_ATTACHMENT] = ("application/octet-stream", stepper.serialize())
+        self.recorder = Recorder(path, kind=kind, metadata=meta, description_toml=description_text,
+                                 attachments=files, fmu_path=fmu_path, **recorder_options)
+        rec = self.recorder
+        self._inputs = rec.add_channel(TOPIC_INPUTS, input_fields(stepper.gear_names,
+                                                                   stepper.mesh_names))
+        self._outputs = rec.add_channel(TOPIC_OUTPUTS, output_fields(stepper.dof_names,
+                                                                     stepper.mesh_names))
+        self._state = rec.add_channel(TOPIC_STATE, state_fields(stepper.dof_names))
+        self._stats = rec.add_channel(TOPIC_SOLVER_STATS, STATS_FIELDS)
+        ng, nm, n = len(stepper.gear_names), len(stepper.mesh_names), len(stepper.dof_names)
+        self._row_in = np.zeros(4 + ng + nm)
+        self._row_out = np.zeros(3 + n + 2 * nm)
+        self._row_state = np.zeros(1 + 2 * n)
+        self._row_stats = np.zeros(len(STATS_FIELDS))
+        self._slices = (3, 3 + ng, 3 + ng + nm, n, nm)
+        self.points = 0
+        self.t = t0
+        self._wall_start = self._wall_last = time.perf_counter()
+        rec.log(self._t0_ns, f"{kind} run: {description_label or 'description'}, method "
+                f"{stepper.method}, model {model_settings.model}")
+        self.record(stepper.inputs, stepper)
+
+    def _time_ns(self, t: float) -> int:
+        if self._dt_ns is None:
+            return int(round(t * 1e9))
+        t_ns = self._t0_ns + self.points * self._dt_ns
+        if abs(t * 1e9 - t_ns) > 0.5 + 1e-12 * t_ns:
+            raise LogError(f"communication point {self.points} at t = {t!r} s is not t0 + k dt "
+                           f"= {t_ns * 1e-9!r} s of the fixed step {self._dt_ns} ns; log with "
+                           "communication_step_s=None for variable steps")
+        return t_ns
+
+    def record(self, inputs, stepper, outputs=None, wall_time_s: float | None = None) -> None:
+        """Log one communication point: the inputs held over the interval just advanced, and
+        the stepper's outputs, state and counters at its end.
+
+        Parameters
+        ----------
+        inputs : StepInputs or None
+            The inputs of the :meth:`Stepper.advance` that ended at ``stepper.t``
+            (None: ``stepper.inputs``).
+        stepper : Stepper
+        outputs : StepOutputs, optional
+            ``stepper.outputs()`` if the caller already has them.
+        wall_time_s : float, optional
+            Wall time of the interval [s]; default the time since the previous point.
+        """
+        out = stepper.outputs() if outputs is None else outputs
+        t = out.t
+        if self.points and not t > self.t:
+            self.recorder.log(max(0, int(round(t * 1e9))), f"time went back from t = {self.t!r}"
+                              f" s to {t!r} s (a state was restored); replay stops here",
+                              level="warning")
+        t_ns = self._time_ns(t)
+        if inputs is None:
+            inputs = stepper.inputs
+        a, b, c, n, nm = self._slices
+        row = self._row_in
+        row[0], row[1] = t, inputs.speed_hz
+        row[2] = math.nan if inputs.speed_hz_end is None else inputs.speed_hz_end
+        row[a:b] = 0.0 if inputs.torque is None else inputs.torque
+        row[b:c] = 0.0 if inputs.ste is None else inputs.ste
+        row[c] = 0.0 if inputs.ste_mode == "add" else 1.0
+        self._inputs.write(t_ns, row)
+        row = self._row_out
+        row[0], row[1], row[2] = t, out.theta, out.speed_hz
+        row[3:3 + n] = out.displacement
+        row[3 + n::2] = out.transmission_error
+        row[4 + n::2] = out.mesh_force
+        self._outputs.write(t_ns, row)
+        row = self._row_state
+        row[0] = t
+        row[1:1 + n] = out.displacement
+        row[1 + n:] = out.velocity
+        self._state.write(t_ns, row)
+        now = time.perf_counter()
+        row = self._row_stats
+        row[0], row[1], row[2], row[3] = t, stepper.steps, stepper.rhs_evaluations, \
+            stepper.rejected_steps
+        row[4] = now - self._wall_last if wall_time_s is None else wall_time_s
+        row[5] = now - self._wall_start
+        self._wall_last = now
+        self._stats.write(t_ns, row)
+        self.points += 1
+        self.t = t
+
+    def event(self, message: str, level: str = "info") -> None:
+        """A ``/sim/log`` event at the time of the last point."""
+        self.recorder.log(max(0, int(round(self.t * 1e9))), message, level=level)
+
+    def finish(self, status: str = "ok", extra=None) -> None:
+        """Write the run-end record (status, points, end time) and close the log."""
+        if not self.recorder.finished:
+            self.recorder.finish(status, {"points": self.points, "end_time_s": self.t,
+                                          **dict(extra or {})})
+
+    def __enter__(self) -> "TransientLog":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self.recorder.finished:
+            return
+        if exc_type is None:
+            self.finish("ok")
+            return
+        status = "solver_error" if issubclass(exc_type, SolverError) else "error"
+        message = f"{exc_type.__name__}: {exc}"[:2000]
+        self.event(message, level="error")
+        self.finish(status, {"error": message})
+
+
+@dataclass(frozen=True)
+class SimulationSummary:
+    """What :func:`simulate` did: points logged, final time [s], wall time [s], final outputs."""
+
+    path: str
+    points: int
+    t_end: float
+    wall_time_s: float
+    final: object
+
+
+def simulate(path, description_text: str, *, speed_hz: float, duration_s: float, step_s: float,
+             method: str = "fast", model_settings: ModelSettings | None = None,
+             options=None, description_label: str = "", base_dir=None,
+             **recorder_options) -> SimulationSummary:
+    """A logged time integration at constant speed from rest (``gearbox simulate``).
+
+    Communication point k is at t = k * step_s (a product, never a float sum), k = 1 ..
+    round(duration_s / step_s); ``duration_s`` must be a whole number of steps.
+    """
+    from .description_io import parse_text
+    from .model import build
+    from .stepper import StepInputs, Stepper
+
+    settings = model_settings or ModelSettings()
+    problems = []
+    for key, v in (("speed_hz", speed_hz), ("duration_s", duration_s), ("step_s", step_s)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            problems.append(Problem(key, "must be a finite number > 0", v))
+    if not problems:
+        n = int(round(duration_s / step_s))
+        if n < 1 or abs(n * step_s - duration_s) > 1e-9 * duration_s:
+            problems.append(Problem("duration_s", f"must be a whole number of steps of "
+                                    f"{step_s!r} s", duration_s))
+    if problems:
+        raise SpecError(problems)
+    system = build(parse_text(description_text, description_label or "<text>"), settings,
+                   base_dir=base_dir)
+    stepper = Stepper.create(system, method, **dict(options or {}))
+    inputs = StepInputs(float(speed_hz))
+    wall = time.perf_counter()
+    with TransientLog(path, stepper=stepper, description_text=description_text,
+                      model_settings=settings, communication_step_s=step_s,
+                      description_label=description_label, base_dir=base_dir,
+                      **recorder_options) as log:
+        for k in range(1, n + 1):
+            stepper.advance(k * step_s, inputs)
+            log.record(inputs, stepper)
+    return SimulationSummary(os.fspath(path), log.points, stepper.t, time.perf_counter() - wall,
+                             stepper.outputs())
+
+
+# ---------------------------------------------------------------------------------------------
+# steady states and speed maps
+# ---------------------------------------------------------------------------------------------
+def log_steady_state(path, steady_state, *, description_text: str,
+                     model_settings: ModelSettings, description_label: str = "",
+                     function: str = "solve", base_dir=None, metadata=None,
+                     **recorder_options) -> None:
+    """Log a harmonic-balance steady state (:class:`~gearbox.harmonic_balance.SteadyState`).
+
+    ``function`` names how it was computed from the built system, so a replay can recompute
+    it: ``"solve"``, ``"solve_full"`` or ``"lti_response"`` of
+    :mod:`gearbox.harmonic_balance` (no external force).
+    """
+    if function not in ("solve", "solve_full", "lti_response"):
+        raise SpecError([Problem("function", "must be solve, solve_full or lti_response",
+                                 function)])
+    st = steady_state
+    solver = {"method": "harmonic_balance", "function": function, "speed_hz": st.speed_hz,
+              "harmonics": np.asarray(st.harmonics).tolist()}
+    meta = _common_metadata("steady_state", description_label, model_settings, solver,
+                            {"dof_names": st.dof_names}, metadata)
+    fields = ["order", "frequency_hz"] + [f"{d}.{p}" for d in st.dof_names for p in ("re", "im")]
+    rows = np.empty((len(st.harmonics), len(fields)))
+    rows[:, 0], rows[:, 1] = st.harmonics, st.frequencies_hz
+    rows[:, 2::2], rows[:, 3::2] = st.Q.real.T, st.Q.imag.T
+    with Recorder(path, kind="steady_state", metadata=meta, description_toml=description_text,
+                  attachments=_referenced_files(description_text, base_dir),
+                  **recorder_options) as rec:
+        rec.add_channel(TOPIC_STEADY_STATE_HARMONICS, fields).write_many(
+            np.asarray(st.harmonics, dtype=np.int64), rows)
+        rec.finish("ok", {"residual_norm": float(st.residual_norm),
+                          "error_estimate": float(st.error_estimate), "model": st.model,
+                          "period_revs": int(st.period_revs), "speed_hz": float(st.speed_hz)})
+
+
+@dataclass(frozen=True)
+class SpeedMapResult:
+    """A speed map as arrays: speeds [Hz] (n_s,), rms (n_s, n_dofs) [m or rad] of ``dofs``,
+    the harmonic sets and each speed's set index (n_s,), and stability (n_s,) arrays, NaN
+    where not computed."""
+
+    speeds_hz: np.ndarray
+    rms: np.ndarray
+    dofs: tuple
+    harmonic_sets: tuple
+    set_index: np.ndarray
+    stable: np.ndarray
+    max_multiplier: np.ndarray
+    model: str = "LTV"
+    stability: dict | None = None
+
+
+def compute_speed_map(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
+                      stability: dict | None = None) -> SpeedMapResult:
+    """r.m.s. of each DOF in ``dofs`` against speed (:func:`harmonic_balance.speed_map`) and,
+    with ``stability={"rtol": 1e-10, "tolerance": 1e-6}``, the Floquet multipliers per speed
+    (:func:`shooting.floquet_multipliers`): stable when max |mu| <= 1 + tolerance.
+
+    ``harmonics`` is a HarmonicSet, a sequence of orders, or a callable speed -> set.
+    """
+    from .harmonic_balance import HarmonicSet, speed_map
+
+    speeds = np.asarray(speeds_hz, dtype=float).ravel()
+    if callable(harmonics) and not isinstance(harmonics, HarmonicSet):
+        per_speed = [harmonics(s) for s in speeds]
+    else:
+        per_speed = [harmonics] * speeds.size
+    sets, index = [], np.empty(speeds.size)
+    for j, h in enumerate(per_speed):
+        h = h if isinstance(h, HarmonicSet) else HarmonicSet.from_orders(h)
+        key = h.orders.tolist()
+        if key not in sets:
+            sets.append(key)
+        index[j] = sets.index(key)
+    lookup = {float(s): sets[int(i)] for s, i in zip(speeds, index)}
+    arg = (HarmonicSet.from_orders(sets[0]) if len(sets) == 1
+           else (lambda s: HarmonicSet.from_orders(lookup[float(s)])))
+    dofs = tuple(dofs)
+    rms = np.column_stack([speed_map(system, speeds, arg, d, model=model) for d in dofs])
+    stable = np.full(speeds.size, np.nan)
+    mmax = np.full(speeds.size, np.nan)
+    if stability is not None:
+        from .shooting import floquet_multipliers
+        stability = {"method": "floquet_multipliers", "rtol": 1e-10, "tolerance": 1e-6,
+                     **stability}
+        for j, s in enumerate(speeds):
+            mu = floquet_multipliers(system, float(s), rtol=stability["rtol"])
+            mmax[j] = float(np.abs(mu).max()) if mu.size else 0.0
+            stable[j] = 1.0 if mmax[j] <= 1.0 + stability["tolerance"] else 0.0
+    return SpeedMapResult(speeds, rms, dofs, tuple(tuple(s) for s in sets), index, stable, mmax,
+                          model, stability)
+
+
+def log_speed_map(path, result: SpeedMapResult, *, description_text: str,
+                  model_settings: ModelSettings, description_label: str = "", base_dir=None,
+                  metadata=None, **recorder_options) -> None:
+    """Log a speed map (:class:`SpeedMapResult`, e.g. from :func:`compute_speed_map`)."""
+    r = result
+    n = len(r.speeds_hz)
+    shapes = {"rms": (np.shape(r.rms), (n, len(r.dofs))), "set_index": (np.shape(r.set_index),
+              (n,)), "stable": (np.shape(r.stable), (n,)),
+              "max_multiplier": (np.shape(r.max_multiplier), (n,))}
+    bad = [Problem(f"result.{k}", f"must have shape {want}", got)
+           for k, (got, want) in shapes.items() if tuple(got) != want]
+    if bad:
+        raise SpecError(bad)
+    solver = {"method": "harmonic_balance", "function": "speed_map", "model": r.model,
+              "dofs": list(r.dofs), "harmonic_sets": [list(s) for s in r.harmonic_sets],
+              "stability": r.stability}
+    meta = _common_metadata("speed_map", description_label, model_settings, solver, {},
+                            metadata)
+    fields = (["speed_hz"] + [f"{d}.rms" for d in r.dofs]
+              + ["harmonic_set", "stable", "max_multiplier"])
+    rows = np.column_stack([r.speeds_hz, r.rms, r.set_index, r.stable, r.max_multiplier])
+    with Recorder(path, kind="speed_map", metadata=meta, description_toml=description_text,
+                  attachments=_referenced_files(description_text, base_dir),
+                  **recorder_options) as rec:
+        rec.add_channel(TOPIC_SPEED_MAP_POINTS, fields).write_many(np.arange(n, dtype=np.int64),
+                                                                   rows)
+
+
+# ---------------------------------------------------------------------------------------------
+# reading
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Run:
+    """A logged run: settings, description and columnar data (:func:`load_run`).
+
+    Attributes
+    ----------
+    path, kind, status : str
+        ``status`` from the run-end record (``"recovered"`` for a salvaged log).
+    version : str
+        gearbox version that wrote the log.
+    model_settings : ModelSettings
+    solver : dict
+        Solver settings (method, options, communication step, harmonics, ...).
+    description : str
+        The description text, verbatim (its SHA-256 checked).
+    description_label, description_sha256 : str
+    run_metadata, run_end : dict of str to str
+    topics : dict of str to TopicData
+    events : tuple of LogEvent
+    attachments : dict of str to (media_type, bytes)
+    """
+
+    path: str
+    kind: str
+    status: str | None
+    version: str
+    model_settings: ModelSettings
+    solver: dict
+    description: str
+    description_label: str
+    description_sha256: str
+    run_metadata: dict
+    run_end: dict
+    topics: dict
+    events: tuple = ()
+    attachments: dict = field(default_factory=dict)
+
+    def topic(self, name: str) -> TopicData:
+        """Data of a topic; LogError if the log has none."""
+        try:
+            return self.topics[name]
+        except KeyError:
+            raise LogError(f"{self.path}: no topic {name!r} in this {self.kind} log; topics: "
+                           f"{sorted(self.topics)}") from None
+
+    def columns(self, name: str) -> dict:
+        """``{field: column (n_messages,)}`` of a topic."""
+        data = self.topic(name)
+        return {f: data.values[:, i] for i, f in enumerate(data.field_names)}
+
+    def names(self, key: str) -> list:
+        """A JSON list of the run metadata (``dof_names``, ``gear_names``, ``mesh_names``)."""
+        return self.run_metadata_json(key)
+
+    def run_metadata_json(self, key: str):
+        try:
+            return json.loads(self.run_metadata[key])
+        except KeyError:
+            raise LogError(f"{self.path}: the run metadata has no {key!r}") from None
+        except ValueError:
+            raise LogError(f"{self.path}: run metadata {key!r} is not valid JSON") from None
+
+    def steady_state(self):
+        """The logged :class:`~gearbox.harmonic_balance.SteadyState` (steady-state logs)."""
+        from .harmonic_balance import SteadyState
+
+        if self.kind != "steady_state":
+            raise LogError(f"{self.path} is a {self.kind} log, not a steady state")
+        data = self.topic(TOPIC_STEADY_STATE_HARMONICS)
+        dofs = tuple(self.names("dof_names"))
+        Q = data.values[:, 2::2].T + 1j * data.values[:, 3::2].T
+        end = self.run_end
+        return SteadyState(data.values[:, 0].astype(np.int64), Q, float(self.solver["speed_hz"]),
+                           int(end.get("period_revs", 1)), dofs,
+                           float(end.get("residual_norm", "nan")),
+                           float(end.get("error_estimate", "nan")), end.get("model", "LTV"))
+
+
+def load_run(path) -> Run:
+    """Read a gearbox run log (any kind) completely.
+
+    Raises
+    ------
+    LogError
+        Not a finished gearbox log (see :func:`gearbox.logfile.read_log`: truncated, foreign,
+        altered description), an unknown kind, or missing or invalid settings.
+    """
+    log = read_log(path)
+    run = log.run
+    kind = run.get("kind")
+    if kind not in KINDS:
+        raise LogError(f"{path}: a log of kind {kind!r}, which this gearbox cannot interpret "
+                       f"(known: {', '.join(KINDS)})")
+    loaded = {}
+    for key in ("model_settings", "solver_settings"):
+        if key not in run:
+            raise LogError(f"{path}: the run metadata has no {key!r}; the log cannot be "
+                           "interpreted (written by another tool or an older gearbox?)")
+        try:
+            loaded[key] = json.loads(run[key])
+        except ValueError:
+            raise LogError(f"{path}: run metadata {key!r} is not valid JSON") from None
+    try:
+        settings = ModelSettings(**loaded["model_settings"])
+    except TypeError as exc:
+        raise LogError(f"{path}: model_settings do not match this gearbox ({exc})") from None
+    problems = settings.problems()
+    if problems:
+        raise LogError(f"{path}: invalid model_settings: " + "; ".join(map(str, problems)))
+    if log.description is None:
+        raise LogError(f"{path}: the log has no attached description; the model cannot be "
+                       "rebuilt")
+    return Run(path=os.fspath(path), kind=kind, status=log.status,
+               version=run.get("gearbox_version", "?"), model_settings=settings,
+               solver=loaded["solver_settings"], description=log.description,
+               description_label=run.get("description_label", ""),
+               description_sha256=run.get("description_sha256", ""), run_metadata=dict(run),
+               run_end=dict(log.metadata.get("run_end", {})), topics=log.topics,
+               events=log.events, attachments=log.attachments)
