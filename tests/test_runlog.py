@@ -1,0 +1,247 @@
+"""Run logs: every logged value reads back exactly, for every kind of run.
+
+References are independent of the log: the values the test collects from the stepper (or
+the solver) itself while the run is logged, the description text and its SHA-256 by
+hashlib, and log times recomputed as integers from the point counter.
+"""
+import dataclasses
+import hashlib
+import json
+import math
+
+import numpy as np
+import pytest
+
+from gearbox import harmonic_balance as hb
+from gearbox.description_io import embedded_text, parse_text
+from gearbox.errors import LogError, SolverError, SpecError
+from gearbox.model import ModelSettings, build
+from gearbox.recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
+                              TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS,
+                              Recorder)
+from gearbox.runlog import (STATE_ATTACHMENT, TransientLog, compute_speed_map, load_run,
+                            log_speed_map, log_steady_state)
+from gearbox.stepper import StepInputs, Stepper
+
+TEXT = embedded_text("config1")
+SETTINGS = ModelSettings(case="I", damping=2e-5)
+DT = 1e-4
+
+
+def bits(a):
+    return np.ascontiguousarray(a, dtype=np.float64).view(np.uint64)
+
+
+@pytest.fixture(scope="module")
+def system():
+    return build(parse_text(TEXT), SETTINGS)
+
+
+def varied_inputs(k, n_gears, n_mesh):
+    """Inputs that exercise every field: ramps, torques, STE, both STE modes."""
+    ramp = k % 3 == 0
+    return StepInputs(30.0 + 0.01 * k, np.array([0.1 * math.sin(k), -0.2]),
+                      np.full(n_mesh, 1e-7 * math.cos(k)), "replace" if k % 5 == 0 else "add",
+                      30.0 + 0.01 * (k + 1) if ramp else None)
+
+
+def run_logged(path, system, method, n, dt=DT, step_times=None, **kw):
+    """Log a run; return what the stepper reported at each point (the reference)."""
+    stepper = Stepper.create(system, method)
+    initial = stepper.serialize()
+    expected = {"inputs": [], "outputs": [stepper.outputs()],
+                "stats": [(0, 0, 0)]}
+    with TransientLog(path, stepper=stepper, description_text=TEXT, model_settings=SETTINGS,
+                      communication_step_s=dt, description_label="embedded:config1",
+                      **kw) as log:
+        for k in range(1, n + 1):
+            inputs = varied_inputs(k, stepper.n_gears, stepper.n_mesh)
+            stepper.advance(k * dt if step_times is None else step_times[k], inputs)
+            log.record(inputs, stepper)
+            expected["inputs"].append(inputs)
+            expected["outputs"].append(stepper.outputs())
+            expected["stats"].append((stepper.steps, stepper.rhs_evaluations,
+                                      stepper.rejected_steps))
+    return stepper, initial, expected
+
+
+def test_transient_round_trip_is_exact(tmp_path, system):
+    path = tmp_path / "run.mcap"
+    n = 40
+    stepper, initial, expected = run_logged(path, system, "fast", n)
+    run = load_run(path)
+    assert run.kind == "transient" and run.status == "ok"
+    assert run.description == TEXT
+    assert run.description_sha256 == hashlib.sha256(TEXT.encode()).hexdigest()
+    assert run.model_settings == SETTINGS
+    assert run.solver["method"] == "fast" and run.solver["communication_step_s"] == DT
+    assert run.solver["options"] == stepper.options
+    assert run.attachments[STATE_ATTACHMENT][1] == initial
+    assert run.names("dof_names") == list(system.dof_names)
+    assert run.run_end["points"] == str(n + 1)
+    times = np.arange(n + 1, dtype=np.int64) * 100_000        # k * dt_ns, integers
+    for topic in (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_STATE, TOPIC_SOLVER_STATS):
+        assert np.array_equal(run.topic(topic).times_ns, times), topic
+
+    outs = expected["outputs"]
+    cols = run.columns(TOPIC_OUTPUTS)
+    assert np.array_equal(bits(cols["t"]), bits([o.t for o in outs]))
+    assert np.array_equal(bits(cols["theta"]), bits([o.theta for o in outs]))
+    assert np.array_equal(bits(cols["speed_hz"]), bits([o.speed_hz for o in outs]))
+    for i, d in enumerate(system.dof_names):
+        assert np.array_equal(bits(cols[d]), bits([o.displacement[i] for o in outs]))
+    assert np.array_equal(bits(cols["mesh.dte"]), bits([o.transmission_error[0] for o in outs]))
+    assert np.array_equal(bits(cols["mesh.force"]), bits([o.mesh_force[0] for o in outs]))
+    state = run.columns(TOPIC_STATE)
+    for i, d in enumerate(system.dof_names):
+        assert np.array_equal(bits(state[d]), bits([o.displacement[i] for o in outs]))
+        assert np.array_equal(bits(state[f"{d}_dot"]), bits([o.velocity[i] for o in outs]))
+
+    inp = run.columns(TOPIC_INPUTS)
+    ins = expected["inputs"]
+    assert np.array_equal(bits(inp["t"][1:]), bits(np.arange(1, n + 1) * DT))
+    assert np.array_equal(bits(inp["speed_hz"][1:]), bits([i.speed_hz for i in ins]))
+    end = [np.nan if i.speed_hz_end is None else i.speed_hz_end for i in ins]
+    assert np.array_equal(bits(inp["speed_hz_end"][1:]), bits(end))
+    assert np.array_equal(bits(inp["pinion.torque"][1:]), bits([i.torque[0] for i in ins]))
+    assert np.array_equal(bits(inp["gear.torque"][1:]), bits([i.torque[1] for i in ins]))
+    assert np.array_equal(bits(inp["mesh.ste"][1:]), bits([i.ste[0] for i in ins]))
+    assert np.array_equal(inp["ste_mode"][1:], [i.ste_mode == "replace" for i in ins])
+    stats = run.columns(TOPIC_SOLVER_STATS)
+    got = np.column_stack([stats["steps"], stats["rhs_evaluations"], stats["rejected_steps"]])
+    assert np.array_equal(got, np.array(expected["stats"], dtype=float))
+    assert np.all(np.diff(stats["wall_time_s"]) >= 0) and np.all(stats["interval_wall_time_s"] >= 0)
+    assert [e.level for e in run.events] == ["info"]
+
+
+def test_variable_steps_log_times_from_the_recorded_end_time(tmp_path, system):
+    # FMU-style: host-chosen steps, log time round(t * 1e9) of the exact end time
+    step_times = np.concatenate([[0.0], np.cumsum([1e-4, 2.5e-4, 0.7e-4, 1e-4, 3.3e-5])])
+    path = tmp_path / "fmu.mcap"
+    fmu_file = tmp_path / "model.fmu"
+    fmu_file.write_bytes(b"not really an FMU, only hashed")
+    run_logged(path, system, "fast", 5, dt=None, step_times=step_times, kind="fmu",
+               metadata={"fmu.mode": "transient", "fmu.max_step": 1e-4}, fmu_path=fmu_file,
+               solver_extra={"mode": "transient"})
+    run = load_run(path)
+    assert run.kind == "fmu" and run.solver["communication_step_s"] is None
+    assert run.run_metadata["fmu_sha256"] == hashlib.sha256(fmu_file.read_bytes()).hexdigest()
+    assert run.run_metadata["fmu.mode"] == "transient" and run.solver["mode"] == "transient"
+    t = run.columns(TOPIC_INPUTS)["t"]
+    assert np.array_equal(bits(t), bits(step_times))
+    assert run.topic(TOPIC_OUTPUTS).times_ns.tolist() == [int(round(x * 1e9)) for x in step_times]
+
+
+def test_fixed_step_log_refuses_points_off_the_grid(tmp_path, system):
+    stepper = Stepper.create(system, "fast")
+    with pytest.raises(SpecError, match="communication_step_s"):
+        TransientLog(tmp_path / "x.mcap", stepper=stepper, description_text=TEXT,
+                     model_settings=SETTINGS, communication_step_s=1e-10 / 3)
+    with TransientLog(tmp_path / "a.mcap", stepper=stepper, description_text=TEXT,
+                      model_settings=SETTINGS, communication_step_s=DT) as log:
+        stepper.advance(1.5 * DT, StepInputs(30.0))
+        with pytest.raises(LogError, match="not t0 \\+ k dt"):
+            log.record(None, stepper)
+
+
+def test_solver_failure_is_the_run_end_status(tmp_path, system):
+    stepper = Stepper.create(system, "fast", max_mesh_deflection=1e-9)
+    with pytest.raises(SolverError):
+        with TransientLog(tmp_path / "d.mcap", stepper=stepper, description_text=TEXT,
+                          model_settings=SETTINGS, communication_step_s=DT) as log:
+            for k in range(1, 100):
+                stepper.advance(k * DT, StepInputs(30.0))
+                log.record(None, stepper)
+    run = load_run(tmp_path / "d.mcap")
+    assert run.status == "solver_error" and "diverged" in run.run_end["error"]
+    assert run.events[-1].level == "error"
+    assert len(run.topic(TOPIC_OUTPUTS)) == log.points >= 1
+
+
+def test_steady_state_round_trip_is_exact(tmp_path, system):
+    H = hb.HarmonicSet.paper(3, 2, 27 * 34, [34, 27])
+    st = hb.solve(system, 31.0, H)
+    assert st.rms("pinion.y") > 0 and st.residual_norm < 0.1  # a response, not zeros
+    path = tmp_path / "ss.mcap"
+    log_steady_state(path, st, description_text=TEXT, model_settings=SETTINGS,
+                     description_label="embedded:config1")
+    run = load_run(path)
+    assert run.kind == "steady_state" and run.solver["harmonics"] == st.harmonics.tolist()
+    assert run.solver["speed_hz"] == 31.0
+    data = run.topic(TOPIC_STEADY_STATE_HARMONICS)
+    assert np.array_equal(data.times_ns, st.harmonics)
+    back = run.steady_state()
+    assert np.array_equal(back.harmonics, st.harmonics)
+    assert np.array_equal(bits(back.Q.real), bits(st.Q.real))
+    assert np.array_equal(bits(back.Q.imag), bits(st.Q.imag))
+    assert (back.residual_norm, back.error_estimate, back.period_revs, back.dof_names) == \
+        (st.residual_norm, st.error_estimate, st.period_revs, st.dof_names)
+    assert np.array_equal(bits(data.column("frequency_hz")), bits(st.frequencies_hz))
+
+
+def test_speed_map_round_trip_is_exact(tmp_path, system):
+    speeds = np.array([25.0, 40.0, 55.0])
+    H = hb.HarmonicSet.paper(2, 1, 27 * 34, [34, 27])
+    H2 = hb.HarmonicSet.paper(3, 1, 27 * 34, [34, 27])
+    res = compute_speed_map(system, speeds, lambda s: H if s < 50 else H2,
+                            ["pinion.theta_z", "pinion.y"])
+    assert res.harmonic_sets == (tuple(H.orders), tuple(H2.orders))
+    direct = hb.speed_map(system, speeds[:2], H, "pinion.y")
+    assert np.array_equal(res.rms[:2, 1], direct) and np.all(res.rms > 0)
+    res = dataclasses.replace(res, stable=np.array([1.0, 0.0, np.nan]),
+                              max_multiplier=np.array([0.99, 1.2, np.nan]))
+    path = tmp_path / "map.mcap"
+    log_speed_map(path, res, description_text=TEXT, model_settings=SETTINGS)
+    run = load_run(path)
+    cols = run.columns(TOPIC_SPEED_MAP_POINTS)
+    assert np.array_equal(run.topic(TOPIC_SPEED_MAP_POINTS).times_ns, [0, 1, 2])
+    assert np.array_equal(bits(cols["speed_hz"]), bits(speeds))
+    assert np.array_equal(bits(cols["pinion.theta_z.rms"]), bits(res.rms[:, 0]))
+    assert np.array_equal(bits(cols["pinion.y.rms"]), bits(res.rms[:, 1]))
+    assert np.array_equal(bits(cols["stable"]), bits(res.stable))
+    assert np.array_equal(bits(cols["max_multiplier"]), bits(res.max_multiplier))
+    assert np.array_equal(cols["harmonic_set"], [0, 0, 1])
+    assert run.solver["harmonic_sets"] == [H.orders.tolist(), H2.orders.tolist()]
+    assert run.solver["dofs"] == ["pinion.theta_z", "pinion.y"]
+    with pytest.raises(SpecError, match="result.rms"):
+        log_speed_map(tmp_path / "bad.mcap", dataclasses.replace(res, rms=res.rms[:2]),
+                      description_text=TEXT, model_settings=SETTINGS)
+
+
+def test_excitation_tables_travel_with_the_log(tmp_path):
+    angle = np.arange(65) * (360.0 / 27) / 64
+    ste = 1e-6 * np.cos(np.radians(angle) * 27 + 0.3)
+    (tmp_path / "ste.csv").write_text("angle [deg], ste [m]\n" + "\n".join(
+        f"{a!r}, {e!r}" for a, e in zip(angle.tolist(), ste.tolist())) + "\n")
+    text = TEXT + '\n[meshes.excitation]\nmodel = "table"\nfile = "ste.csv"\n' \
+                  'max_mesh_order = 3\n'
+    system = build(parse_text(text), ModelSettings(), base_dir=str(tmp_path))
+    st = hb.solve(system, 30.0, hb.HarmonicSet.paper(3, 0, 27 * 34, [34, 27]))
+    assert st.rms("pinion.y") > 0
+    log_steady_state(tmp_path / "t.mcap", st, description_text=text,
+                     model_settings=ModelSettings(), base_dir=str(tmp_path))
+    run = load_run(tmp_path / "t.mcap")
+    assert run.attachments["ste.csv"][1] == (tmp_path / "ste.csv").read_bytes()
+
+
+def test_logs_that_cannot_be_interpreted_raise_log_errors(tmp_path):
+    settings = {"model_settings": json.dumps(ModelSettings().as_dict()),
+                "solver_settings": "{}"}
+    with Recorder(tmp_path / "k.mcap", kind="banana", metadata=settings,
+                  description_toml=TEXT):
+        pass
+    with pytest.raises(LogError, match="kind 'banana'"):
+        load_run(tmp_path / "k.mcap")
+    with Recorder(tmp_path / "m.mcap", kind="transient", description_toml=TEXT):
+        pass
+    with pytest.raises(LogError, match="no 'model_settings'"):
+        load_run(tmp_path / "m.mcap")
+    with Recorder(tmp_path / "d.mcap", kind="transient", metadata=settings):
+        pass
+    with pytest.raises(LogError, match="no attached description"):
+        load_run(tmp_path / "d.mcap")
+    bad = {**settings, "model_settings": json.dumps({"model": "XYZ"})}
+    with Recorder(tmp_path / "s.mcap", kind="transient", metadata=bad, description_toml=TEXT):
+        pass
+    with pytest.raises(LogError, match="invalid model_settings"):
+        load_run(tmp_path / "s.mcap")
