@@ -318,19 +318,20 @@ def _toeplitz(prep: Prepared, ks: np.ndarray) -> np.ndarray:
     c, r = ks.size, prep.rank
     T = np.zeros((c, c, r, r), dtype=complex)
     diff = ks[:, None] - ks[None, :]
-    for j, Sj in prep.S.items():
-        if j == 0:
-            continue
-        T[diff == j] = Sj
-        T[diff == -j] = np.conj(Sj)
+    for i, j in zip(*np.nonzero(diff)):
+        d = int(diff[i, j])
+        Sd = prep.S.get(abs(d))
+        if Sd is not None:
+            T[i, j] = Sd if d > 0 else np.conj(Sd)
     return T
 
 
 def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np.ndarray):
-    """Mean-system receptance products for harmonics at angular frequencies omega (S, c).
+    """Mean-system receptance products for harmonics at angular frequencies omega (..., c).
 
-    Returns R = B H B^T (S,c,r,r), P = B H f (S,c,r), Yf = C_out H f (S,c,o),
-    Yg = C_out H B^T (S,c,o,r), with H the elastic modal receptance, f = f_eta (c, n_e).
+    Returns R = B H B^T (..., c, r, r), P = B H f (..., c, r), Yf = C_out H f (..., c, o),
+    Yg = C_out H B^T (..., c, o, r), with H the elastic modal receptance and f = f_eta
+    (broadcastable to (..., c, n_e)).
     """
     B = prep.B
     if prep.modal is not None:
@@ -349,8 +350,8 @@ def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np
     n_e = prep.n_elastic
     Z = (np.diag(prep.omega2) - omega[..., None, None] ** 2 * np.eye(n_e)
          + 1j * omega[..., None, None] * prep.C_modal)
-    rhs = np.concatenate([f_eta[:, :, None], np.broadcast_to(B.T, (f_eta.shape[0],) + B.T.shape)],
-                         axis=2)
+    rhs = np.concatenate([f_eta[..., None], np.broadcast_to(B.T, f_eta.shape[:-1] + B.T.shape)],
+                         axis=-1)
     X = np.linalg.solve(Z, np.broadcast_to(rhs, Z.shape[:-2] + rhs.shape[-2:]))
     return B @ X[..., 1:], (B @ X[..., :1])[..., 0], (C_out @ X[..., :1])[..., 0], C_out @ X[..., 1:]
 
@@ -360,36 +361,48 @@ def _solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.nda
     """Elastic response C_out eta_k for every two-sided order, shape (S, o, n_hs).
 
     F_hs (n_dof, n_hs) are the force coefficients; w0 (S,) base angular frequencies [rad/s].
+    Classes without force have the exact solution 0; classes of equal size are batched.
     """
     S, o, r = w0.size, C_out.shape[0], prep.rank
     out = np.zeros((S, o, hs.size), dtype=complex)
     f_eta_all = (prep.elastic.T @ F_hs).T                             # (n_hs, n_e)
     index = {int(k): i for i, k in enumerate(hs)}
+    groups: dict = {}
     for idx in _classes(prep, hs):
+        if np.any(f_eta_all[idx]):
+            groups.setdefault(idx.size, []).append(idx)
+    for c, members in groups.items():
+        idx = np.array(members)                                       # (n_cls, c)
         ks = hs[idx]
-        c, N = ks.size, ks.size * r
-        T0 = _toeplitz(prep, ks)
-        T1 = T0 * (ks[None, :, None, None] * prep.D[None, None, None, :])
-        coupled = prep.order_gcd > 0 and np.any(T0)
-        chunk = max(1, _MEMORY_ELEMENTS // max(1, c * c * r * r * 3))
+        N = c * r
+        T0 = np.array([_toeplitz(prep, k) for k in ks])               # (n_cls, c, c, r, r)
+        T1 = T0 * (ks[:, None, :, None, None] * prep.D)
+        coupled = bool(np.any(T0))
+        f_eta = f_eta_all[idx]                                        # (n_cls, c, n_e)
+        chunk = max(1, _MEMORY_ELEMENTS // max(1, idx.shape[0] * c * c * r * r * 3))
         for s0 in range(0, S, chunk):
             w = w0[s0:s0 + chunk]
-            R, P, Yf, Yg = _receptances(prep, w[:, None] * ks[None, :], f_eta_all[idx], C_out)
+            R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out)
             if coupled:
-                TE = T0 + 1j * w[:, None, None, None, None] * T1      # (s, c, c, r, r)
-                G = (R[:, :, None] @ TE).transpose(0, 1, 3, 2, 4).reshape(w.size, N, N)
-                G += np.eye(N)
+                TE = T0 + 1j * w[:, None, None, None, None, None] * T1   # (s, n, c, c, r, r)
+                # block (k, l) = R_k dS_{k-l} E_l; r = 2 per mesh, so sum explicitly
+                TEm = TE.transpose(0, 1, 2, 4, 3, 5).reshape(w.size, idx.shape[0], c, r, N)
+                G = (R @ TEm).reshape(w.size, idx.shape[0], N, N) + np.eye(N)
                 try:
-                    z = np.linalg.solve(G, P.reshape(w.size, N, 1))[..., 0].reshape(w.size, c, r)
+                    z = np.linalg.solve(G, P.reshape(w.size, idx.shape[0], N, 1))
                 except np.linalg.LinAlgError as exc:
-                    raise SolverError(f"singular harmonic balance matrix at w0 = {w} rad/s") from exc
-                g = np.einsum("sklab,slb->ska", TE, z)
-                vals = Yf - np.einsum("skob,skb->sko", Yg, g)
+                    raise SolverError(f"singular harmonic balance matrix at w0 = {w} rad/s") \
+                        from exc
+                z = z[..., 0].reshape(w.size, idx.shape[0], c, r)
+                g = (TEm.reshape(w.size, idx.shape[0], N, N)
+                     @ z.reshape(w.size, idx.shape[0], N, 1)).reshape(w.size, idx.shape[0], c, r)
+                vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             else:
                 vals = Yf
-            out[s0:s0 + chunk, :, idx] = vals.transpose(0, 2, 1)
-            conj_idx = [index[-int(k)] for k in ks]
-            out[s0:s0 + chunk, :, conj_idx] = np.conj(vals.transpose(0, 2, 1))
+            for n, cls in enumerate(idx):
+                out[s0:s0 + chunk, :, cls] = vals[:, n].transpose(0, 2, 1)
+                conj_idx = [index[-int(k)] for k in hs[cls]]
+                out[s0:s0 + chunk, :, conj_idx] = np.conj(vals[:, n].transpose(0, 2, 1))
     return out
 
 

@@ -115,3 +115,26 @@ def test_bad_input_raises(mesh_only_pair):
         sh.periodic_solution(system, 10.0, period=-1.0)
     with pytest.raises(SpecError, match="external_force"):
         sh.periodic_solution(system, 10.0, external_force={99: FourierSeries.constant(0.0, 3)})
+
+
+# ---- paper configuration 1 (examples/config1.toml through gearbox.assembly) -------------------
+@pytest.mark.parametrize("speed_hz", [30.0, 53.5])
+def test_config1_case_I_harmonic_balance_agrees_with_shooting(speed_hz):
+    """27/34 pair, Table 5 case I (mesh-order Gamma and STE): minimal period one mesh cycle."""
+    from gearbox import excitation as ex
+    from gearbox.assembly import build_system, mesh_base_orders
+    from gearbox.description_io import load
+    from gearbox.excitation_cases import paper_case
+    from gearbox.model import mesh_kinematics
+
+    tx = load("config1")
+    mesh = tx.meshes[0]
+    kin = mesh_kinematics(tx, mesh)
+    f = ex.mesh_functions(paper_case("I", kin), kin)
+    system = build_system(tx, {mesh.name: (f.contact_length, f.offset, f.ste)})
+    orders = mesh_base_orders(tx)[mesh.name]
+    assert hb.prepare(system).n_rigid == 1
+    H = hb.HarmonicSet.complete(40 * orders["mesh"], orders["mesh"])
+    st, shot, err_q, err_v = _compare(system, speed_hz, H)
+    assert shot.period == pytest.approx(1.0 / (27 * speed_hz))
+    assert err_q < 1e-6 and err_v < 1e-6

@@ -1,0 +1,121 @@
+"""Harmonic balance speed on paper configuration 1 (27/34 spur pair, 12 DOF, one rigid mode).
+
+Measures, in one run:
+- the 2000-point LTV r.m.s. speed map of Y1 (pinion.y), 1-1800 Hz, paper set eq. (38) with
+  n_m = 4 and n_s = 2, 4, for Table 5 excitation cases I and II (mesh-order stiffness) and, on
+  fewer speeds, III (shaft-order stiffness: one coupled harmonic class);
+- harmonic balance time per speed against scipy RK45 run from rest to steady state (14 / (zeta_1
+  omega_1) plus one mesh cycle, MODEL.md §5) at a few speeds, with the agreement of the two;
+- shooting (one mesh cycle, DOP853 rtol 1e-12) time per speed.
+Results are asserted valid before they are timed and written to benchmarks/results/.
+
+Run: /work/venv/bin/python benchmarks/bench_harmonic_balance.py
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from gearbox import excitation as ex
+from gearbox import harmonic_balance as hb
+from gearbox import shooting as sh
+from gearbox.assembly import build_system, mesh_base_orders
+from gearbox.description_io import load
+from gearbox.excitation_cases import paper_case
+from gearbox.model import mesh_kinematics
+
+
+def config1(case: str):
+    tx = load("config1")
+    mesh = tx.meshes[0]
+    kin = mesh_kinematics(tx, mesh)
+    f = ex.mesh_functions(paper_case(case, kin), kin)
+    return build_system(tx, {mesh.name: (f.contact_length, f.offset, f.ste)}), \
+        mesh_base_orders(tx)[mesh.name]
+
+
+def rk45_steady(system, speed_hz, dof, cycles_after=1):
+    """RK45 from rest over 14/(zeta_1 w_1) plus one mesh cycle; r.m.s. over the last cycle."""
+    prep = hb.prepare(system)
+    w1 = np.sqrt(prep.omega2.min())
+    zeta1 = system.meshes[0].damping * w1 / 2
+    Tm = 1.0 / (speed_hz * 27)
+    t_end = np.ceil(14 / (zeta1 * w1) / Tm) * Tm + cycles_after * Tm
+    n, Minv, W = system.n_dof, np.linalg.inv(system.M), 2 * np.pi * speed_hz
+
+    def rhs(t, y):
+        th = W * t
+        acc = Minv @ (system.ste_force(th) - system.damping(th) @ y[n:]
+                      - system.stiffness(th) @ y[:n])
+        return np.concatenate([y[n:], acc])
+
+    t_eval = t_end - Tm + np.arange(64) * Tm / 64
+    sol = solve_ivp(rhs, (0, t_end), np.zeros(2 * n), method="RK45", rtol=1e-8, atol=1e-14,
+                    t_eval=t_eval)
+    return np.std(sol.y[dof]), sol.nfev
+
+
+def main():
+    lines = []
+
+    def out(s):
+        print(s)
+        lines.append(s)
+
+    speeds = np.linspace(1.0, 1800.0, 2000)
+    out("configuration 1 (examples/config1.toml), response pinion.y, speeds 1-1800 Hz")
+    for case in ("I", "II"):
+        system, o = config1(case)
+        for ns in (2, 4):
+            H = hb.HarmonicSet.paper(4, ns, o["mesh"], (o["shaft_i"], o["shaft_j"]))
+            rms = hb.speed_map(system, speeds, H, "pinion.y")
+            assert np.all(np.isfinite(rms)) and rms.max() > 0
+            check = hb.solve(system, speeds[777], H).rms("pinion.y")
+            assert abs(rms[777] - check) < 1e-10 * check
+            best = min(_timed(lambda: hb.speed_map(system, speeds, H, "pinion.y"))
+                       for _ in range(3))
+            out(f"case {case:3s} n_m=4 n_s={ns}: |H|={len(H):4d}  2000-point LTV map "
+                f"{best:.3f} s  ({1e3 * best / 2000:.3f} ms/speed)")
+    system, o = config1("III")
+    H = hb.HarmonicSet.paper(4, 2, o["mesh"], (o["shaft_i"], o["shaft_j"]))
+    few = speeds[::100]
+    t = _timed(lambda: hb.speed_map(system, few, H, "pinion.y"))
+    out(f"case III n_m=4 n_s=2: |H|={len(H):4d}  shaft-order stiffness couples all harmonics "
+        f"(one class, {2 * (2 * len(H) - 1)} unknowns): {1e3 * t / few.size:.1f} ms/speed "
+        f"-> 2000 points ~{2000 * t / few.size:.0f} s")
+
+    system, o = config1("I")
+    H = hb.HarmonicSet.paper(4, 2, o["mesh"], (o["shaft_i"], o["shaft_j"]))
+    prep = hb.prepare(system)
+    dof = system.dof_index("pinion.y")
+    out("\nper speed (case I, n_m=4, n_s=2): harmonic balance vs RK45 to steady state")
+    for f in (30.0, 53.5, 120.0):
+        st = hb.solve(system, f, H, prepared=prep)
+        t_hb = min(_timed(lambda: hb.solve(system, f, H, prepared=prep)) for _ in range(5))
+        t0 = time.perf_counter()
+        rms_rk, nfev = rk45_steady(system, f, dof)
+        t_rk = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        shot = sh.periodic_solution(system, f)
+        t_sh = time.perf_counter() - t0
+        agree = abs(rms_rk - st.rms(dof)) / st.rms(dof)
+        out(f"  {f:6.1f} Hz: HB {1e3 * t_hb:7.2f} ms (with diagnostics; error estimate "
+            f"{st.error_estimate:.1e})  RK45 {t_rk:7.2f} s ({nfev} evaluations, rms differs "
+            f"{agree:.1e})  ratio {t_rk / t_hb:8.0f}x   shooting {t_sh:.2f} s, "
+            f"max|mu| {shot.max_multiplier:.6f}")
+    Path(__file__).with_name("results").mkdir(exist_ok=True)
+    Path(__file__).with_name("results").joinpath("harmonic_balance.txt").write_text(
+        "\n".join(lines) + "\n")
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    main()
