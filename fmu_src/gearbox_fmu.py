@@ -206,6 +206,7 @@ class Gearbox(Fmi2Slave):
             options["rtol"] = float(p["rtol"])
         self._stepper = Stepper.create(self._system, p["method"], t0=self._start_time, **options)
         self._steady_cache = {}
+        self._harmonics = self._harmonic_set() if p["mode"] == "steady_state" else None
         self._config_error = ""
         # outputs at the start time reflect the inputs set during initialisation
         self._hold_inputs()
@@ -312,7 +313,6 @@ class Gearbox(Fmi2Slave):
         """Harmonic balance (eqs. 31-38) at the current speed with the held inputs as constants."""
         from dataclasses import replace
         from gearbox import harmonic_balance as hb
-        from gearbox.assembly import mesh_base_orders
         from gearbox.fourier import FourierSeries
         system, N = self._system, self._system.period_revs
         add = self._params["ste_mode"] == "add"
@@ -321,13 +321,25 @@ class Gearbox(Fmi2Slave):
         system = replace(system, meshes=meshes)
         force = {f"{g}.theta_z": FourierSeries.constant(tau, N)
                  for g, tau in zip(self._gears, self._torque) if tau != 0.0}
+        return hb.solve(system, self._speed, self._harmonics, external_force=force or None)
+
+    def _harmonic_set(self):
+        """The paper's set (eq. 38) of every mesh, n_mesh_harmonics and n_shaft_harmonics."""
+        from gearbox import harmonic_balance as hb
+        from gearbox.assembly import mesh_base_orders
         harmonics = None
         for o in mesh_base_orders(self._tx).values():
             h = hb.HarmonicSet.paper(int(self._params["n_mesh_harmonics"]),
                                      int(self._params["n_shaft_harmonics"]), o["mesh"],
                                      (o["shaft_i"], o["shaft_j"]))
             harmonics = h if harmonics is None else harmonics | h
-        return hb.solve(system, self._speed, harmonics, external_force=force or None)
+        missing = sorted(set(hb.excitation_orders(self._system).tolist())
+                         - set(harmonics.orders.tolist()))
+        if missing:
+            self.log(f"steady_state: {len(missing)} excitation orders lie outside the harmonic "
+                     f"set (first: {missing[:8]}); raise n_mesh_harmonics/n_shaft_harmonics",
+                     Fmi2Status.warning)
+        return harmonics
 
     def _update_outputs(self):
         import numpy as np

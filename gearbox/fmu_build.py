@@ -28,7 +28,7 @@ from .description_io import description_text, parse_text, text_hash
 from .errors import GearboxError, Problem, SpecError
 
 __all__ = ["GEARBOX_FMU_SCRIPT", "MODULE_NAME", "BUILD_INFO", "DESCRIPTION_FILE", "build_fmu",
-           "fmu_sha256"]
+           "fmu_sha256", "write_build_info"]
 
 GEARBOX_FMU_SCRIPT = Path(__file__).resolve().parents[1] / "fmu_src" / "gearbox_fmu.py"
 MODULE_NAME = "gearbox_fmu_slave"
@@ -75,6 +75,29 @@ def _excitation_files(text: str, label: str) -> list[tuple[Path, str]]:
     return out
 
 
+def write_build_info(folder, description: str | Path = DEFAULT_DESCRIPTION) -> dict:
+    """Write ``gearbox_fmu.json`` and the description into ``folder`` (an FMU's resources).
+
+    The description is validated and assembled here, so a broken one fails the build rather
+    than the first simulation. Returns the build info (label, SHA-256, gear and mesh names).
+    """
+    from . import __version__
+    from .model import build
+
+    text, label = description_text(description)
+    tx = parse_text(text, label)
+    build(tx, base_dir=None if label.startswith("embedded:") else str(Path(label).resolve().parent))
+    info = {"label": label if label.startswith("embedded:") else Path(label).name,
+            "description_file": DESCRIPTION_FILE, "description_sha256": text_hash(text),
+            "gear_names": list(tx.gear_names), "mesh_names": [m.name for m in tx.meshes],
+            "gearbox_version": __version__,
+            "built_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    folder = Path(folder)
+    (folder / BUILD_INFO).write_text(json.dumps(info, indent=1), encoding="utf-8")
+    (folder / DESCRIPTION_FILE).write_text(text, encoding="utf-8")
+    return info
+
+
 def build_fmu(dest="dist", description: str | Path = DEFAULT_DESCRIPTION,
               timeout: float = 180.0) -> Path:
     """Build ``Gearbox.fmu`` for a transmission description.
@@ -102,21 +125,11 @@ def build_fmu(dest="dist", description: str | Path = DEFAULT_DESCRIPTION,
     GearboxError
         The slave script is missing (not a source tree) or the build failed.
     """
-    from .model import build  # validates the excitation too
-
     if not GEARBOX_FMU_SCRIPT.is_file():
         raise GearboxError(f"FMU slave script not found at {GEARBOX_FMU_SCRIPT}; it ships with "
                            "the source tree, not with an installed wheel")
     text, label = description_text(description)
-    tx = parse_text(text, label)
     tables = _excitation_files(text, label)
-    build(tx, base_dir=None if label.startswith("embedded:") else str(Path(label).resolve().parent))
-    gear_names, mesh_names = list(tx.gear_names), [m.name for m in tx.meshes]
-    from . import __version__
-    info = {"label": label if label.startswith("embedded:") else Path(label).name,
-            "description_file": DESCRIPTION_FILE, "description_sha256": text_hash(text),
-            "gear_names": gear_names, "mesh_names": mesh_names, "gearbox_version": __version__,
-            "built_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
     dest = Path(dest).resolve()
     dest.mkdir(parents=True, exist_ok=True)
     package = Path(__file__).resolve().parent
@@ -126,8 +139,7 @@ def build_fmu(dest="dist", description: str | Path = DEFAULT_DESCRIPTION,
         shutil.copy2(GEARBOX_FMU_SCRIPT, script)
         shutil.copytree(package, stage / "gearbox",
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-        (stage / BUILD_INFO).write_text(json.dumps(info, indent=1), encoding="utf-8")
-        (stage / DESCRIPTION_FILE).write_text(text, encoding="utf-8")
+        write_build_info(stage, description)
         files = [stage / "gearbox", stage / BUILD_INFO, stage / DESCRIPTION_FILE]
         for source, rel in tables:
             # pythonfmu copies project files flat into resources/: keep only top-level tables

@@ -63,8 +63,10 @@ PARAMETERS = (
     ("rtol", "Real", 1e-8, "", "relative tolerance of rk45 (unused by fast)"),
     ("ste_mode", "String", "add", "",
      "add: STE inputs add to the model's STE; replace: they replace it"),
-    ("n_mesh_harmonics", "Integer", 4, "", "steady_state: mesh harmonics n_m of eq. 38"),
-    ("n_shaft_harmonics", "Integer", 2, "", "steady_state: shaft harmonics n_s of eq. 38"),
+    ("n_mesh_harmonics", "Integer", 8, "", "steady_state: mesh harmonics n_m of eq. 38"),
+    ("n_shaft_harmonics", "Integer", 0, "",
+     "steady_state: shaft harmonics n_s of eq. 38 (raise it when the excitation has shaft "
+     "orders; the cost grows fast)"),
     ("log_path", "String", "", "", "MCAP log of the run ('' = no log)"),
 )
 
