@@ -1,12 +1,15 @@
-"""Cost of MCAP logging: overhead on a representative time-stepping loop, and read-back speed.
+"""Cost of MCAP logging: overhead on a long transient run of the real stepper, and read-back speed.
 
-(1) 2e5 RK4 steps of x' = A x with a 24x24 matrix (four matrix-vector products per step), alone
-and logging three 24-field topics per step: with ``Channel.write`` (rows buffered inside the
-recorder), with caller-side batching through ``Channel.write_many`` every 1000 steps, and with
-``write`` but uncompressed chunks. Best of 3 interleaved repetitions of process CPU time; ratios to the baseline.
+(1) The paper's configuration 1, method "fast", 30 Hz, 1e-4 s communication step, 2e4 steps
+(2 s simulated), for two excitations: the embedded description (constant mesh stiffness,
+no STE: the cheapest step, so the largest relative overhead) and the paper's Table 5 case I.
+Each is run alone (``advance`` only), with ``outputs()`` per step, and logged with
+``runlog.TransientLog`` (``/gear/inputs``, ``/gear/outputs``, ``/gear/state``,
+``/solver/stats`` per step, as ``gearbox simulate`` does). Best of 3 interleaved repetitions
+of process CPU time; ratios to the run alone. Every log is read back and checked (log times
+k * dt_ns, last outputs bit-equal to the unlogged run) before its timing counts.
 (2) A 1e6-message log (/gear/state, 24 fields): time to write it, to read it back with
 ``read_log`` (columnar), and, for reference, ``mcap``'s ``iter_messages`` on the same file.
-Every log is read back and checked before its timing is reported.
 
 Run: /work/venv/bin/python benchmarks/bench_logging.py   (writes benchmarks/results/logging.txt)
 """
@@ -18,87 +21,83 @@ import time
 import numpy as np
 from mcap.reader import make_reader
 
+from gearbox.description_io import embedded_text, parse_text
 from gearbox.logfile import read_log
+from gearbox.model import ModelSettings, build
 from gearbox.recorder import Recorder
+from gearbox.runlog import TransientLog
+from gearbox.stepper import StepInputs, Stepper
 
-N_STEPS = 200_000
+N_STEPS = 20_000
+DT = 1e-4
+SPEED_HZ = 30.0
 N_READ = 1_000_000
 WIDTH = 24
 DT_NS = 10_000
 FIELDS = [f"q{i}" for i in range(WIDTH)]
+TEXT = embedded_text("config1")
+TARGET = 0.20
 
 
-def rk4_loop(n, log=None, batch=None):
-    """Integrate x' = A x; optionally log x, k1, k4 each step. Returns the final state."""
-    rng = np.random.default_rng(0)
-    A = -np.eye(WIDTH) + 0.1 * rng.standard_normal((WIDTH, WIDTH))
-    x = rng.standard_normal(WIDTH)
-    h = 1e-3
-    if batch:
-        bufs = [np.empty((batch, WIDTH)) for _ in range(3)]
-        times = np.empty(batch, np.int64)
-    for i in range(n):
-        k1 = A @ x
-        k2 = A @ (x + 0.5 * h * k1)
-        k3 = A @ (x + 0.5 * h * k2)
-        k4 = A @ (x + h * k3)
-        x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        if log is not None:
-            if batch:
-                j = i % batch
-                times[j] = i * DT_NS
-                bufs[0][j], bufs[1][j], bufs[2][j] = x, k1, k4
-                if j == batch - 1:
-                    for channel, buf in zip(log, bufs):
-                        channel.write_many(times, buf)
-            else:
-                t = i * DT_NS
-                log[0].write(t, x)
-                log[1].write(t, k1)
-                log[2].write(t, k4)
-    if log is not None and batch and n % batch:
-        for channel, buf in zip(log, bufs):
-            channel.write_many(times[:n % batch], buf[:n % batch])
-    return x
-
-
-def timed_run(path, mode):
-    # Process CPU time: other jobs on this shared 2-core machine distort wall time.
+def transient(system, settings, mode, path):
+    """One run of N_STEPS; returns (process CPU seconds, final outputs)."""
+    stepper = Stepper.create(system, "fast")
+    inputs = StepInputs(SPEED_HZ)
     t = time.process_time()
-    if mode == "baseline":
-        x = rk4_loop(N_STEPS)
+    if mode == "logged":
+        with TransientLog(path, stepper=stepper, description_text=TEXT,
+                          model_settings=settings, communication_step_s=DT) as log:
+            for k in range(1, N_STEPS + 1):
+                stepper.advance(k * DT, inputs)
+                log.record(inputs, stepper)
+    elif mode == "advance + outputs()":
+        for k in range(1, N_STEPS + 1):
+            stepper.advance(k * DT, inputs)
+            stepper.outputs()
     else:
-        compression = "none" if mode == "write, no compression" else "zstd"
-        with Recorder(path, kind="benchmark", metadata={"steps": N_STEPS},
-                      compression=compression) as rec:
-            log = [rec.add_channel(topic, FIELDS) for topic in
-                   ("/gear/state", "/gear/outputs", "/solver/stats")]
-            x = rk4_loop(N_STEPS, log, batch=1000 if mode == "write_many per 1000 steps"
-                         else None)
+        for k in range(1, N_STEPS + 1):
+            stepper.advance(k * DT, inputs)
     elapsed = time.process_time() - t
-    if mode != "baseline":  # the log must be complete and exact before its timing counts
-        data = read_log(path).topics["/gear/state"]
-        assert len(data) == N_STEPS and np.array_equal(data.values[-1], x)
-        assert np.array_equal(data.times_ns, np.arange(N_STEPS) * DT_NS)
-    return elapsed
+    final = stepper.outputs()
+    if mode == "logged":  # the log must be complete and exact before its timing counts
+        data = read_log(path).topics["/gear/outputs"]
+        assert len(data) == N_STEPS + 1
+        assert np.array_equal(data.times_ns, np.arange(N_STEPS + 1) * 100_000)
+        assert np.array_equal(data.values[-1, 3:3 + system.n_dof], final.displacement)
+    return elapsed, final
 
 
 def main():
     lines = [f"gearbox MCAP logging benchmark ({sys.platform}, numpy {np.__version__})"]
     tmp = tempfile.mkdtemp()
     path = os.path.join(tmp, "bench.mcap")
-    modes = ["baseline", "write", "write_many per 1000 steps", "write, no compression"]
-    best = {m: float("inf") for m in modes}
-    for _ in range(3):
+    modes = ["advance only", "advance + outputs()", "logged"]
+    cases = {"embedded config1 (no STE)": ModelSettings(),
+             "config1, case I": ModelSettings(case="I")}
+    lines.append(f"(1) configuration 1, method fast, {SPEED_HZ:g} Hz, {N_STEPS:.0e} steps of "
+                 f"{DT:g} s; logged: 4 topics per step (TransientLog); best of 3, CPU time:")
+    worst = own = 0.0
+    for label, settings in cases.items():
+        system = build(parse_text(TEXT), settings)
+        best = {m: float("inf") for m in modes}
+        finals = {}
+        for _ in range(3):
+            for mode in modes:
+                elapsed, finals[mode] = transient(system, settings, mode, path)
+                best[mode] = min(best[mode], elapsed)
+        # logging must not change the run
+        assert np.array_equal(finals["logged"].displacement, finals["advance only"].displacement)
+        lines.append(f"  {label}:")
+        base = best["advance only"]
         for mode in modes:
-            best[mode] = min(best[mode], timed_run(path, mode))
-    lines.append(f"(1) {N_STEPS:.0e} RK4 steps (24x24 matvec x4), 3 topics x {WIDTH} fields "
-                 "logged per step, best of 3:")
-    base = best["baseline"]
-    for mode in modes:
-        lines.append(f"    {mode:28s} {best[mode]:7.3f} s  {best[mode] / N_STEPS * 1e6:6.2f} "
-                     f"us/step  ratio {best[mode] / base:5.3f}  overhead "
-                     f"{100 * (best[mode] / base - 1):+5.1f} %")
+            lines.append(f"    {mode:22s} {best[mode]:7.3f} s  {best[mode] / N_STEPS * 1e6:7.1f} "
+                         f"us/step  ratio {best[mode] / base:5.3f}  overhead "
+                         f"{100 * (best[mode] / base - 1):+5.1f} %")
+        worst = max(worst, best["logged"] / base - 1)
+        own = max(own, best["logged"] / best["advance + outputs()"] - 1)
+    lines.append(f"    largest logging overhead over the run alone {100 * worst:.1f} % (target < "
+                 f"{100 * TARGET:.0f} %: {'met' if worst < TARGET else 'NOT met'}); over a run "
+                 f"that computes outputs() every step (as the FMU does) {100 * own:.1f} %")
 
     rows = np.random.default_rng(1).standard_normal((N_READ, WIDTH))
     times = np.arange(N_READ, dtype=np.int64) * DT_NS

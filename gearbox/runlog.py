@@ -133,6 +133,20 @@ def _referenced_files(text: str, base_dir) -> dict:
     return out
 
 
+def _kept(a, zeros=None) -> np.ndarray:
+    """``a`` itself when it is a read-only float array (the stepper's outputs and held inputs
+    are), else a copy, so a point can be encoded later exactly as it was at its time."""
+    if a is None:
+        return zeros
+    if type(a) is np.ndarray and not a.flags.writeable:
+        return a
+    return np.array(a, dtype=float)
+
+
+def _same(a):
+    return a
+
+
 def _common_metadata(kind, description_label, model_settings, solver_settings, names, extra):
     if kind not in KINDS:
         raise SpecError([Problem("kind", f"must be one of {list(KINDS)}", kind)])
@@ -188,6 +202,8 @@ class TransientLog:
         ``flush_interval_s``, ``compression``, ... of :class:`~gearbox.recorder.Recorder`.
     """
 
+    BLOCK_ROWS = 256
+
     def __init__(self, path, *, stepper, description_text: str, model_settings: ModelSettings,
                  communication_step_s: float | None = None, description_label: str = "",
                  base_dir=None, kind: str = "transient", metadata=None, fmu_path=None,
@@ -229,10 +245,16 @@ class TransientLog:
         self._state = rec.add_channel(TOPIC_STATE, state_fields(stepper.dof_names))
         self._stats = rec.add_channel(TOPIC_SOLVER_STATS, STATS_FIELDS)
         ng, nm, n = len(stepper.gear_names), len(stepper.mesh_names), len(stepper.dof_names)
-        self._row_in = np.zeros(4 + ng + nm)
-        self._row_out = np.zeros(3 + n + 2 * nm)
-        self._row_state = np.zeros(1 + 2 * n)
-        self._row_stats = np.zeros(len(STATS_FIELDS))
+        # Points are kept here (references to the stepper's read-only arrays) and handed to
+        # the recorder as blocks, one write_many per topic: per-point numpy row assembly and
+        # four Channel.write calls would cost about half a fast step. Blocks go out when full
+        # and at least every flush interval, so the crash-loss bound stays one interval.
+        self._pending: list = []
+        self._zero_torque = np.zeros(ng)
+        self._zero_ste = np.zeros(nm)
+        self._zero_ste.flags.writeable = self._zero_torque.flags.writeable = False
+        self._flush_interval = self.recorder.flush_interval_s
+        self._next_flush = time.monotonic() + self._flush_interval
         self._slices = (3, 3 + ng, 3 + ng + nm, n, nm)
         self.points = 0
         self.t = t0
@@ -266,52 +288,91 @@ class TransientLog:
         wall_time_s : float, optional
             Wall time of the interval [s]; default the time since the previous point.
         """
-        out = stepper.outputs() if outputs is None else outputs
+        if outputs is None:
+            out = stepper.outputs()      # read-only arrays, kept by reference
+            keep = _same
+        else:
+            out, keep = outputs, _kept
         t = out.t
         if self.points and not t > self.t:
             self.recorder.log(max(0, int(round(t * 1e9))), f"time went back from t = {self.t!r}"
                               f" s to {t!r} s (a state was restored); replay stops here",
                               level="warning")
         t_ns = self._time_ns(t)
-        if inputs is None:
-            inputs = stepper.inputs
-        a, b, c, n, nm = self._slices
-        row = self._row_in
-        row[0], row[1] = t, inputs.speed_hz
-        row[2] = math.nan if inputs.speed_hz_end is None else inputs.speed_hz_end
-        row[a:b] = 0.0 if inputs.torque is None else inputs.torque
-        row[b:c] = 0.0 if inputs.ste is None else inputs.ste
-        row[c] = 0.0 if inputs.ste_mode == "add" else 1.0
-        self._inputs.write(t_ns, row)
-        row = self._row_out
-        row[0], row[1], row[2] = t, out.theta, out.speed_hz
-        row[3:3 + n] = out.displacement
-        row[3 + n::2] = out.transmission_error
-        row[4 + n::2] = out.mesh_force
-        self._outputs.write(t_ns, row)
-        row = self._row_state
-        row[0] = t
-        row[1:1 + n] = out.displacement
-        row[1 + n:] = out.velocity
-        self._state.write(t_ns, row)
+        if inputs is None or inputs is stepper.inputs:
+            inputs = stepper.inputs      # the stepper's validated, read-only copy
+            torque, ste = inputs.torque, inputs.ste
+        else:
+            torque = _kept(inputs.torque, self._zero_torque)
+            ste = _kept(inputs.ste, self._zero_ste)
         now = time.perf_counter()
-        row = self._row_stats
-        row[0], row[1], row[2], row[3] = t, stepper.steps, stepper.rhs_evaluations, \
-            stepper.rejected_steps
-        row[4] = now - self._wall_last if wall_time_s is None else wall_time_s
-        row[5] = now - self._wall_start
+        end = inputs.speed_hz_end
+        self._pending.append((
+            t_ns, t, inputs.speed_hz, math.nan if end is None else end, torque, ste,
+            0.0 if inputs.ste_mode == "add" else 1.0, out.theta, out.speed_hz,
+            keep(out.displacement), keep(out.velocity), keep(out.transmission_error),
+            keep(out.mesh_force), stepper.steps, stepper.rhs_evaluations,
+            stepper.rejected_steps, now - self._wall_last if wall_time_s is None else wall_time_s,
+            now - self._wall_start))
         self._wall_last = now
-        self._stats.write(t_ns, row)
         self.points += 1
         self.t = t
+        if len(self._pending) == self.BLOCK_ROWS or time.monotonic() >= self._next_flush:
+            self._drain()
+            if time.monotonic() >= self._next_flush:
+                self.flush()
+
+    def _drain(self) -> None:
+        """Hand the kept points to the recorder, one block per topic."""
+        if not self._pending:
+            return
+        a, b, c, n, nm = self._slices
+        cols = list(zip(*self._pending))
+        self._pending = []
+        k = len(cols[0])
+
+        def stacked(arrays):             # (k, width); concatenate is the fast path in C
+            return np.concatenate(arrays).reshape(k, -1)
+        times = np.array(cols[0], np.int64)
+        t = np.array(cols[1])
+        block = np.empty((k, c + 1))
+        block[:, 0], block[:, 1], block[:, 2] = t, cols[2], cols[3]
+        if b > a:
+            block[:, a:b] = stacked(cols[4])
+        if c > b:
+            block[:, b:c] = stacked(cols[5])
+        block[:, c] = cols[6]
+        self._inputs.write_many(times, block)
+        q = stacked(cols[9])
+        block = np.empty((k, 3 + n + 2 * nm))
+        block[:, 0], block[:, 1], block[:, 2] = t, cols[7], cols[8]
+        block[:, 3:3 + n] = q
+        if nm:
+            block[:, 3 + n::2], block[:, 4 + n::2] = stacked(cols[11]), stacked(cols[12])
+        self._outputs.write_many(times, block)
+        block = np.empty((k, 1 + 2 * n))
+        block[:, 0], block[:, 1:1 + n], block[:, 1 + n:] = t, q, stacked(cols[10])
+        self._state.write_many(times, block)
+        block = np.empty((k, len(STATS_FIELDS)))
+        block[:, 0] = t
+        block[:, 1:] = np.array(cols[13:18]).T
+        self._stats.write_many(times, block)
+
+    def flush(self) -> None:
+        """Write every collected point to the file now (done at least every flush interval)."""
+        self._drain()
+        self.recorder.flush()
+        self._next_flush = time.monotonic() + self._flush_interval
 
     def event(self, message: str, level: str = "info") -> None:
         """A ``/sim/log`` event at the time of the last point."""
+        self._drain()
         self.recorder.log(max(0, int(round(self.t * 1e9))), message, level=level)
 
     def finish(self, status: str = "ok", extra=None) -> None:
         """Write the run-end record (status, points, end time) and close the log."""
         if not self.recorder.finished:
+            self._drain()
             self.recorder.finish(status, {"points": self.points, "end_time_s": self.t,
                                           **dict(extra or {})})
 
