@@ -1,0 +1,195 @@
+"""Tier 2 of the FMU tests: the built Gearbox.fmu under fmpy and under libcosim.
+
+The FMU is built once per session (``build_fmu``) into a temporary folder. Nothing here loads
+it into the test process: fmpy runs in a child process (a crash fails one test, and the FMU
+imports the ``gearbox`` copy it ships instead of the test process's), and the co-simulation
+runners of :mod:`gearbox.cosim` isolate themselves the same way.
+
+- the FMU passes ``fmpy validate`` and declares the capabilities it implements;
+- cross-master: coupled to the signal-source FMU (run-up ramp on ``speed``, sine on
+  ``pinion.torque``) it gives bit-identical outputs under libcosim and under the fmpy runner;
+- through fmpy's ``FMU2Slave``: getFMUstate/setFMUstate and serialize/deserialize give
+  bit-identical continuations, reset gives a fresh run, two instances are independent, errors
+  come back as fmi2Discard with the cause in the FMU's log and the instance stays usable.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from gearbox.cosim import build_signal_source_fmu, run_with_fmpy, run_with_second_master
+from gearbox.fmu_build import build_fmu
+from gearbox.fmu_variables import output_names
+
+pytestmark = pytest.mark.fmu
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fmu")
+    return {"gearbox": build_fmu(folder), "drive": build_signal_source_fmu(folder)}
+
+
+def test_validates_and_declares_its_capabilities(fmus):
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+    assert validate_fmu(str(fmus["gearbox"])) == []
+    description = read_model_description(str(fmus["gearbox"]))
+    cs = description.coSimulation
+    assert cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
+    assert not cs.needsExecutionTool and cs.canHandleVariableCommunicationStepSize
+    outputs = [v.name for v in description.modelVariables if v.causality == "output"]
+    assert outputs == output_names(("pinion", "gear"), ("mesh",))
+    assert len(description.initialUnknowns) == len(outputs)
+
+
+RUN_UP = {("drive", "speed_waveform"): 1, ("drive", "speed_offset"): 20.0,
+          ("drive", "speed_amplitude"): 20.0, ("drive", "speed_duration"): 0.1,
+          ("drive", "torque_waveform"): 3, ("drive", "torque_amplitude"): 0.05,
+          ("drive", "torque_frequency"): 200.0,
+          ("gearbox", "case"): "I", ("gearbox", "damping"): 1e-4}
+CONNECTIONS = [("drive", "speed", "gearbox", "speed"),
+               ("drive", "torque", "gearbox", "pinion.torque")]
+RECORDED = [("drive", "speed"), ("gearbox", "theta"), ("gearbox", "mesh.dte"),
+            ("gearbox", "mesh.force"), ("gearbox", "pinion.y"), ("gearbox", "gear.theta_z_dot")]
+
+
+def test_libcosim_and_fmpy_give_the_same_outputs(fmus):
+    by_fmpy = run_with_fmpy(fmus, CONNECTIONS, RUN_UP, RECORDED, 1e-4, 0.1)
+    by_libcosim = run_with_second_master(fmus, CONNECTIONS, RUN_UP, RECORDED, 1e-4, 0.1)
+    assert set(by_fmpy) == set(by_libcosim)
+    for key in by_fmpy:
+        assert np.array_equal(by_fmpy[key], by_libcosim[key]), key
+    # the run-up reached the gearbox: theta integrates the speed held over each Jacobi step,
+    # the source's output at the step's start
+    t, speed = by_fmpy["time"], by_fmpy["drive.speed"]
+    expected = np.concatenate([[0.0], np.cumsum(2 * np.pi * speed[:-1] * np.diff(t))])
+    assert np.allclose(by_fmpy["gearbox.theta"], expected, rtol=1e-12, atol=1e-12)
+    assert np.abs(by_fmpy["gearbox.mesh.dte"][-500:]).max() > 1e-7
+
+
+FMPY_SCRIPT = textwrap.dedent('''
+    import json, math, sys
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    path = sys.argv[1]
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    kind = {v.name: v.type for v in md.modelVariables}
+    folder = extract(path)
+    NAMES = ["mesh.dte", "mesh.force", "pinion.theta_z", "gear.y_dot", "theta"]
+
+    def make(name, **values):
+        s = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        s.instantiate(loggingOn=True)
+        setup(s, **values)
+        return s
+
+    def setup(s, **values):
+        put(s, **values)
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+
+    def put(s, **values):
+        for k, v in values.items():
+            getattr(s, "set" + kind[k])([vr[k]], [v])
+
+    def run(s, t, n, dt=1e-4):
+        out = []
+        for k in range(n):
+            s.doStep(t + k * dt, dt)
+            out.append(s.getReal([vr[x] for x in NAMES]))
+        return out
+
+    def status(call):
+        try:
+            call()
+            return "ok"
+        except FMICallException as exc:
+            return str(exc)
+
+    CASE = {"speed": 30.0, "case": "I", "damping": 1e-4}
+    result = {}
+    a = make("a", **CASE)
+    run(a, 0.0, 20)
+    state = a.getFMUstate()
+    first = run(a, 20e-4, 20)
+    a.setFMUstate(state)
+    result["restored"] = run(a, 20e-4, 20) == first
+    data = a.serializeFMUstate(state)
+    b = make("b", **CASE)
+    b.setFMUstate(b.deSerializeFMUstate(data))
+    result["deserialized"] = run(b, 20e-4, 20) == first
+    a.freeFMUstate(state)
+    fresh = run(make("c", **CASE), 0.0, 20)
+    b.reset()
+    setup(b, **CASE)
+    result["reset"] = run(b, 0.0, 20) == fresh
+    other = make("d", **{**CASE, "speed": 45.0})
+    mixed = []
+    e = make("e", **CASE)
+    for k in range(20):
+        other.doStep(k * 1e-4, 1e-4)
+        mixed += run(e, k * 1e-4, 1)
+    result["independent"] = mixed == fresh
+
+    f = make("f", **CASE)
+    put(f, **{"mesh.ste": math.nan})
+    result["nan_input"] = status(lambda: f.doStep(0.0, 1e-4))
+    put(f, **{"mesh.ste": 0.0})
+    result["after_nan"] = status(lambda: f.doStep(0.0, 1e-4))
+    result["zero_step"] = status(lambda: f.doStep(1e-4, 0.0))
+    put(f, damping=0.3)
+    result["after_late_parameter"] = status(lambda: f.doStep(1e-4, 1e-4))
+    result["then"] = status(lambda: f.doStep(1e-4, 1e-4))
+    put(f, **{"mesh.ste": 1.0})
+    result["diverged"] = status(lambda: f.doStep(2e-4, 1e-4))
+    g = make("g", description="missing.toml", **CASE)
+    result["unknown_description"] = status(lambda: g.doStep(0.0, 1e-4))
+    for s in (a, b, e, f, g, other):
+        s.terminate()
+        s.freeInstance()
+    print("RESULT " + json.dumps(result))
+''')
+
+
+@pytest.fixture(scope="module")
+def fmpy_run(fmus, tmp_path_factory):
+    script = tmp_path_factory.mktemp("fmpy") / "drive_fmu.py"
+    script.write_text(FMPY_SCRIPT)
+    done = subprocess.run([sys.executable, "-I", str(script), str(fmus["gearbox"])],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    lines = done.stdout.splitlines()
+    result = json.loads(next(x for x in lines if x.startswith("RESULT "))[7:])
+    return result, [x for x in lines if not x.startswith("RESULT ")]
+
+
+@pytest.mark.parametrize("key", ["restored", "deserialized", "reset", "independent"])
+def test_state_reset_and_instances_under_fmpy(fmpy_run, key):
+    assert fmpy_run[0][key] is True
+
+
+@pytest.mark.parametrize("key,words", [
+    ("nan_input", ["non-finite inputs", "mesh.ste = nan"]),
+    ("zero_step", ["step size must be"]),
+    ("after_late_parameter", ["'damping' cannot change after initialisation"]),
+    ("diverged", ["solver failed", "diverged"]),
+    ("unknown_description", ["missing.toml", "no such file"]),
+])
+def test_errors_are_discards_with_a_named_cause(fmpy_run, key, words):
+    result, log = fmpy_run
+    assert result[key] == "fmi2DoStep failed with status 2 (discard).", result[key]
+    text = "\n".join(log)
+    for word in words:
+        assert word in text, (word, text[-2000:])
+    assert result["after_nan"] == "ok" and result["then"] == "ok"   # usable afterwards
