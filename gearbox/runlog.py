@@ -284,7 +284,9 @@ class TransientLog:
             (None: ``stepper.inputs``).
         stepper : Stepper
         outputs : StepOutputs, optional
-            ``stepper.outputs()`` if the caller already has them.
+            ``stepper.outputs()`` if the caller already has them (the FMU does). Read-only
+            arrays (the stepper's) are kept by reference until the block is written; writable
+            ones are copied.
         wall_time_s : float, optional
             Wall time of the interval [s]; default the time since the previous point.
         """
