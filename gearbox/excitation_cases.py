@@ -45,10 +45,14 @@ def paper_case(case: str, kin: MeshKinematics, mesh_harmonics: int = 3,
     shaft-order terms of ``contact_length_shaft_variation`` times the mean per gear (the
     contact-length spectrum of Fig. 8 shows f_s from an indexing error).
 
-    - I: Gamma and e only at mesh orders.
-    - II: e with shaft orders, mesh orders and sidebands; Gamma only at mesh orders.
-    - III: e only at mesh orders; Gamma with shaft orders and sidebands.
-    - IV: both periodic with shaft orders.
+    - I: Gamma and e only at the mesh frequency f_m (mesh order 1 alone: "only the mesh harmonic
+      term such as cos(2 pi f_m t)", §6.2.1), so the LTI excitation kbar e has no 2 f_m, 3 f_m
+      and no superharmonic peak, while the LTV product a0 e creates them.
+    - II: e periodic (mesh harmonics up to n_m, shaft orders, sidebands); Gamma only at f_m.
+    - III: e only at f_m; Gamma periodic (mesh harmonics, shaft orders, sidebands).
+    - IV: both periodic.
+    The f_m component is the same in every case (the first harmonic of the n_m-truncated
+    pattern), so the cases differ only by what they add to it.
 
     Parameters
     ----------
@@ -102,6 +106,10 @@ def paper_case(case: str, kin: MeshKinematics, mesh_harmonics: int = 3,
     modulation = modulation_series(err["i"], "i", kin) + modulation_series(err["j"], "j", kin)
     stiffness_periodic, ste_periodic = _PERIODIC[case]
 
+    if not stiffness_periodic:
+        gamma_mesh = gamma_mesh.restricted([0, kin.mesh_order])
+    if not ste_periodic:
+        ste_mesh = ste_mesh.restricted([0, kin.mesh_order])
     gamma = gamma_mesh
     if stiffness_periodic and indexing_error > 0:
         shaft = (modulation_series(unit["i"], "i", kin) + modulation_series(unit["j"], "j", kin))

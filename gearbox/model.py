@@ -39,6 +39,13 @@ class ModelSettings:
         The paper's Table 5 excitation case for every mesh, instead of the description's.
     n_mesh_harmonics, n_shaft_harmonics : int
         Harmonics kept by the paper cases (n_m, n_s of eq. 38).
+    stiffness_variation : float
+        Peak-to-peak of the paper cases' contact length over a mesh cycle, relative to its mean.
+        Default 0.4: a spur pair of contact ratio 1.78 alternates between one and two tooth
+        pairs (0.56 for uniform stiffness per unit length; real teeth are stiffer mid-profile,
+        so less). The paper's LDP curves (Fig. 8) give no amplitude. With 0.4 and c_d = 1e-5 s
+        configuration 1 has its principal parametric instability near 27 f_s = 2 f_n2
+        (47.8-49.3 Hz); with 0.2 the damping suppresses it.
     """
 
     model: str = "LTV"
@@ -46,6 +53,7 @@ class ModelSettings:
     case: str | None = None
     n_mesh_harmonics: int = 3
     n_shaft_harmonics: int = 4
+    stiffness_variation: float = 0.4
 
     def problems(self) -> list:
         out = []
@@ -62,12 +70,16 @@ class ModelSettings:
             if isinstance(v, bool) or not isinstance(v, int) or v < (1 if "mesh" in key else 0):
                 out.append(Problem(key, "must be an integer >= 1" if "mesh" in key
                                    else "must be an integer >= 0", v))
+        v = self.stiffness_variation
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v < 1):
+            out.append(Problem("stiffness_variation", "must be in [0, 1)", v))
         return out
 
     def as_dict(self) -> dict:
         return {"model": self.model, "damping": self.damping, "case": self.case,
                 "n_mesh_harmonics": self.n_mesh_harmonics,
-                "n_shaft_harmonics": self.n_shaft_harmonics}
+                "n_shaft_harmonics": self.n_shaft_harmonics,
+                "stiffness_variation": self.stiffness_variation}
 
 
 def mesh_kinematics(tx: Transmission, mesh: Mesh):
@@ -103,7 +115,8 @@ def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) 
         kin = mesh_kinematics(tx, m)
         if settings.case is not None:
             exc = ex.paper_case(settings.case, kin, mesh_harmonics=settings.n_mesh_harmonics,
-                                shaft_harmonics=settings.n_shaft_harmonics)
+                                shaft_harmonics=settings.n_shaft_harmonics,
+                                stiffness_variation=settings.stiffness_variation)
         elif m.excitation:
             exc, probs = ex.excitation_from_dict(m.excitation, f"meshes[{k}].excitation",
                                                  base_dir=base_dir)

@@ -435,10 +435,20 @@ def test_paper_cases_structure(kin, case, stiffness_periodic, ste_periodic):
     allowed = {n * 918 + m * s for n in range(4) for m in range(-4, 5) for s in (34, 27)}
     assert set(f.contact_length.orders) <= allowed and set(f.ste.orders) <= allowed
     assert f.contact_length.mean == pytest.approx(kin.nominal_contact_length)
-    values = f.contact_length(np.linspace(0, 2 * np.pi / 27, 500))
-    if not stiffness_periodic:  # the mesh part has 20 % peak-to-peak
-        assert (values.max() - values.min()) / f.contact_length.mean == pytest.approx(0.2,
-                                                                                    rel=2e-3)
+    if not stiffness_periodic:
+        # "only the mesh harmonic term cos(2 pi f_m t)" (§6.2.1): mesh order 1 alone, the same
+        # f_m component as the periodic pattern, whose mesh part has 20 % peak-to-peak
+        assert f.contact_length.orders.tolist() == [0, 918]
+        full = mesh_functions(paper_case("III", kin, mesh_harmonics=3, shaft_harmonics=4),
+                              kin).contact_length
+        assert coefficient(f.contact_length, 918) == pytest.approx(coefficient(full, 918),
+                                                                    rel=1e-12)
+        pattern = mesh_functions(paper_case("III", kin, mesh_harmonics=3, shaft_harmonics=4,
+                                            indexing_error=0.0), kin).contact_length
+        values = pattern(np.linspace(0, 2 * np.pi / 27, 500))
+        assert (values.max() - values.min()) / pattern.mean == pytest.approx(0.2, rel=2e-3)
+    if not ste_periodic:
+        assert f.ste.orders.tolist() == [0, 918] or f.ste.orders.tolist() == [918]
     if ste_periodic:
         assert abs(coefficient(f.ste, 34)) == pytest.approx(0.5 * 10e-6 * math.cos(
             kin.pressure_angle))
