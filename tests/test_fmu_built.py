@@ -193,3 +193,38 @@ def test_errors_are_discards_with_a_named_cause(fmpy_run, key, words):
     for word in words:
         assert word in text, (word, text[-2000:])
     assert result["after_nan"] == "ok" and result["then"] == "ok"   # usable afterwards
+
+
+# -- the examples, quick settings, on the session's FMU ---------------------------------------
+def _example(name):
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"example_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_example_runup_follows_the_harmonic_balance(fmus, tmp_path):
+    from gearbox.logfile import read_log
+    r = _example("fmu_runup").run(tmp_path, quick=True, fmu=fmus["gearbox"])
+    assert abs(r["peak_speed_hz"] - r["steady_peak_speed_hz"]) <= 1.0
+    ratio = r["window_rms"][r["settled"]] / r["steady_rms"][r["settled"]]
+    assert 0.9 < np.median(ratio) < 1.1 and np.all((ratio > 0.7) & (ratio < 1.4))
+    log = read_log(r["log"])
+    assert log.status == "ok" and len(log.topics["/gear/inputs"]) == len(r["time"]) - 1
+    assert np.array_equal(log.topics["/gear/inputs"].column("speed"), r["speed"][:-1])
+    assert r["plot"].is_file()
+
+
+def test_example_torque_step_matches_rigid_body_closed_form(fmus, tmp_path):
+    r = _example("fmu_torque_step").run(tmp_path, quick=True, fmu=fmus["gearbox"])
+    assert abs(r["settled_force"] - r["expected_force"]) < 1e-4 * r["expected_force"]
+
+
+def test_example_ste_study_matches_receptance(fmus, tmp_path):
+    r = _example("fmu_ste_study").run(tmp_path, quick=True, fmu=fmus["gearbox"])
+    assert np.allclose(r["fmu_deflection_per_ste"], r["receptance_deflection_per_ste"],
+                       rtol=1e-3)
+    assert np.argmax(r["fmu_deflection_per_ste"]) == list(r["frequencies_hz"]).index(656.0)
