@@ -71,6 +71,7 @@ class Gearbox(Fmi2Slave):
         self._config_error = ""     # why the instance cannot step (bad parameters, description)
         self._refused = []          # parameters set after initialisation, reported by do_step
         self._steady_cache = {}
+        self._inputs_key = self._inputs_held = None
         self._recorder = None
         self._log_channels = None
         self._failures = 0
@@ -218,6 +219,12 @@ class Gearbox(Fmi2Slave):
 
     # -- stepping ----------------------------------------------------------------------------
     def _inputs(self):
+        key = (self._speed, tuple(self._torque), tuple(self._ste), self._params["ste_mode"])
+        if key != self._inputs_key:   # held inputs rarely all change: reuse the frozen object
+            self._inputs_key, self._inputs_held = key, self._make_inputs()
+        return self._inputs_held
+
+    def _make_inputs(self):
         import numpy as np
         from gearbox.stepper import StepInputs
         torque, ste = np.array(self._torque, dtype=float), np.array(self._ste, dtype=float)

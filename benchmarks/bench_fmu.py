@@ -1,0 +1,151 @@
+"""Real-time factor of the gearbox FMU and its per-step overhead over the bare stepper.
+
+Configuration 1 at 30 Hz, transient mode, "fast" method, communication step 1e-4 s, for the
+paper's excitation cases I (mesh orders only) and IV (shaft orders and sidebands too), measured
+side by side in one run:
+
+- stepper: ``Stepper.advance`` + ``outputs()`` in a Python loop (the baseline);
+- slave: the FMU's slave class in-process, ``do_step`` + ``get_real`` of every output;
+- fmpy: the built FMU through fmpy's ``FMU2Slave`` in a child process, ``setReal(speed)`` +
+  ``doStep`` + ``getReal`` of every output (what a Python co-simulation host pays).
+
+Every path must give the same final outputs before its time counts. Real-time factor =
+simulated time / wall time (> 1 is faster than real time). Writes benchmarks/results/fmu.txt.
+
+    python benchmarks/bench_fmu.py [--steps N]
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gearbox import description_io, model  # noqa: E402
+from gearbox.fmu_build import GEARBOX_FMU_SCRIPT, build_fmu, write_build_info  # noqa: E402
+from gearbox.fmu_variables import output_names  # noqa: E402
+from gearbox.stepper import StepInputs, Stepper  # noqa: E402
+
+SPEED, STEP, DAMPING = 30.0, 1e-4, 1e-4
+OUTPUTS = output_names(("pinion", "gear"), ("mesh",))
+
+CHILD = textwrap.dedent('''
+    import json, sys, time
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    path, case, n, step = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+    outputs = json.loads(sys.argv[5])
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+    s.instantiate()
+    s.setString([vr["case"]], [case]); s.setReal([vr["damping"]], [1e-4])
+    s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode()
+    out_vrs = [vr[o] for o in outputs]
+    wall = time.perf_counter()
+    for k in range(n):
+        s.setReal([vr["speed"]], [30.0])
+        s.doStep(k * step, step)
+        values = s.getReal(out_vrs)
+    wall = time.perf_counter() - wall
+    s.terminate(); s.freeInstance()
+    print("RESULT " + json.dumps({"wall": wall, "last": list(values)}))
+''')
+
+
+def bench_stepper(case, n):
+    system = model.build(description_io.load("config1"),
+                         model.ModelSettings(model="LTV", damping=DAMPING, case=case))
+    stepper = Stepper.create(system, "fast")
+    inputs = StepInputs(SPEED)
+    wall = time.perf_counter()
+    for k in range(n):
+        stepper.advance(k * STEP + STEP, inputs)  # as the FMU: t_k + h
+        o = stepper.outputs()
+    wall = time.perf_counter() - wall
+    mesh = np.column_stack([o.transmission_error, o.mesh_force]).ravel()
+    return wall, np.concatenate([[o.theta], o.displacement, o.velocity, mesh]), stepper.steps
+
+
+def bench_slave(case, n, resources):
+    spec = importlib.util.spec_from_file_location("gearbox_fmu_slave", GEARBOX_FMU_SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    slave = module.Gearbox(instance_name="bench", resources=str(resources))
+    vr = {v.name: v.value_reference for v in slave.vars.values()}
+    slave.set_string([vr["case"]], [case])
+    slave.set_real([vr["damping"], vr["speed"]], [DAMPING, SPEED])
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    out_vrs = [vr[o] for o in OUTPUTS]
+    wall = time.perf_counter()
+    for k in range(n):
+        slave.set_real([vr["speed"]], [SPEED])
+        assert slave.do_step(k * STEP, STEP)
+        values = slave.get_real(out_vrs)
+    return time.perf_counter() - wall, np.array(values)
+
+
+def bench_fmpy(case, n, fmu, work):
+    script = Path(work) / "child.py"
+    script.write_text(CHILD)
+    done = subprocess.run([sys.executable, "-I", str(script), str(fmu), case, str(n), str(STEP),
+                           json.dumps(OUTPUTS)], capture_output=True, text=True, timeout=900)
+    if done.returncode != 0:
+        raise RuntimeError(done.stdout + done.stderr)
+    line = next(x for x in done.stdout.splitlines() if x.startswith("RESULT "))
+    result = json.loads(line[7:])
+    return result["wall"], np.array(result["last"])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=3000)
+    args = parser.parse_args(argv)
+    n = args.steps
+    lines = [f"gearbox FMU benchmark: configuration 1, {SPEED:g} Hz, transient, method fast, "
+             f"communication step {STEP:g} s, {n} steps ({n * STEP:g} s simulated), "
+             f"c_d = {DAMPING:g} s", ""]
+    with tempfile.TemporaryDirectory(prefix="bench_fmu_") as work:
+        fmu = build_fmu(work)
+        resources = Path(work) / "resources"
+        resources.mkdir()
+        write_build_info(resources)
+        for case in ("I", "IV"):
+            t_step, ref, substeps = bench_stepper(case, n)
+            t_slave, slave_out = bench_slave(case, n, resources)
+            t_fmpy, fmpy_out = bench_fmpy(case, n, fmu, work)
+            # the three paths run the same code: identical outputs before any time counts
+            assert np.array_equal(ref, slave_out), "slave differs from the stepper"
+            assert np.array_equal(ref, fmpy_out), "fmpy-hosted FMU differs from the stepper"
+            lines.append(f"case {case}: {substeps / n:g} internal sub-steps per communication step")
+            for label, wall in (("stepper (baseline)", t_step), ("slave in-process", t_slave),
+                                ("FMU through fmpy", t_fmpy)):
+                lines.append(f"  {label:20s} {wall / n * 1e6:8.1f} us/step   real-time factor "
+                             f"{n * STEP / wall:6.2f}   x{wall / t_step:5.2f} of the stepper")
+            lines.append(f"  per-step overhead: slave {(t_slave - t_step) / n * 1e6:6.1f} us, "
+                         f"fmpy host {(t_fmpy - t_step) / n * 1e6:6.1f} us")
+            lines.append("")
+    text = "\n".join(lines)
+    print(text)
+    out = ROOT / "benchmarks" / "results" / "fmu.txt"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text + "\n")
+    print(f"written: {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
