@@ -1,7 +1,9 @@
 """The main job, end to end on the embedded default (the paper's configuration 1).
 
-Stage 1: the paper's eigen results (Tables 2-4 side by side, Fig. 5). Each later stage adds to
-the same folder and prints where its files went.
+Stage 1: the paper's eigen results (Tables 2-4 side by side, Fig. 5). Stage "fmu": build
+``Gearbox.fmu`` and run a run-up through it under fmpy, driven by the signal-source FMU
+(``examples/fmu_runup.py``: plot and MCAP log). Each stage adds to the same folder and prints
+where its files went.
 """
 from __future__ import annotations
 
@@ -15,5 +17,23 @@ def run(out: Path, quick: bool = False) -> dict:
     written = {}
     print("== modes: the paper's Tables 2-4 and Fig. 5 ==")
     written.update(paper_report.run(out / "modes", quick=quick))
+    print("\n== FMU: build Gearbox.fmu, run-up through it under fmpy ==")
+    written.update(fmu_stage(out / "fmu", quick=quick))
     print(f"\nall results in {out.resolve()}")
     return written
+
+
+def fmu_stage(out: Path, quick: bool = False) -> dict:
+    """Build the FMU and run ``examples/fmu_runup.py`` (source tree only, like the slave)."""
+    import importlib.util
+
+    from .fmu_build import build_fmu
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "fmu_runup.py"
+    fmu = build_fmu(out)
+    print(f"built {fmu}")
+    spec = importlib.util.spec_from_file_location("gearbox_example_fmu_runup", example)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    result = module.run(out, quick=quick, fmu=fmu)
+    return {"fmu": fmu, "fmu_runup_plot": result["plot"], "fmu_runup_log": result["log"]}
