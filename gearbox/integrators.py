@@ -60,6 +60,15 @@ class CoefficientTable:
         # f(theta) = Re sum_k P_k exp(i nu_k theta)
         self._P = P
         self._inu = 1j * self.nu
+        # Many orders (e.g. a2 ~ Gamma^3 with shaft sidebands: thousands): baby-step giant-step,
+        # exp(i k phi) = exp(i L q phi) exp(i r phi) with k = L q + r, costs ~2 sqrt(k_max)
+        # exponentials instead of one per order (exact up to rounding).
+        self._lcm = lcm
+        self._bsgs = None
+        if orders.size > 200:
+            L = int(math.ceil(math.sqrt(orders.max() + 1)))
+            self._bsgs = (1j * L * np.arange(orders.max() // L + 1), 1j * np.arange(L),
+                          orders // L, orders % L)
         self._means = np.array([s.mean for s in series]).reshape(self.n_mesh, 6)
 
     @property
@@ -86,7 +95,14 @@ class CoefficientTable:
 
     def values(self, theta) -> np.ndarray:
         th = np.remainder(theta, self.period_rad)
-        v = (np.exp(np.multiply.outer(th, self._inu)) @ self._P).real
+        if self._bsgs is None:
+            v = (np.exp(np.multiply.outer(th, self._inu)) @ self._P).real
+        else:
+            giant, baby, q, r = self._bsgs
+            phi = th / self._lcm
+            E = (np.exp(np.multiply.outer(phi, giant))[..., q]
+                 * np.exp(np.multiply.outer(phi, baby))[..., r])
+            v = (E @ self._P).real
         return v.reshape(np.shape(th) + (self.n_mesh, 6))
 
 
@@ -98,6 +114,33 @@ def theta_profile(theta0: float, speed0_hz: float, speed1_hz: float, duration: f
     """
     tau = np.asarray(tau, dtype=float)
     return theta0 + 2.0 * math.pi * tau * (speed0_hz + 0.5 * (speed1_hz - speed0_hz) * tau / duration)
+
+
+def ltv_rhs(W, cd, K_support, M_inv, table, torque_dofs, t0, t1, theta0, inputs):
+    """Right-hand side f(t, x) of eq. (29) in first-order form over one interval [t0, t1].
+
+    Written straight from the system matrices (no modal basis, no exponentials) so that the
+    scipy methods are an independent check of the exponential method. x = [q; q'];
+    theta(t) follows :func:`theta_profile`; inputs are a :class:`gearbox.stepper.StepInputs`.
+    """
+    n = K_support.shape[0]
+    Q = np.zeros(n)
+    Q[torque_dofs] = inputs.torque
+    add = inputs.ste_mode == "add"
+    dt = t1 - t0
+
+    def rhs(t, x):
+        q, v = x[:n], x[n:]
+        vals = table.values(theta_profile(theta0, inputs.speed_hz, inputs.end_speed_hz, dt,
+                                          t - t0))
+        a0, a1, a2 = vals[:, 0], vals[:, 1], vals[:, 2]
+        e = inputs.ste + vals[:, 3] if add else inputs.ste
+        z = W @ q + cd * (W @ v)                        # compression and its damped rate
+        g = np.empty(W.shape[0])
+        g[0::2] = a0 * (z[0::2] - e) + a1 * z[1::2]     # S (W q + c_d W q' - [e; 0])
+        g[1::2] = a1 * (z[0::2] - e) + a2 * z[1::2]
+        return np.concatenate([v, M_inv @ (Q - K_support @ q - W.T @ g)])
+    return rhs
 
 
 def mesh_rows(system) -> tuple[np.ndarray, np.ndarray]:

@@ -40,7 +40,7 @@ import numpy as np
 
 from .errors import Problem, SolverError, SpecError
 from .integrators import (CoefficientTable, CollocationMatrices, ModalModel, SubstepMaps,
-                          lobatto_nodes, mesh_rows, theta_profile)
+                          lobatto_nodes, ltv_rhs, mesh_rows)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -306,19 +306,21 @@ class Stepper:
         problems = []
         if state.method != self.method:
             problems.append(("state.method", f"must be {self.method!r}", state.method))
-        if state.q.shape != (n,) or state.qdot.shape != (n,):
-            problems.append(("state.q", f"must have shape ({n},)", state.q.shape))
-        if (state.inputs.torque.shape != (self.n_gears,)
-                or state.inputs.ste.shape != (self.n_mesh,)):
-            problems.append(("state.inputs", "input sizes do not match this system",
-                             (state.inputs.torque.shape, state.inputs.ste.shape)))
+        if np.shape(state.q) != (n,) or np.shape(state.qdot) != (n,):
+            problems.append(("state.q", f"q and qdot must have shape ({n},)",
+                             (np.shape(state.q), np.shape(state.qdot))))
+        for key in ("t", "theta"):
+            v = getattr(state, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                problems.append((f"state.{key}", "must be a finite number", v))
+        inputs = self._normalized(state.inputs, problems, "state.inputs")
         if problems:
             raise SpecError(problems)
         self._t, self._theta = float(state.t), float(state.theta)
-        self._x = np.concatenate([state.q, state.qdot])
+        self._x = np.concatenate([state.q, state.qdot]).astype(float)
         self.steps, self.rhs_evaluations = state.steps, state.rhs_evaluations
         self.rejected_steps = state.rejected_steps
-        self._inputs = state.inputs
+        self._inputs = inputs
         self._internal = dict(state.internal)
         self._status, self._message = "ready", ""
 
@@ -348,33 +350,40 @@ class Stepper:
         elif not t_target > self._t:
             problems.append(("t_target", f"must be greater than the current time t = "
                              f"{self._t!r} s (step {t_target - self._t!r} s)", t_target))
+        inputs = self._normalized(inputs, problems, "inputs")
+        if problems:
+            raise SpecError(problems)
+        return inputs
+
+    def _normalized(self, inputs, problems: list, path: str) -> StepInputs | None:
+        """Checked copy of ``inputs`` with read-only float arrays of the right lengths;
+        appends (path, rule, value) findings to ``problems``."""
         if not isinstance(inputs, StepInputs):
-            raise SpecError(problems + [("inputs", "must be a StepInputs",
-                                         type(inputs).__name__)])
+            problems.append((path, "must be a StepInputs", type(inputs).__name__))
+            return None
         for key in ("speed_hz", "speed_hz_end"):
             v = getattr(inputs, key)
             if v is None and key == "speed_hz_end":
                 continue
             if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v)):
-                problems.append((f"inputs.{key}", "must be a finite number [rev/s]", v))
+                problems.append((f"{path}.{key}", "must be a finite number [rev/s]", v))
         arrays = {}
         for key, n in (("torque", self.n_gears), ("ste", self.n_mesh)):
             v = getattr(inputs, key)
-            a = np.zeros(n) if v is None else np.asarray(v, dtype=float).reshape(-1)
+            a = np.zeros(n) if v is None else np.array(v, dtype=float).reshape(-1)
             if a.shape != (n,):
-                problems.append((f"inputs.{key}", f"must have length {n} "
+                names = self.gear_names if key == "torque" else self.mesh_names
+                problems.append((f"{path}.{key}", f"must have length {n} "
                                  f"({'gears' if key == 'torque' else 'meshes'}: "
-                                 f"{', '.join(self.gear_names if key == 'torque' else self.mesh_names)})",
-                                 v))
-            elif not np.all(np.isfinite(a)):
-                problems.append((f"inputs.{key}", "must be finite", v))
+                                 f"{', '.join(names)})", v))
+            elif not np.isfinite(a).all():
+                problems.append((f"{path}.{key}", "must be finite", v))
+            a.flags.writeable = False
             arrays[key] = a
         if inputs.ste_mode not in ("add", "replace"):
-            problems.append(("inputs.ste_mode", "must be 'add' or 'replace'", inputs.ste_mode))
-        if problems:
-            raise SpecError(problems)
-        return StepInputs(float(inputs.speed_hz), _frozen(arrays["torque"]),
-                          _frozen(arrays["ste"]), inputs.ste_mode,
+            problems.append((f"{path}.ste_mode", "must be 'add' or 'replace'", inputs.ste_mode))
+        return StepInputs(float(inputs.speed_hz), arrays["torque"], arrays["ste"],
+                          inputs.ste_mode,
                           None if inputs.speed_hz_end is None else float(inputs.speed_hz_end))
 
     def advance(self, t_target: float, inputs: StepInputs) -> None:
@@ -414,6 +423,7 @@ class Stepper:
         # theta: exact integral of the linear speed ramp (trapezoid rule is exact for it)
         self._theta = self._theta + math.pi * dt * (inputs.speed_hz + inputs.end_speed_hz)
         self._t, self._x, self._inputs = t_target, x, inputs
+        internal["end_theta"] = self._theta if internal.get("end_values") is not None else None
         self.steps += steps
         self.rhs_evaluations += nrhs
         self.rejected_steps += nrej
@@ -440,8 +450,10 @@ class Stepper:
         # mesh functions at t: those the method evaluated at the end of its last interval
         # (part of the state, so outputs after set_state are bit-identical), else evaluated
         vals = self._internal.get("end_values")
-        vals = (self.table.values(self._theta) if vals is None
-                else np.asarray(vals).reshape(self.n_mesh, -1))
+        if vals is None or self._internal.get("end_theta") != self._theta:
+            vals = self.table.values(self._theta)
+        else:
+            vals = np.asarray(vals).reshape(self.n_mesh, -1)
         e = self._effective_ste(vals[:, 3], self._inputs)
         wq, wv = self._W @ q, self._W @ v
         dte = wq[0::2] - e
@@ -613,31 +625,10 @@ class ScipyRKStepper(Stepper):
             self._atol = np.concatenate([np.full(n, aq), np.full(n, aq * wmax)])
         else:
             self._atol = options["atol"]
-        self._torque_force = np.zeros(n)
-
-    def _rhs_factory(self, t0, t1, theta0, inputs):
-        n = self.system.n_dof
-        W, cd, Ks, Minv, table = self._W, self._cd, self._Ks, self._Minv, self.table
-        Q = np.zeros(n)
-        Q[self.torque_dofs] = inputs.torque
-        add = inputs.ste_mode == "add"
-        dt = t1 - t0
-
-        def rhs(t, x):
-            q, v = x[:n], x[n:]
-            vals = table.values(theta_profile(theta0, inputs.speed_hz, inputs.end_speed_hz,
-                                              dt, t - t0))
-            a0, a1, a2 = vals[:, 0], vals[:, 1], vals[:, 2]
-            e = inputs.ste + vals[:, 3] if add else inputs.ste
-            z = W @ q + cd * (W @ v)                    # compression and its damped rate
-            g = np.empty(W.shape[0])
-            g[0::2] = a0 * (z[0::2] - e) + a1 * z[1::2]  # S (W q + c_d W q' - [e; 0])
-            g[1::2] = a1 * (z[0::2] - e) + a2 * z[1::2]
-            return np.concatenate([v, Minv @ (Q - Ks @ q - W.T @ g)])
-        return rhs
 
     def _integrate(self, t0, t1, x, theta0, inputs):
-        rhs = self._rhs_factory(t0, t1, theta0, inputs)
+        rhs = ltv_rhs(self._W, self._cd, self._Ks, self._Minv, self.table, self.torque_dofs,
+                      t0, t1, theta0, inputs)
         h = self._internal.get("next_step")
         first = None if h is None else min(h, t1 - t0)
         solver = self._solver_class(rhs, t0, x, t1, rtol=self.options["rtol"], atol=self._atol,

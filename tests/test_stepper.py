@@ -72,6 +72,20 @@ def test_coefficient_table_matches_fourier_series():
             assert abs(got - want) <= tol * max(abs(want), abs(ref[0]) * 1e-12, 1e-300)
 
 
+def test_coefficient_table_with_many_orders_is_exact():
+    """Above 200 orders the table evaluates by baby-step giant-step: same values."""
+    from gearbox.system import MeshTerm
+    rng = np.random.default_rng(5)
+    k = np.unique(rng.integers(1, 9000, 400))
+    f = FourierSeries(np.append(0, k), np.append(1.0, rng.normal(size=k.size) * 1e-2 * (1 + 1j)), 34)
+    m = MeshTerm("m", np.zeros((2, 1)), f, f, f, f)
+    table = CoefficientTable([m])
+    assert table._bsgs is not None
+    th = np.array([0.1, 3.0, 5e3])
+    # 400 terms of 1e-2 with phases up to ~1e6 rad: rounding ~1e-11
+    assert np.allclose(table.values(th)[:, 0, 0], f(th), rtol=0, atol=1e-10)
+
+
 def test_modal_basis_of_pair_reproduces_table_2():
     """The hand-built pair is configuration 1; its modes must be Table 2's within ~1 %."""
     lam, Phi = modal_basis(gear_pair().M, gear_pair().mean_stiffness())
@@ -395,3 +409,18 @@ def test_lti_system_without_meshes_and_zero_speed():
         run(st, [0.01, 0.02], StepInputs(0.0, torque=np.array([1e-3])))
         assert st.q[0] == pytest.approx(1e-3 * 0.02 ** 2 / (2 * 2e-3), rel=1e-9)
         assert st.outputs().mesh_force.shape == (0,)
+
+
+def test_set_state_from_a_replaced_state_recomputes_outputs():
+    """Adapters set q, theta or inputs through dataclasses.replace: outputs follow them."""
+    from dataclasses import replace
+    system = gear_pair()
+    st = Stepper.create(system, "fast", q0=PAIR_Q0)
+    st.advance(1e-4, StepInputs(30.0))
+    st.set_state(replace(st.get_state(), theta=1.234, inputs=StepInputs(30.0)))
+    m = system.meshes[0]
+    assert st.outputs().transmission_error[0] == pytest.approx(m.W[0] @ st.q - m.ste(1.234),
+                                                               rel=1e-10)
+    assert st.inputs.torque.shape == (2,) and not st.inputs.torque.flags.writeable
+    with pytest.raises(SpecError, match="state.inputs.torque: must have length 2"):
+        st.set_state(replace(st.get_state(), inputs=StepInputs(30.0, torque=np.zeros(1))))
