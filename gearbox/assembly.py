@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import linalg
 
 from .fourier import FourierSeries
 from .kinematics import common_period_revs, mesh_geometry, speed_ratios
@@ -44,7 +43,11 @@ def gear_mass_matrix(gear) -> np.ndarray:
 
 def assemble_mass(tx: Transmission) -> np.ndarray:
     """Global M = blockdiag(M_i) (eq. 28)."""
-    return linalg.block_diag(*[gear_mass_matrix(g) for g in tx.gears])
+    n = 6 * len(tx.gears)
+    M = np.zeros((n, n))
+    for k, g in enumerate(tx.gears):
+        M[6 * k:6 * k + 6, 6 * k:6 * k + 6] = gear_mass_matrix(g)
+    return M
 
 
 # ---------------------------------------------------------------------------------------------
@@ -196,7 +199,8 @@ def shaft_fe_condensed(shaft: Shaft) -> tuple[list, np.ndarray]:
     if others.size:
         Kii = K[np.ix_(others, others)]
         Kim = K[np.ix_(others, masters)]
-        Kc = K[np.ix_(masters, masters)] - Kim.T @ linalg.solve(Kii, Kim, assume_a="sym")
+        # numpy only: the FMU builds systems at run time and must not need scipy
+        Kc = K[np.ix_(masters, masters)] - Kim.T @ np.linalg.solve(Kii, Kim)
     else:
         Kc = K[np.ix_(masters, masters)]
     return [s.gear for s in shaft.gears], 0.5 * (Kc + Kc.T)

@@ -253,7 +253,7 @@ def _replay_steady_state(run: Run, system):
 
 
 def _replay_speed_map(run: Run, system):
-    from .runlog import compute_speed_map
+    from .speedmaps import compute_speed_map
 
     solver = run.solver
     if not all(k in solver for k in ("dofs", "harmonic_sets", "model")):

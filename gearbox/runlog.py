@@ -61,6 +61,7 @@ import numpy as np
 from .errors import LogError, Problem, SolverError, SpecError
 from .logfile import TopicData, read_log
 from .model import ModelSettings
+from .speedmaps import SpeedMapResult, compute_speed_map  # noqa: F401  (re-exported)
 from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
                        TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS,
                        Recorder)
@@ -478,64 +479,6 @@ def log_steady_state(path, steady_state, *, description_text: str,
         rec.finish("ok", {"residual_norm": float(st.residual_norm),
                           "error_estimate": float(st.error_estimate), "model": st.model,
                           "period_revs": int(st.period_revs), "speed_hz": float(st.speed_hz)})
-
-
-@dataclass(frozen=True)
-class SpeedMapResult:
-    """A speed map as arrays: speeds [Hz] (n_s,), rms (n_s, n_dofs) [m or rad] of ``dofs``,
-    the harmonic sets and each speed's set index (n_s,), and stability (n_s,) arrays, NaN
-    where not computed."""
-
-    speeds_hz: np.ndarray
-    rms: np.ndarray
-    dofs: tuple
-    harmonic_sets: tuple
-    set_index: np.ndarray
-    stable: np.ndarray
-    max_multiplier: np.ndarray
-    model: str = "LTV"
-    stability: dict | None = None
-
-
-def compute_speed_map(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
-                      stability: dict | None = None) -> SpeedMapResult:
-    """r.m.s. of each DOF in ``dofs`` against speed (:func:`harmonic_balance.speed_map`) and,
-    with ``stability={"rtol": 1e-10, "tolerance": 1e-6}``, the Floquet multipliers per speed
-    (:func:`shooting.floquet_multipliers`): stable when max |mu| <= 1 + tolerance.
-
-    ``harmonics`` is a HarmonicSet, a sequence of orders, or a callable speed -> set.
-    """
-    from .harmonic_balance import HarmonicSet, speed_map
-
-    speeds = np.asarray(speeds_hz, dtype=float).ravel()
-    if callable(harmonics) and not isinstance(harmonics, HarmonicSet):
-        per_speed = [harmonics(s) for s in speeds]
-    else:
-        per_speed = [harmonics] * speeds.size
-    sets, index = [], np.empty(speeds.size)
-    for j, h in enumerate(per_speed):
-        h = h if isinstance(h, HarmonicSet) else HarmonicSet.from_orders(h)
-        key = h.orders.tolist()
-        if key not in sets:
-            sets.append(key)
-        index[j] = sets.index(key)
-    lookup = {float(s): sets[int(i)] for s, i in zip(speeds, index)}
-    arg = (HarmonicSet.from_orders(sets[0]) if len(sets) == 1
-           else (lambda s: HarmonicSet.from_orders(lookup[float(s)])))
-    dofs = tuple(dofs)
-    rms = np.column_stack([speed_map(system, speeds, arg, d, model=model) for d in dofs])
-    stable = np.full(speeds.size, np.nan)
-    mmax = np.full(speeds.size, np.nan)
-    if stability is not None:
-        from .shooting import floquet_multipliers
-        stability = {"method": "floquet_multipliers", "rtol": 1e-10, "tolerance": 1e-6,
-                     **stability}
-        for j, s in enumerate(speeds):
-            mu = floquet_multipliers(system, float(s), rtol=stability["rtol"])
-            mmax[j] = float(np.abs(mu).max()) if mu.size else 0.0
-            stable[j] = 1.0 if mmax[j] <= 1.0 + stability["tolerance"] else 0.0
-    return SpeedMapResult(speeds, rms, dofs, tuple(tuple(s) for s in sets), index, stable, mmax,
-                          model, stability)
 
 
 def log_speed_map(path, result: SpeedMapResult, *, description_text: str,

@@ -1,18 +1,18 @@
 """LTI and LTV speed maps and single steady states of a train (paper §6, Figs. 10-17, Table 6).
 
-A speed map is the r.m.s. of the dynamic response of one DOF against the reference speed:
-LTI by the mean system (exact receptance per harmonic, equal to a modal expansion with all
-modes), LTV by multi-term harmonic balance. Harmonic balance cannot see parametric instability,
-so each LTV point also carries the largest Floquet multiplier modulus of its stiffness period
+A speed map is the r.m.s. of the dynamic response of DOFs against the reference speed: LTI by
+the mean system (exact receptance per harmonic, equal to a modal expansion with all modes), LTV
+by multi-term harmonic balance. Harmonic balance cannot see parametric instability, so each
+LTV point can carry the largest Floquet multiplier modulus of its stiffness period
 (:mod:`gearbox.stability`) and a ``stable`` flag: where |mu| > 1 the steady state is not what
 the train does, and the map says so instead of printing a meaningless number.
 
-Pure numerics: files and plots are written by the CLI and :mod:`gearbox.plots`.
+Pure numerics: files are written by :mod:`gearbox.runlog` and the CLI, plots by
+:mod:`gearbox.plots`.
 """
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,69 +22,48 @@ from .errors import Problem, SpecError
 from .model import ModelSettings, build
 from .spec import Transmission
 
-STABILITY_TOLERANCE = 1e-6
-
-
-def paper_harmonic_set(tx: Transmission, mesh_harmonics: int, shaft_harmonics: int,
-                       system=None) -> hb.HarmonicSet:
-    """The paper's (n_s, n_m) set of eq. (38) for every mesh of the train, united.
-
-    Orders: |n f_m + m f_si + m' f_sj|, n <= n_m, |m|, |m'| <= n_s, per mesh.
-    When the system has no shaft-order content at all, shaft sidebands are dropped (they would
-    carry exactly zero), which keeps case-I maps cheap.
-    """
-    orders = mesh_base_orders(tx)
-    out = None
-    for m in tx.meshes:
-        o = orders[m.name]
-        ns = shaft_harmonics
-        if system is not None and not _has_shaft_orders(system, o["mesh"]):
-            ns = 0
-        hs = hb.HarmonicSet.paper(mesh_harmonics, ns, o["mesh"], [o["shaft_i"], o["shaft_j"]])
-        out = hs if out is None else out | hs
-    return out if out is not None else hb.HarmonicSet.from_orders([0])
-
-
-def _has_shaft_orders(system, mesh_order: int) -> bool:
-    for m in system.meshes:
-        for s in (m.a0, m.a1, m.a2, m.ste):
-            if np.any(s.orders % mesh_order != 0):
-                return True
-    return False
+DEFAULT_STABILITY = {"method": "collocation", "tolerance": 1e-6}
 
 
 @dataclass(frozen=True)
 class SpeedMapResult:
-    """r.m.s. of one DOF against speed.
+    """A speed map as arrays.
 
-    speeds_hz : (n,) reference-gear speeds [Hz]
-    rms : (n,) r.m.s. of the dynamic part of the DOF [m or rad]
-    stable : (n,) bool; False where the LTV steady state is parametrically unstable
-    max_multiplier : (n,) largest |Floquet multiplier| (NaN where not computed; LTI: the mean
-        system's, always < 1 with damping, reported as NaN)
+    speeds_hz : (n_s,) reference-gear speeds [Hz]
+    rms : (n_s, n_dofs) r.m.s. of the dynamic part of each of ``dofs`` [m or rad]
+    harmonic_sets, set_index : the sets used and each speed's index into them
+    stable : (n_s,) 1.0 stable, 0.0 parametrically unstable, NaN not computed
+    max_multiplier : (n_s,) largest |Floquet multiplier|, NaN where not computed
     """
 
     speeds_hz: np.ndarray
     rms: np.ndarray
+    dofs: tuple
+    harmonic_sets: tuple
+    set_index: np.ndarray
     stable: np.ndarray
     max_multiplier: np.ndarray
-    dof: str
-    model: str
-    settings: dict
-    harmonics: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, int))
-    elapsed_s: float = 0.0
+    model: str = "LTV"
+    stability: dict | None = None
+
+    def rms_of(self, dof: str) -> np.ndarray:
+        """r.m.s. column of one DOF [m or rad]."""
+        return self.rms[:, self.dofs.index(dof)]
+
+    @property
+    def unstable_speeds_hz(self) -> np.ndarray:
+        return self.speeds_hz[self.stable == 0.0]
 
     def as_dict(self) -> dict:
-        return {"dof": self.dof, "model": self.model, "settings": self.settings,
-                "speeds_hz": self.speeds_hz.tolist(), "rms": self.rms.tolist(),
-                "stable": self.stable.tolist(),
-                "max_multiplier": [None if not np.isfinite(m) else float(m)
-                                   for m in self.max_multiplier],
-                "harmonic_orders": self.harmonics.tolist(), "elapsed_s": self.elapsed_s}
-
-    def rms_at(self, speed_hz: float) -> float:
-        """r.m.s. at the map point nearest to a speed."""
-        return float(self.rms[np.argmin(np.abs(self.speeds_hz - speed_hz))])
+        def clean(a):
+            return [None if not np.isfinite(v) else float(v) for v in np.ravel(a)]
+        return {"model": self.model, "dofs": list(self.dofs),
+                "speeds_hz": self.speeds_hz.tolist(),
+                "rms": {d: self.rms_of(d).tolist() for d in self.dofs},
+                "stable": [None if not np.isfinite(v) else bool(v) for v in self.stable],
+                "max_multiplier": clean(self.max_multiplier),
+                "harmonic_sets": [list(s) for s in self.harmonic_sets],
+                "set_index": self.set_index.astype(int).tolist(), "stability": self.stability}
 
 
 def check_speeds(speeds) -> np.ndarray:
@@ -97,51 +76,94 @@ def check_speeds(speeds) -> np.ndarray:
     return s
 
 
-def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dof: str, *,
-              mesh_harmonics: int = 4, shaft_harmonics: int = 2, harmonics=None,
-              stability: bool = True, progress=None, chunk: int = 100,
-              system=None) -> SpeedMapResult:
-    """Speed map of ``dof`` for one model (settings.model) of a train.
+def compute_speed_map(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
+                      stability: dict | None = None, progress=None,
+                      chunk: int = 200) -> SpeedMapResult:
+    """r.m.s. of each DOF against speed (:func:`harmonic_balance.speed_map`) and, with
+    ``stability`` (e.g. :data:`DEFAULT_STABILITY`), the Floquet multipliers of each LTV speed.
 
-    Parameters
-    ----------
-    speeds_hz : array (n,)
-        Reference speeds [Hz], > 0.
-    harmonics : HarmonicSet or orders, optional
-        Default: the paper's (n_s, n_m) set (:func:`paper_harmonic_set`).
-    stability : bool
-        Compute Floquet multipliers of each LTV point (see :mod:`gearbox.stability`).
-    progress : callable(done, total), optional
-        Called after each chunk of speeds (the CLI draws a progress bar with it).
+    ``harmonics`` is a HarmonicSet, a sequence of orders, or a callable speed -> set.
+    ``progress(done, total)`` is called after each chunk of speeds.
     """
     speeds = check_speeds(speeds_hz)
+    dofs = tuple(dofs)
+    unknown = [d for d in dofs if d not in system.dof_names]
+    if unknown or not dofs:
+        raise SpecError([Problem("dof", "unknown DOF (known: " + ", ".join(system.dof_names)
+                                 + ")", d) for d in unknown or ["<none>"]])
+    if callable(harmonics) and not isinstance(harmonics, hb.HarmonicSet):
+        per_speed = [harmonics(s) for s in speeds]
+    else:
+        per_speed = [harmonics] * speeds.size
+    sets, index = [], np.empty(speeds.size)
+    for j, h in enumerate(per_speed):
+        h = h if isinstance(h, hb.HarmonicSet) else hb.HarmonicSet.from_orders(h)
+        key = h.orders.tolist()
+        if key not in sets:
+            sets.append(key)
+        index[j] = sets.index(key)
+    rms = np.empty((speeds.size, len(dofs)))
+    stable = np.full(speeds.size, np.nan)
+    mmax = np.full(speeds.size, np.nan)
+    scanner = None
+    if stability is not None and model == "LTV":
+        from .stability import FloquetScanner
+        stability = {**DEFAULT_STABILITY, **stability}
+        scanner = FloquetScanner(system, method=stability["method"])
+        if scanner.approximation:
+            stability["approximation"] = scanner.approximation
+    for j0 in range(0, speeds.size, chunk):
+        js = np.arange(j0, min(speeds.size, j0 + chunk))
+        for key in np.unique(index[js]):
+            sel = js[index[js] == key]
+            H = hb.HarmonicSet.from_orders(sets[int(key)])
+            for c, d in enumerate(dofs):
+                rms[sel, c] = hb.speed_map(system, speeds[sel], H, d, model=model)
+        if scanner is not None:
+            for j in js:
+                mmax[j] = scanner.max_multiplier(float(speeds[j]))
+                stable[j] = 1.0 if mmax[j] <= 1.0 + stability["tolerance"] else 0.0
+        if progress is not None:
+            progress(int(js[-1]) + 1, speeds.size)
+    return SpeedMapResult(speeds, rms, dofs, tuple(tuple(s) for s in sets), index, stable, mmax,
+                          model, stability if scanner is not None else None)
+
+
+def paper_harmonic_set(tx: Transmission, mesh_harmonics: int, shaft_harmonics: int,
+                       system=None) -> hb.HarmonicSet:
+    """The paper's (n_s, n_m) set of eq. (38) for every mesh of the train, united.
+
+    Orders |n f_m + m f_si + m' f_sj|, n <= n_m, |m|, |m'| <= n_s, per mesh. When the system has
+    no shaft-order content at all, shaft sidebands are dropped (they would be exactly zero).
+    """
+    orders = mesh_base_orders(tx)
+    out = hb.HarmonicSet.from_orders([0])
+    for m in tx.meshes:
+        o = orders[m.name]
+        ns = shaft_harmonics
+        if system is not None and not _has_shaft_orders(system, o["mesh"]):
+            ns = 0
+        out = out | hb.HarmonicSet.paper(mesh_harmonics, ns, o["mesh"], [o["shaft_i"], o["shaft_j"]])
+    return out
+
+
+def _has_shaft_orders(system, mesh_order: int) -> bool:
+    return any(np.any(s.orders % mesh_order != 0)
+               for m in system.meshes for s in (m.a0, m.a1, m.a2, m.ste))
+
+
+def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
+              mesh_harmonics: int = 4, shaft_harmonics: int = 2, harmonics=None,
+              stability: bool = True, progress=None, system=None) -> SpeedMapResult:
+    """Speed map of a train under model settings (LTI or LTV, a paper case or its own
+    excitation), with the paper's harmonic set by default and Floquet flags for LTV."""
     sys_ = system if system is not None else build(tx, settings)
-    if dof not in sys_.dof_names:
-        raise SpecError([Problem("dof", "unknown DOF (known: " + ", ".join(sys_.dof_names) + ")",
-                                 dof)])
     H = harmonics if harmonics is not None else paper_harmonic_set(
         tx, mesh_harmonics, shaft_harmonics, system=sys_)
-    H = H if isinstance(H, hb.HarmonicSet) else hb.HarmonicSet.from_orders(H)
-    t0 = time.perf_counter()
-    rms = np.empty(speeds.size)
-    mult = np.full(speeds.size, np.nan)
-    checker = None
-    if stability and settings.model == "LTV":
-        from .stability import FloquetScanner
-        checker = FloquetScanner(sys_)
-    for j0 in range(0, speeds.size, chunk):
-        sl = slice(j0, min(speeds.size, j0 + chunk))
-        rms[sl] = hb.speed_map(sys_, speeds[sl], H, dof, model=settings.model)
-        if checker is not None:
-            mult[sl] = [checker.max_multiplier(s) for s in speeds[sl]]
-        if progress is not None:
-            progress(sl.stop, speeds.size)
-    stable = ~(mult > 1.0 + STABILITY_TOLERANCE)
-    info = dict(settings.as_dict(), mesh_harmonics=mesh_harmonics,
-                shaft_harmonics=shaft_harmonics, n_orders=len(H),
-                stability="floquet" if checker is not None else "not computed")
-    return SpeedMapResult(speeds, rms, stable, mult, dof, settings.model, info, H.orders,
-                          time.perf_counter() - t0)
+    dofs = (dofs,) if isinstance(dofs, str) else tuple(dofs)
+    return compute_speed_map(sys_, speeds_hz, H, dofs, model=settings.model,
+                             stability=dict(DEFAULT_STABILITY) if stability else None,
+                             progress=progress)
 
 
 def steady_state(tx: Transmission, settings: ModelSettings, speed_hz: float, *,
