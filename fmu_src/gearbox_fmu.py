@@ -73,7 +73,6 @@ class Gearbox(Fmi2Slave):
         self._steady_cache = {}
         self._inputs_key = self._inputs_held = None
         self._recorder = None
-        self._log_channels = None
         self._failures = 0
         inputs = iter(range(len(self._torque) + len(self._ste) + 1))
         outputs = iter(range(len(self._out)))
@@ -134,8 +133,6 @@ class Gearbox(Fmi2Slave):
             self._config_error = self._describe(exc)
             self.log(f"cannot initialise: {self._config_error}", Fmi2Status.error)
         self._initialized = True
-        if self._recorder is not None:
-            self._log_step_outputs()
 
     @staticmethod
     def _describe(exc):
@@ -201,6 +198,7 @@ class Gearbox(Fmi2Slave):
                                           case=p["case"] or None)
         self._system = gm.build(tx, self._settings, base_dir=base_dir)
         self._tx, self._description_text, self._description_label = tx, text, label
+        self._base_dir = base_dir
         self._description_sha256 = text_hash(text)
         options = {"max_step": float(p["max_step"])}
         if p["method"] != "fast":
@@ -277,7 +275,6 @@ class Gearbox(Fmi2Slave):
             return self._discard(f"non-finite inputs at t = {current_time!r} s: {bad}")
         t1 = current_time + step_size
         wall = time.perf_counter()
-        before = (st.steps, st.rhs_evaluations, st.rejected_steps)
         try:
             if self._params["mode"] == "transient":
                 st.advance(t1, self._inputs())
@@ -289,7 +286,7 @@ class Gearbox(Fmi2Slave):
             return self._discard(f"solver failed at t = {current_time!r} s: {exc}")
         self._update_outputs()
         if self._recorder is not None:
-            self._log_step(current_time, step_size, before, time.perf_counter() - wall)
+            self._log_step(time.perf_counter() - wall)
         return True
 
     def _steady(self, t, theta):
@@ -411,31 +408,20 @@ class Gearbox(Fmi2Slave):
 
     # -- logging ------------------------------------------------------------------------------
     def _open_log(self):
-        from gearbox import fmu_variables as fv
-        from gearbox.recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
-                                      Recorder)
+        """Log the run with the library's transient-run layout (gearbox.runlog), so that
+        ``gearbox replay`` re-drives the same stepper with the logged inputs."""
+        from gearbox.runlog import TransientLog
         p = self._params
-        metadata = {f"parameter.{k}": v for k, v in p.items()}
-        metadata.update({
-            "instance_name": self.instance_name, "fmu_guid": self._guid(),
-            "fmu_resources_sha256": _resources_sha256(self._resources),
-            "build_description_label": self._build["label"],
-            "description_label": self._description_label, "start_time": self._start_time,
-            "settings": json.dumps(self._settings.as_dict()),
-            "stepper_options": json.dumps(self._stepper.options),
-            "speed_interpolation": "hold", "gear_names": json.dumps(self._gears),
-            "mesh_names": json.dumps(self._meshes),
-            "log_time": "round(t * 1e9) of the master's communication time; t and step_size "
-                        "fields are the exact doubles"})
-        self._recorder = Recorder(p["log_path"], kind="fmu_cosimulation", metadata=metadata,
-                                  description_toml=self._description_text)
-        inputs = ["t", "step_size"] + fv.input_names(self._gears, self._meshes)
-        self._log_channels = (
-            self._recorder.add_channel(TOPIC_INPUTS, inputs),
-            self._recorder.add_channel(TOPIC_OUTPUTS, ["t"] + fv.output_names(self._gears,
-                                                                               self._meshes)),
-            self._recorder.add_channel(TOPIC_SOLVER_STATS, ["t", "steps", "rhs_evaluations",
-                                                            "rejected_steps", "wall_time_s"]))
+        metadata = {f"fmu.{k}": v for k, v in p.items()}
+        metadata.update({"fmu.instance_name": self.instance_name, "fmu.guid": self._guid(),
+                         "fmu.resources_sha256": _resources_sha256(self._resources),
+                         "fmu.build_description_label": self._build["label"],
+                         "fmu.speed_interpolation": "hold"})
+        self._recorder = TransientLog(
+            p["log_path"], stepper=self._stepper, description_text=self._description_text,
+            model_settings=self._settings, communication_step_s=None,
+            description_label=self._description_label, base_dir=self._base_dir, kind="fmu",
+            solver_extra={"mode": p["mode"]}, metadata=metadata)
         self._event(f"initialised: {self._description_label}, mode {p['mode']}, model "
                     f"{p['model']}, method {p['method']}", "info")
 
@@ -447,35 +433,20 @@ class Gearbox(Fmi2Slave):
         except Exception:  # noqa: BLE001 - the build-time instance has no model description yet
             return ""
 
-    @staticmethod
-    def _ns(t):
-        return max(0, int(round(t * 1e9)))
-
     def _event(self, message, level):
         try:
-            t = self._stepper.t if self._stepper is not None else self._start_time
-            self._recorder.log(self._ns(t), message, level=level, name=self.instance_name)
+            self._recorder.event(message, level)
         except Exception:  # noqa: BLE001 - logging must never break the simulation
             pass
 
-    def _log_step_outputs(self):
-        t = self._stepper.t if self._stepper is not None else self._start_time
-        self._log_channels[1].write(self._ns(t), [t] + self._out)
-
-    def _log_step(self, t0, dt, before, wall):
-        st = self._stepper
-        inputs, outputs, stats = self._log_channels
-        inputs.write(self._ns(t0), [t0, dt, self._speed] + self._torque + self._ste)
-        self._log_step_outputs()
-        stats.write(self._ns(st.t), [st.t, st.steps - before[0], st.rhs_evaluations - before[1],
-                                     st.rejected_steps - before[2], wall])
+    def _log_step(self, wall):
+        self._recorder.record(self._stepper.inputs, self._stepper, wall_time_s=wall)
 
     def _close_log(self):
         recorder, self._recorder = self._recorder, None
-        if recorder is not None and not recorder.finished:
-            t = self._stepper.t if self._stepper is not None else self._start_time
+        if recorder is not None:
             recorder.finish("ok" if not self._failures else "error",
-                            {"end_time_s": t, "failed_steps": self._failures})
+                            {"failed_steps": self._failures})
 
     def terminate(self):
         try:

@@ -213,8 +213,9 @@ def test_example_runup_follows_the_harmonic_balance(fmus, tmp_path):
     ratio = r["window_rms"][r["settled"]] / r["steady_rms"][r["settled"]]
     assert 0.9 < np.median(ratio) < 1.1 and np.all((ratio > 0.7) & (ratio < 1.4))
     log = read_log(r["log"])
-    assert log.status == "ok" and len(log.topics["/gear/inputs"]) == len(r["time"]) - 1
-    assert np.array_equal(log.topics["/gear/inputs"].column("speed"), r["speed"][:-1])
+    assert log.status == "ok" and len(log.topics["/gear/inputs"]) == len(r["time"])
+    held = np.concatenate([r["speed"][:1], r["speed"][:-1]])   # point 0: the initial inputs
+    assert np.array_equal(log.topics["/gear/inputs"].column("speed_hz"), held)
     assert r["plot"].is_file()
 
 

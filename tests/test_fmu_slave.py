@@ -281,30 +281,35 @@ def test_steady_state_at_zero_speed_is_discarded(slave_class, resources):
 
 # -- logging and replay -------------------------------------------------------------------------
 def test_log_holds_what_replay_needs(slave_class, resources, tmp_path):
+    """The FMU logs with the library's transient layout; `gearbox replay` re-drives the same
+    stepper with the logged inputs at the logged communication points, bit for bit."""
     from gearbox.logfile import read_log
+    from gearbox.replay import replay
     path = tmp_path / "run.mcap"
     driver = Driver(slave_class, resources, log_path=str(path), **CASE_I)
     steps = [1e-4, 2e-4, 0.5e-4] * 10
     torque = 0.01 * np.sin(np.arange(len(steps)))
     outputs = []
+    names = output_names(("pinion", "gear"), ("mesh",))
     for dt, tau in zip(steps, torque):
         driver.set(**{"pinion.torque": float(tau)})
         assert driver.step(dt)
-        outputs.append(driver.get(output_names(("pinion", "gear"), ("mesh",))))
+        outputs.append(driver.get(names))
     driver.slave.terminate()
     run = read_log(path)
-    assert run.run["kind"] == "fmu_cosimulation"
-    assert run.run["parameter.case"] == "I" and run.run["parameter.damping"] == "0.0001"
+    assert run.run["kind"] == "fmu" and run.status == "ok"
+    assert run.run["fmu.case"] == "I" and run.run["fmu.damping"] == "0.0001"
     assert run.description == description_io.embedded_text("config1")
-    inputs = run.topics["/gear/inputs"]
-    assert np.array_equal(inputs.column("step_size"), steps)
-    assert np.array_equal(inputs.column("pinion.torque"), torque)
+    inputs = run.topics["/gear/inputs"]           # point 0 is the initial state
+    t_expected = [0.0]
+    for dt in steps:
+        t_expected.append(t_expected[-1] + dt)    # the master's times, as the FMU sees them
+    assert np.array_equal(inputs.column("t"), t_expected)
+    assert np.array_equal(inputs.column("pinion.torque")[1:], torque)
     logged = run.topics["/gear/outputs"]
-    assert np.array_equal(logged.values[1:, 1:], np.array(outputs))
-    # replay: a fresh instance fed the logged inputs at the logged times gives the same outputs
-    replay = Driver(slave_class, resources, **CASE_I)
-    for row, expected in zip(inputs.values, outputs):
-        t, dt, speed, tau1, tau2, ste = row
-        replay.set(speed=speed, **{"pinion.torque": tau1, "gear.torque": tau2, "mesh.ste": ste})
-        assert replay.slave.do_step(t, dt)
-        assert np.array_equal(replay.get(output_names(("pinion", "gear"), ("mesh",))), expected)
+    state = run.topics["/gear/state"]
+    for k, name in enumerate(names):
+        column = state.column(name) if name.endswith("_dot") else logged.column(name)
+        assert np.array_equal(column[1:], np.array(outputs)[:, k]), name
+    report = replay(path)
+    assert report.kind == "fmu" and report.bit_identical, report.format()
