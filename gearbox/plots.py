@@ -53,3 +53,76 @@ def plot_modes_table(rows_by_config: dict, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_speed_maps(results: dict, path: Path, title: str = "") -> Path:
+    """r.m.s. against speed, log-log, one line per labelled map (paper Figs. 16-17).
+
+    Points flagged parametrically unstable are drawn as red crosses at their (meaningless)
+    harmonic-balance value, so the reader sees where the steady state does not exist.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    styles = {"LTV": "-", "LTI": ":"}
+    for label, r in results.items():
+        for dof in r.dofs:
+            ax.loglog(r.speeds_hz, r.rms_of(dof), styles.get(r.model, "-"), lw=1.0,
+                      label=f"{label} {dof}")
+            bad = r.stable == 0.0
+            if bad.any():
+                ax.loglog(r.speeds_hz[bad], r.rms_of(dof)[bad], "rx", ms=4,
+                          label=f"{label}: parametrically unstable")
+    ax.set_xlabel("reference-gear speed [Hz]")
+    ax.set_ylabel("r.m.s. of the dynamic response [m or rad]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_response(steady, dof: str, path: Path, verify=None, title: str = "") -> Path:
+    """Order spectrum and time history of one DOF at one speed (paper Figs. 10-15).
+
+    ``verify``: optional (t [s], values) of a time integration over whole periods, compared
+    with the harmonic balance (its spectrum over the same whole periods is drawn too).
+    """
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    f, amp = steady.spectrum(dof)
+    orders = f / steady.speed_hz
+    keep = (orders > 0) & (amp > 0)
+    a1.semilogy(orders[keep], amp[keep], "o", mfc="none", label="harmonic balance")
+    if verify is not None:
+        t, x = verify
+        X = np.fft.rfft(x - x.mean()) / x.size * 2
+        fo = np.fft.rfftfreq(x.size, t[1] - t[0]) / steady.speed_hz
+        big = np.abs(X) > 1e-6 * np.abs(X).max()
+        a1.semilogy(fo[big][1:], np.abs(X)[big][1:], "+", label="time integration")
+    a1.set_xlabel("order (multiples of the reference-gear speed)")
+    a1.set_ylabel(f"amplitude of {dof}")
+    a1.grid(True, which="both", alpha=0.3)
+    a1.legend(fontsize=8)
+    # two reference revolutions, 40 points per cycle of the highest harmonic
+    revs = 2.0
+    per_rev = max(steady.harmonics.max() / steady.period_revs, 1.0)
+    n = int(min(200_000, max(400, 40 * per_rev * revs)))
+    t_hb = np.linspace(0.0, revs / steady.speed_hz, n)
+    _, q = steady.time_history(t_hb)
+    i = steady.dof_names.index(dof)
+    a2.plot(steady.speed_hz * t_hb, q[i], "-", lw=1.0, label="harmonic balance")
+    if verify is not None:
+        t, x = verify
+        a2.plot(steady.speed_hz * (t - t[0]), x, "--", lw=0.8, label="time integration")
+    a2.set_xlabel("reference-gear revolutions")
+    a2.set_ylabel(dof)
+    a2.set_xlim(0, revs)
+    a2.grid(alpha=0.3)
+    a2.legend(fontsize=8)
+    fig.suptitle(title or f"{dof} at {steady.speed_hz:g} Hz")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

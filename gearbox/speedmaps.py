@@ -153,7 +153,7 @@ def _has_shaft_orders(system, mesh_order: int) -> bool:
 
 
 def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
-              mesh_harmonics: int = 4, shaft_harmonics: int = 2, harmonics=None,
+              mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
               stability: bool = True, progress=None, system=None) -> SpeedMapResult:
     """Speed map of a train under model settings (LTI or LTV, a paper case or its own
     excitation), with the paper's harmonic set by default and Floquet flags for LTV."""
@@ -167,7 +167,7 @@ def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
 
 
 def steady_state(tx: Transmission, settings: ModelSettings, speed_hz: float, *,
-                 mesh_harmonics: int = 4, shaft_harmonics: int = 2, harmonics=None,
+                 mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
                  system=None) -> hb.SteadyState:
     """One harmonic-balance steady state (eqs. 31-37) at a reference speed [Hz]."""
     check_speeds([speed_hz])
