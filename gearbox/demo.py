@@ -1,6 +1,8 @@
 """The main job, end to end on the embedded default (the paper's configuration 1).
 
-Stage 1: the paper's eigen results (Tables 2-4 side by side, Fig. 5). Stage "fmu": build
+Stage 1: the paper's eigen results (Tables 2-4 side by side, Fig. 5). Stage 2: the forced
+response (harmonic balance against time integration at 30 Hz, LTI/LTV speed maps of the four
+Table 5 cases with stability flags, Table 6), every run logged to MCAP. Stage "fmu": build
 ``Gearbox.fmu`` and run a run-up through it under fmpy, driven by the signal-source FMU
 (``examples/fmu_runup.py``: plot and MCAP log). Each stage adds to the same folder and prints
 where its files went.
@@ -9,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import paper_report
+from . import paper_report, response_report
 
 
 def run(out: Path, quick: bool = False) -> dict:
@@ -17,6 +19,8 @@ def run(out: Path, quick: bool = False) -> dict:
     written = {}
     print("== modes: the paper's Tables 2-4 and Fig. 5 ==")
     written.update(paper_report.run(out / "modes", quick=quick))
+    print("\n== forced response: Figs. 10-13 and 16-17, Table 6 (logged to MCAP) ==")
+    written.update(response_report.run(out / "response", quick=quick))
     print("\n== FMU: build Gearbox.fmu, run-up through it under fmpy ==")
     written.update(fmu_stage(out / "fmu", quick=quick))
     print(f"\nall results in {out.resolve()}")
