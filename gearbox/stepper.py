@@ -259,6 +259,7 @@ class Stepper:
         self._W, self._cd = mesh_rows(system)
         self._W0 = np.ascontiguousarray(self._W[0::2])
         self._internal = {}
+        self._checked = (None, None)      # (raw inputs, their checked copy), see _check
         zero_inputs = StepInputs(0.0, _frozen(np.zeros(self.n_gears)),
                                  _frozen(np.zeros(self.n_mesh)))
         self._initial = StepperState(method, float(t0), float(theta0), _frozen(x0[0]),
@@ -350,9 +351,17 @@ class Stepper:
         elif not t_target > self._t:
             problems.append(("t_target", f"must be greater than the current time t = "
                              f"{self._t!r} s (step {t_target - self._t!r} s)", t_target))
+        if not problems and inputs is self._checked[0]:
+            # the same frozen inputs as last time (an FMU holding its inputs): already checked;
+            # only safe because the check cached them only when their arrays are read-only
+            return self._checked[1]
+        raw = inputs
         inputs = self._normalized(inputs, problems, "inputs")
         if problems:
             raise SpecError(problems)
+        if all(a is None or (isinstance(a, np.ndarray) and not a.flags.writeable)
+               for a in (raw.torque, raw.ste)):
+            self._checked = (raw, inputs)
         return inputs
 
     def _normalized(self, inputs, problems: list, path: str) -> StepInputs | None:
