@@ -130,11 +130,14 @@ def compute_speed_map(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
 
 
 def paper_harmonic_set(tx: Transmission, mesh_harmonics: int, shaft_harmonics: int,
-                       system=None) -> hb.HarmonicSet:
+                       system=None, include_excitation: bool = False) -> hb.HarmonicSet:
     """The paper's (n_s, n_m) set of eq. (38) for every mesh of the train, united.
 
     Orders |n f_m + m f_si + m' f_sj|, n <= n_m, |m|, |m'| <= n_s, per mesh. When the system has
     no shaft-order content at all, shaft sidebands are dropped (they would be exactly zero).
+    ``include_excitation`` adds every order the excitation itself contains (STE force a0 e,
+    a1 e): a set that misses a forced order misses that part of the response entirely, and no
+    residual-based error estimate can see it.
     """
     orders = mesh_base_orders(tx)
     out = hb.HarmonicSet.from_orders([0])
@@ -144,6 +147,8 @@ def paper_harmonic_set(tx: Transmission, mesh_harmonics: int, shaft_harmonics: i
         if system is not None and not _has_shaft_orders(system, o["mesh"]):
             ns = 0
         out = out | hb.HarmonicSet.paper(mesh_harmonics, ns, o["mesh"], [o["shaft_i"], o["shaft_j"]])
+    if include_excitation and system is not None:
+        out = out | hb.HarmonicSet.from_orders(hb.excitation_orders(system))
     return out
 
 
@@ -156,10 +161,11 @@ def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
               mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
               stability: bool = True, progress=None, system=None) -> SpeedMapResult:
     """Speed map of a train under model settings (LTI or LTV, a paper case or its own
-    excitation), with the paper's harmonic set by default and Floquet flags for LTV."""
+    excitation), with the paper's harmonic set plus every excitation order by default, and
+    Floquet flags for LTV."""
     sys_ = system if system is not None else build(tx, settings)
     H = harmonics if harmonics is not None else paper_harmonic_set(
-        tx, mesh_harmonics, shaft_harmonics, system=sys_)
+        tx, mesh_harmonics, shaft_harmonics, system=sys_, include_excitation=True)
     dofs = (dofs,) if isinstance(dofs, str) else tuple(dofs)
     return compute_speed_map(sys_, speeds_hz, H, dofs, model=settings.model,
                              stability=dict(DEFAULT_STABILITY) if stability else None,
@@ -173,7 +179,7 @@ def steady_state(tx: Transmission, settings: ModelSettings, speed_hz: float, *,
     check_speeds([speed_hz])
     sys_ = system if system is not None else build(tx, settings)
     H = harmonics if harmonics is not None else paper_harmonic_set(
-        tx, mesh_harmonics, shaft_harmonics, system=sys_)
+        tx, mesh_harmonics, shaft_harmonics, system=sys_, include_excitation=True)
     if settings.model == "LTI":
         return hb.lti_response(sys_, speed_hz, H)
     return hb.solve(sys_, speed_hz, H)
