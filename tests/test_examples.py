@@ -52,3 +52,16 @@ def test_paper_set_without_excitation_orders_is_the_papers():
     full = paper_harmonic_set(tx, 2, 2, system=system, include_excitation=True)
     assert set(plain.orders) < set(full.orders)
     assert max(plain.orders) == 2 * 918 + 2 * 34 + 2 * 27
+
+
+def test_paper_tables_example(tmp_path):
+    import importlib.util
+    path = Path(__file__).parents[1] / "examples" / "paper_tables.py"
+    spec = importlib.util.spec_from_file_location("example_paper_tables", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = module.run(tmp_path, show=False)
+    assert set(out["rows"]) == {"config1", "config2", "config3"}
+    for rows in out["rows"].values():
+        assert all(abs(r.error_percent) < 1.0 for r in rows if r.paper_hz)
+    assert out["fig5"].is_file() and out["fig5"].stat().st_size > 10_000
