@@ -31,16 +31,25 @@ class _Reader:
                 self.bad(f"{path}.{key}", "unknown field (allowed: " + ", ".join(allowed) + ")", d[key])
         return d
 
+    _MISSING = object()
+
+    def _present(self, d, key, p, default):
+        """The value of ``key``, or its default, or _MISSING after reporting it required."""
+        if key in d:
+            return d[key]
+        if default is ...:
+            self.bad(p, "is required", None)
+            return self._MISSING
+        return default
+
     def number(self, d, key, path, *, default=..., positive=False, non_negative=False,
                optional=False, lo=None, hi=None):
         p = f"{path}.{key}"
         if key not in d:
             if optional:
                 return None
-            if default is ...:
-                self.bad(p, "is required", None)
-                return None
-            return default
+            v = self._present(d, key, p, default)
+            return None if v is self._MISSING else v
         v = d[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.bad(p, "must be a number", v)
@@ -63,10 +72,8 @@ class _Reader:
     def integer(self, d, key, path, *, minimum=None, default=...):
         p = f"{path}.{key}"
         if key not in d:
-            if default is ...:
-                self.bad(p, "is required", None)
-                return None
-            return default
+            v = self._present(d, key, p, default)
+            return None if v is self._MISSING else v
         v = d[key]
         if isinstance(v, bool) or not isinstance(v, int):
             self.bad(p, "must be an integer", v)
@@ -79,10 +86,8 @@ class _Reader:
     def string(self, d, key, path, *, default=..., choices=None):
         p = f"{path}.{key}"
         if key not in d:
-            if default is ...:
-                self.bad(p, "is required", None)
-                return None
-            return default
+            v = self._present(d, key, p, default)
+            return None if v is self._MISSING else v
         v = d[key]
         if not isinstance(v, str) or not v:
             self.bad(p, "must be a non-empty string", v)
