@@ -21,9 +21,15 @@ def _load(source):
 
 # --- commands ---------------------------------------------------------------------------------
 def cmd_check(args) -> int:
+    from .kinematics import layout, speed_ratios
     tx = _load(args.spec)
     print(f"{args.spec}: ok ({len(tx.gears)} gears, {len(tx.shafts)} shafts, "
           f"{len(tx.meshes)} meshes, {6 * len(tx.gears)} DOF)")
+    centres, ratios = layout(tx), speed_ratios(tx)
+    for g in tx.gears:
+        x, y = centres[g.name]
+        print(f"  {g.name}: centre ({x * 1e3:.3f}, {y * 1e3:.3f}) mm, speed ratio "
+              f"{ratios[g.name]} (reference {tx.reference})")
     return 0
 
 

@@ -225,6 +225,9 @@ class Mesh:
         c_d, C_m = c_d K_m (eq. 21). [s]
     excitation : dict
         Position-varying contact length, offset and STE (see :mod:`gearbox.excitation`).
+    centre_distance : float or None
+        Centre distance as built [m]; when given it must equal the sum of the operating pitch
+        radii (the layout uses that sum).
     """
 
     name: str
@@ -236,6 +239,7 @@ class Mesh:
     flank: int = 1
     damping: float = 1e-5
     excitation: dict = field(default_factory=dict)
+    centre_distance: float | None = None
 
     @property
     def mean_stiffness(self) -> float:

@@ -112,7 +112,7 @@ _SHAFT_KEYS = ("name", "length", "outer_diameter", "inner_diameter", "area", "se
                "youngs_modulus", "shear_modulus", "gears", "bearings", "model", "torsion",
                "stiffness_scale")
 _MESH_KEYS = ("name", "gears", "angle_deg", "stiffness_per_length", "stiffness", "contact_length",
-              "offset", "flank", "damping", "excitation")
+              "offset", "flank", "damping", "excitation", "centre_distance")
 
 
 def _read_gear(r: _Reader, d, path) -> Gear | None:
@@ -255,6 +255,7 @@ def _read_mesh(r: _Reader, d, path) -> Mesh | None:
         r.bad(f"{path}.flank", "must be +1 or -1", flank)
         flank = None
     cd = r.number(d, "damping", path, default=1e-5, non_negative=True)
+    centre = r.number(d, "centre_distance", path, optional=True, positive=True)
     exc = d.get("excitation", {})
     if not isinstance(exc, dict):
         r.bad(f"{path}.excitation", "must be a table", exc)
@@ -263,7 +264,7 @@ def _read_mesh(r: _Reader, d, path) -> Mesh | None:
         return None
     return Mesh(name=name or f"{gears[0]}-{gears[1]}", gears=tuple(gears), angle_deg=angle,
                 stiffness_per_length=K, contact_length=gamma, offset=h, flank=flank, damping=cd,
-                excitation=exc)
+                excitation=exc, centre_distance=centre)
 
 
 def transmission_from_dict(data: dict[str, Any], source: str = "") -> Transmission:
@@ -351,6 +352,11 @@ def check_transmission(tx: Transmission) -> list:
             out.append(Problem(f"{p}.gears", "external helical gears need equal helix angles of "
                                "opposite hand (beta_i = -beta_j)",
                                (gi.helix_angle_deg, gj.helix_angle_deg)))
+        if m.centre_distance is not None:
+            fit = gi.pitch_radius + gj.pitch_radius
+            if abs(m.centre_distance - fit) > 1e-6 * fit:
+                out.append(Problem(f"{p}.centre_distance", f"gears do not fit: the sum of their "
+                                   f"operating pitch radii is {fit:.9g} m", m.centre_distance))
         if abs(gi.pressure_angle_deg - gj.pressure_angle_deg) > 1e-9:
             out.append(Problem(f"{p}.gears", "meshing gears need the same pressure angle",
                                (gi.pressure_angle_deg, gj.pressure_angle_deg)))

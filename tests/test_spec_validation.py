@@ -56,6 +56,8 @@ def test_problem_names_rule_and_value(pair):
     (lambda d: d["gears"][0].__setitem__("colour", "red"), "gears[0].colour", "unknown field"),
     (lambda d: d["meshes"][0].__setitem__("flank", 2), "meshes[0].flank", "+1 or -1"),
     (lambda d: d["meshes"].clear(), "meshes", "disconnected"),
+    (lambda d: d["meshes"][0].__setitem__("centre_distance", 0.07), "meshes[0].centre_distance",
+     "do not fit"),
     (lambda d: d["shafts"][0]["bearings"].pop(), "shafts[0].bearings", "at least two bearings"),
 ])
 def test_rules(pair, mutate, path, words):
