@@ -122,6 +122,15 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # e.g. `gearbox log info LOG | head`: the reader left; not an error of ours
+        sys.stderr.close()
+        return 0
+    except OSError as err:
+        # a file the user named cannot be read or written (missing folder, permissions)
+        print(f"gearbox {args.command}: {err.strerror or err}: {err.filename or ''}",
+              file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
