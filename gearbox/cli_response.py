@@ -68,6 +68,9 @@ def cmd_speedmap(args) -> int:
                                    shaft_harmonics=args.shaft_harmonics,
                                    stability=not args.no_stability,
                                    progress=_Progress(f"{model} speed map", show))
+    if not np.any(results[models[-1]].rms):
+        print("note: the response is zero everywhere: the description has no mesh excitation "
+              "([meshes.excitation], docs/excitation.md) and no --case was given", file=sys.stderr)
     for model, r in results.items():
         unstable = r.unstable_speeds_hz
         print(f"{model}: {r.speeds_hz.size} speeds {r.speeds_hz[0]:g}-{r.speeds_hz[-1]:g} Hz, "

@@ -148,7 +148,9 @@ def paper_harmonic_set(tx: Transmission, mesh_harmonics: int, shaft_harmonics: i
             ns = 0
         out = out | hb.HarmonicSet.paper(mesh_harmonics, ns, o["mesh"], [o["shaft_i"], o["shaft_j"]])
     if include_excitation and system is not None:
-        out = out | hb.HarmonicSet.from_orders(hb.excitation_orders(system))
+        forced = hb.excitation_orders(system)
+        if len(forced):
+            out = out | hb.HarmonicSet.from_orders(forced)
     return out
 
 
