@@ -176,8 +176,12 @@ def _verify(system, st, dof, args):
     opts = {"rtol": 1e-9} if args.verify != "fast" else {}
     stp = Stepper.create(system, args.verify, q0=q0[:, 0], qdot0=v0[:, 0], **opts)
     period = minimal_period(system, args.speed)
-    n = args.points * args.periods
-    times = np.arange(1, n + 1) * period / args.points
+    # enough samples that the spectrum of the integration does not alias: above twice the
+    # highest harmonic of the response within one minimal period
+    cycles = int(round(period * args.speed * st.harmonics.max() / st.period_revs))
+    per_period = max(args.points, 4 * cycles)
+    n = per_period * args.periods
+    times = np.arange(1, n + 1) * period / per_period
     i = st.dof_names.index(dof)
     x = [q0[i, 0]]
     inputs = StepInputs(args.speed)

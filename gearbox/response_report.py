@@ -41,7 +41,8 @@ def response_at_30hz(out: Path, text: str, quick: bool) -> dict:
     ref = hb.solve(system, 30.0, paper_harmonic_set(tx, 6, 6, system=system))
     _, q0 = ref.time_history(np.array([0.0]))
     _, v0 = ref.time_history(np.array([0.0]), derivative=1)
-    n = 2000 if quick else 8000
+    # samples over the period: well above twice the highest harmonic (no aliasing)
+    n = max(2000 if quick else 8000, 4 * int(ref.harmonics.max()))
     times = np.arange(1, n + 1) * ref.period / n
     stepper = Stepper.create(system, "fast", q0=q0[:, 0], qdot0=v0[:, 0])
     i = system.dof_index(DOF)
