@@ -74,18 +74,21 @@ class Gearbox(Fmi2Slave):
         self._inputs_key = self._inputs_held = None
         self._recorder = None
         self._failures = 0
+        self._out_buffer = None     # float64 array the outputs are written into, then listed
+        self._output_index, self._input_index = {}, {}   # value reference -> position
         inputs = iter(range(len(self._torque) + len(self._ste) + 1))
         outputs = iter(range(len(self._out)))
         for var in fv.fmu_variables(self._gears, self._meshes, self._build["label"]):
             kind = _TYPES[var.type]
             text = f"{var.description} [{var.unit}]" if var.unit else var.description
             extra = {}
+            index = None
             if var.causality == "output":
-                i = next(outputs)
+                i = index = next(outputs)
                 extra["getter"] = lambda i=i: self._out[i]
                 variability = Fmi2Variability.continuous
             elif var.causality == "input":
-                i = next(inputs)
+                i = index = next(inputs)
                 extra["getter"] = lambda i=i: self._get_input(i)
                 extra["setter"] = lambda value, i=i: self._set_input(i, value)
                 variability = Fmi2Variability.continuous
@@ -93,10 +96,35 @@ class Gearbox(Fmi2Slave):
                 extra["getter"] = lambda name=var.name: self._params[name]
                 extra["setter"] = lambda value, name=var.name: self._set_param(name, value)
                 variability = Fmi2Variability.fixed  # refused after initialisation
-            self.register_variable(kind(var.name, causality=_CAUSALITY[var.causality],
-                                        variability=variability, description=text, **extra))
+            scalar = kind(var.name, causality=_CAUSALITY[var.causality],
+                          variability=variability, description=text, **extra)
+            self.register_variable(scalar)
+            if index is not None and var.type == "Real":
+                table = self._output_index if var.causality == "output" else self._input_index
+                table[scalar.value_reference] = index
 
     # -- variable access (never raises) ----------------------------------------------------
+    # pythonfmu's C layer calls get_real/set_real by name with a list of value references
+    # and reads back a list of floats; the base class then calls one getter/setter closure
+    # per variable after an isinstance check. Outputs and inputs, the per-step traffic, are
+    # served here straight from their lists; any other reference takes the base class's path
+    # (same values, same TypeError for a non-Real reference).
+    def get_real(self, vrs):
+        out, index = self._out, self._output_index
+        try:
+            return [out[index[vr]] for vr in vrs]
+        except KeyError:
+            return super().get_real(vrs)
+
+    def set_real(self, vrs, values):
+        index = self._input_index
+        for vr, value in zip(vrs, values):
+            i = index.get(vr)
+            if i is None:
+                super().set_real([vr], [value])
+            else:
+                self._set_input(i, value)
+
     def _get_input(self, i):
         if i == 0:
             return self._speed
@@ -270,7 +298,9 @@ class Gearbox(Fmi2Slave):
         if not math.isfinite(current_time) or abs(current_time - st.t) > 1e-9 * max(1.0, abs(st.t)):
             return self._discard(f"communication time t = {current_time!r} s differs from the "
                                  f"FMU's time {st.t!r} s (restore a state to step from elsewhere)")
-        bad = self._bad_inputs()
+        # one sum is finite for finite inputs (or overflows to inf: then the detailed check)
+        bad = (self._bad_inputs() if not math.isfinite(self._speed + sum(self._torque)
+                                                        + sum(self._ste)) else "")
         if bad:
             return self._discard(f"non-finite inputs at t = {current_time!r} s: {bad}")
         t1 = current_time + step_size
@@ -346,10 +376,18 @@ class Gearbox(Fmi2Slave):
         return harmonics
 
     def _update_outputs(self):
-        import numpy as np
+        # order of fmu_variables.output_names: theta, q, q', then (dte, force) of each mesh
         o = self._stepper.outputs()
-        mesh = np.column_stack([o.transmission_error, o.mesh_force]).ravel()
-        self._out = np.concatenate([[o.theta], o.displacement, o.velocity, mesh]).tolist()
+        buf, n = self._out_buffer, o.displacement.size
+        if buf is None or buf.size != 1 + 2 * n + 2 * o.mesh_force.size:
+            import numpy as np
+            buf = self._out_buffer = np.empty(1 + 2 * n + 2 * o.mesh_force.size)
+        buf[0] = o.theta
+        buf[1:n + 1] = o.displacement
+        buf[n + 1:2 * n + 1] = o.velocity
+        buf[2 * n + 1::2] = o.transmission_error
+        buf[2 * n + 2::2] = o.mesh_force
+        self._out = buf.tolist()
 
     # -- state --------------------------------------------------------------------------------
     def _get_fmu_state(self):

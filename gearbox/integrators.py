@@ -340,6 +340,20 @@ def _solver():
 _solve = _solver()
 
 
+def _solver1():
+    """Single dense solve A x = b, b a vector, without the wrapper cost (see :func:`_solver`)."""
+    try:
+        from numpy.linalg import _umath_linalg
+        fn = _umath_linalg.solve1
+        fn(np.eye(2), np.ones(2))
+        return fn
+    except Exception:                                  # pragma: no cover - other numpy builds
+        return np.linalg.solve
+
+
+_solve1 = _solver1()
+
+
 class SubstepMaps:
     """Affine maps x_{j+1} = T_j x_j + b_j of a batch of collocation sub-steps.
 
@@ -426,6 +440,27 @@ class SubstepMaps:
             B[i_tau:, self._slices[4]] += mats.Ht.T
         self.big = {"add": add, "replace": rep}
         self.E, self.Ht, self.n_v, self.i_ste, self.i_tau = mats.E, mats.Ht, nv, i_ste(0, 0, 0), i_tau
+        self.s, self.n_mesh = s, n_mesh
+        # One sub-step applied to a known state (:meth:`step`): T x and R x come from the few
+        # entries of v that T and R depend on (1 and the node-0 variation), contracted with x
+        # first, so T (2n x 2n) is never formed; the rest of big gives lhs, HD, c and b.
+        self._v = np.zeros(nv)
+        self._v[0] = 1.0
+        self._v_ste = self._v[self.i_ste:self.i_tau].reshape(s, n_mesh, 2)
+        self._direct = {}
+        for mode, B in self.big.items():
+            Bt = B[:, self._slices[3]].reshape(nv, n2, n2)
+            Br = B[:, self._slices[2]].reshape(nv, q, n2 + 1)[:, :, :n2]
+            rows = np.nonzero(np.any(Bt != 0, axis=(1, 2)) | np.any(Br != 0, axis=(1, 2)))[0]
+            if rows.size and np.array_equal(rows, np.arange(rows[0], rows[-1] + 1)):
+                rows = slice(int(rows[0]), int(rows[-1]) + 1)   # a view, not a gather
+            Bx = np.concatenate([Bt[rows], Br[rows]], axis=1)
+            k = Bx.shape[0]
+            Bx = np.ascontiguousarray(Bx.reshape(k * (n2 + q), n2))
+            c_cols = np.arange(self._slices[2].start + n2, self._slices[2].stop, n2 + 1)
+            Bo = np.ascontiguousarray(np.hstack([B[:, self._slices[0]], B[:, self._slices[1]],
+                                                 B[:, c_cols], B[:, self._slices[4]]]))
+            self._direct[mode] = (rows, k, Bx, Bo)
 
     def maps(self, vals: np.ndarray, ste: np.ndarray, torque: np.ndarray, mode: str):
         """T (p, 2n, 2n) and b (p, 2n) of p sub-steps.
@@ -451,3 +486,26 @@ class SubstepMaps:
         T = out[:, sl[3]].reshape(p, n2, n2) - Y[:, :, :n2]
         b = out[:, sl[4]] - Y[:, :, n2]
         return T, b
+
+    def step(self, x: np.ndarray, vals: np.ndarray, ste: np.ndarray, torque: np.ndarray,
+             mode: str) -> np.ndarray:
+        """x_{n+1} = T x_n + b of one sub-step, without forming T (the same map as
+        :meth:`maps` with p = 1, equal to rounding; cheaper when x_n is known).
+
+        x : (2n,) state at the start;  vals : (s, n_mesh, 6) mesh functions at the nodes;
+        ste : (n_mesh,) input STE [m];  torque : (g,) [N m];  mode : "add" | "replace".
+        Returns a new array (2n,).
+        """
+        sp, r, n2 = self.shape
+        q = sp * r
+        v = self._v                                   # v[0] = 1 stays; the rest is overwritten
+        v[1:self.i_ste] = vals.reshape(-1)
+        np.multiply(vals[..., :2], ste[:, None], out=self._v_ste)
+        v[self.i_tau:] = torque
+        rows, k, Bx, Bo = self._direct[mode]
+        xr = v[rows] @ (Bx @ x).reshape(k, n2 + q)              # [T x; R x]
+        o = v @ Bo                                              # lhs | HD | c | b
+        lhs = o[:q * q].reshape(q, q)
+        HD = o[q * q:q * q + n2 * q].reshape(n2, q)
+        z = _solve1(lhs, xr[n2:] + o[q * q + n2 * q:q * q + n2 * q + q])
+        return xr[:n2] + o[q * q + n2 * q + q:] - HD @ z

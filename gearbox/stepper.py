@@ -258,6 +258,12 @@ class Stepper:
         self.table = CoefficientTable(system.meshes)
         self._W, self._cd = mesh_rows(system)
         self._W0 = np.ascontiguousarray(self._W[0::2])
+        # [W q; W q'] in one product for the outputs
+        n, r = system.n_dof, self._W.shape[0]
+        self._W2 = np.zeros((2 * r, 2 * n))
+        self._W2[:r, :n] = self._W2[r:, n:] = self._W
+        self._cd0 = self._cd[0::2].copy()
+        self._end_array = (None, None)    # (end_values tuple, the same as an array)
         self._internal = {}
         self._checked = (None, None)      # (raw inputs, their checked copy), see _check
         zero_inputs = StepInputs(0.0, _frozen(np.zeros(self.n_gears)),
@@ -319,6 +325,7 @@ class Stepper:
             raise SpecError(problems)
         self._t, self._theta = float(state.t), float(state.theta)
         self._x = np.concatenate([state.q, state.qdot]).astype(float)
+        self._x.flags.writeable = False   # never changed in place: outputs share views of it
         self.steps, self.rhs_evaluations = state.steps, state.rhs_evaluations
         self.rejected_steps = state.rejected_steps
         self._inputs = inputs
@@ -431,6 +438,7 @@ class Stepper:
                            f"(parametric instability or an excitation beyond the linear model)")
         # theta: exact integral of the linear speed ramp (trapezoid rule is exact for it)
         self._theta = self._theta + math.pi * dt * (inputs.speed_hz + inputs.end_speed_hz)
+        x.flags.writeable = False
         self._t, self._x, self._inputs = t_target, x, inputs
         internal["end_theta"] = self._theta if internal.get("end_values") is not None else None
         self.steps += steps
@@ -454,23 +462,28 @@ class Stepper:
 
     def outputs(self) -> StepOutputs:
         """Displacements, velocities, dynamic transmission error and mesh force at t."""
-        n = self.system.n_dof
-        q, v = self._x[:n], self._x[n:]
+        n, x = self.system.n_dof, self._x
         # mesh functions at t: those the method evaluated at the end of its last interval
         # (part of the state, so outputs after set_state are bit-identical), else evaluated
-        vals = self._internal.get("end_values")
-        if vals is None or self._internal.get("end_theta") != self._theta:
+        internal = self._internal
+        vals = internal.get("end_values")
+        if vals is None or internal.get("end_theta") != self._theta:
             vals = self.table.values(self._theta)
         else:
-            vals = np.asarray(vals).reshape(self.n_mesh, -1)
+            held = self._end_array           # the tuple's array form, converted once
+            if held[0] is not vals:
+                held = self._end_array = (vals, np.array(vals, dtype=float).reshape(self.n_mesh, -1))
+            vals = held[1]
         e = self._effective_ste(vals[:, 3], self._inputs)
-        wq, wv = self._W @ q, self._W @ v
-        dte = wq[0::2] - e
-        cd = self._cd[0::2]
-        force = (vals[:, 0] * dte + vals[:, 1] * wq[1::2]
-                 + cd * (vals[:, 0] * wv[0::2] + vals[:, 1] * wv[1::2]))
-        return StepOutputs(self._t, self._theta, self._inputs.end_speed_hz, _frozen(q),
-                           _frozen(v), _frozen(dte), _frozen(force))
+        r = 2 * self.n_mesh
+        w = self._W2 @ x                      # [W q; W q']
+        a0, a1 = vals[:, 0], vals[:, 1]
+        dte = w[0:r:2] - e
+        force = a0 * dte + a1 * w[1:r:2] + self._cd0 * (a0 * w[r::2] + a1 * w[r + 1::2])
+        dte.flags.writeable = force.flags.writeable = False
+        # x is read-only and never changed in place, so its views are safe to hand out
+        return StepOutputs(self._t, self._theta, self._inputs.end_speed_hz, x[:n], x[n:],
+                           dte, force)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -521,6 +534,7 @@ class ExponentialStepper(Stepper):
                        "max_mesh_deflection": 1e-2}
     _CACHE_SIZE = 16
     _CHUNK = 256
+    _DIRECT = 2          # up to this many sub-steps per interval: SubstepMaps.step each
 
     def __init__(self, system, method, t0, theta0, q0, qdot0, options):
         problems = []
@@ -536,6 +550,7 @@ class ExponentialStepper(Stepper):
         self.nodes = lobatto_nodes(options["order"])
         self.model = ModalModel(system, self.torque_dofs)
         self._cache = OrderedDict()
+        self._tau_cache = {}
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
 
@@ -562,6 +577,16 @@ class ExponentialStepper(Stepper):
             self._cache.move_to_end(key)
         return maps
 
+    def _node_times(self, n_sub: int, hs: float) -> np.ndarray:
+        """Times of the collocation nodes after the interval start, shape (n_sub, s) [s]."""
+        key = (n_sub, hs)
+        tau = self._tau_cache.get(key)
+        if tau is None:
+            if len(self._tau_cache) > 64:
+                self._tau_cache.clear()
+            tau = self._tau_cache[key] = (np.arange(n_sub)[:, None] + self.nodes[None, :]) * hs
+        return tau
+
     def _integrate(self, t0, t1, x, theta0, inputs):
         dt = t1 - t0
         n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end)
@@ -576,6 +601,17 @@ class ExponentialStepper(Stepper):
         theta_mod = theta0 % self.table.period_rad
         a = 2.0 * math.pi * inputs.speed_hz
         c = math.pi * (inputs.end_speed_hz - inputs.speed_hz) / dt
+        if n_sub <= self._DIRECT:
+            # the common case (one or two sub-steps per communication step): each sub-step
+            # applied to the state directly, without forming its 2n x 2n matrix
+            tau = self._node_times(n_sub, hs)
+            th = theta_mod + a * tau if c == 0.0 else theta_mod + tau * (a + c * tau)
+            vals = self.table.values(th)
+            ste, torque, mode = inputs.ste, inputs.torque, inputs.ste_mode
+            for k in range(n_sub):
+                x = maps.step(x, vals[k], ste, torque, mode)
+            return x, n_sub, n_sub * s, 0, {"last_step": hs,
+                                            "end_values": tuple(vals[-1, -1].ravel().tolist())}
         for j0 in range(0, n_sub, self._CHUNK):
             p = min(n_sub, j0 + self._CHUNK) - j0
             tau = (np.arange(j0, j0 + p)[:, None] + self.nodes[None, :]) * hs
