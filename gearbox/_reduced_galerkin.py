@@ -9,12 +9,17 @@ one system of size 2 n_mesh c per residue class of c two-sided orders. Pure nume
 """
 from __future__ import annotations
 
+from math import gcd
+
 import numpy as np
 
 from .errors import SolverError
+from ._krylov import gmres_batched
 from ._periodic import Prepared
 
 _MEMORY_ELEMENTS = 4_000_000  # complex elements per batched block matrix chunk (~64 MB)
+ITERATIVE_MIN_SIZE = 96       # classes with fewer reduced unknowns are always solved directly
+PRECONDITIONER_FRACTION = 0.3  # see preconditioner_gcd
 
 
 def classes(prep: Prepared, hs: np.ndarray):
@@ -38,15 +43,31 @@ def classes(prep: Prepared, hs: np.ndarray):
 
 def _toeplitz(prep: Prepared, ks: np.ndarray) -> np.ndarray:
     """dS_{k-l} blocks (variation only) for one class, shape (c, c, r, r)."""
-    c, r = ks.size, prep.rank
-    T = np.zeros((c, c, r, r), dtype=complex)
+    r = prep.rank
     diff = ks[:, None] - ks[None, :]
-    for i, j in zip(*np.nonzero(diff)):
-        d = int(diff[i, j])
-        Sd = prep.S.get(abs(d))
-        if Sd is not None:
-            T[i, j] = Sd if d > 0 else np.conj(Sd)
-    return T
+    top = max(prep.S)
+    table = np.zeros((top + 1, r, r), dtype=complex)
+    for k, Sk in prep.S.items():
+        if k > 0:
+            table[k] = Sk
+    d = np.abs(diff)
+    T = table[np.minimum(d, top)] * (d <= top)[..., None, None]
+    return np.where((diff < 0)[..., None, None], np.conj(T), T)
+
+
+def preconditioner_gcd(prep: Prepared, fraction: float = PRECONDITIONER_FRACTION) -> int:
+    """Period g_p of the dominant stiffness variation: the gcd of the orders whose block S_k is
+    at least ``fraction`` of the largest. Orders multiple of g_p form the block-diagonal
+    preconditioner of the iterative solve (mesh orders when shaft orders are weaker)."""
+    big = {k: np.abs(Sk).max() for k, Sk in prep.S.items() if k > 0}
+    if not big:
+        return 0
+    top = max(big.values())
+    g = 0
+    for k, v in big.items():
+        if v >= fraction * top:
+            g = gcd(g, int(k))
+    return g
 
 
 def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np.ndarray):
@@ -80,11 +101,18 @@ def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np
 
 
 def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndarray,
-                   F_hs: np.ndarray) -> np.ndarray:
+                  F_hs: np.ndarray, tolerance: float | None = None,
+                  statistics: dict | None = None) -> np.ndarray:
     """Elastic response C_out eta_k for every two-sided order, shape (S, o, n_hs).
 
     F_hs (n_dof, n_hs) are the force coefficients; w0 (S,) base angular frequencies [rad/s].
     Classes without force have the exact solution 0; classes of equal size are batched.
+
+    ``tolerance`` None: every coupled class by LU (exact to rounding). A float: classes of at
+    least ITERATIVE_MIN_SIZE reduced unknowns that split into sub-classes modulo
+    :func:`preconditioner_gcd` are solved by GMRES preconditioned with those sub-classes' exact
+    blocks, to a relative residual ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds
+    that do not get there are solved by LU. ``statistics`` (a dict) receives the counts.
     """
     S, o, r = w0.size, C_out.shape[0], prep.rank
     out = np.zeros((S, o, hs.size), dtype=complex)
@@ -102,11 +130,18 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
         T1 = T0 * (ks[:, None, :, None, None] * prep.D)
         coupled = bool(np.any(T0))
         f_eta = f_eta_all[idx]                                        # (n_cls, c, n_e)
-        chunk = max(1, _MEMORY_ELEMENTS // max(1, idx.shape[0] * c * c * r * r * 3))
+        per_speed = idx.shape[0] * c * c * r * r * 3
+        if tolerance is not None and coupled and _splits(prep, ks, N):
+            per_speed = idx.shape[0] * N * 70                         # Krylov basis, no G
+        chunk = max(1, _MEMORY_ELEMENTS // max(1, per_speed))
         for s0 in range(0, S, chunk):
             w = w0[s0:s0 + chunk]
             R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out)
-            if coupled:
+            if coupled and tolerance is not None and _splits(prep, ks, N):
+                z = _iterative(prep, ks, T0, T1, R, P, w, float(tolerance), statistics)
+                g = _apply_T(T0, T1, w, z)
+                vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
+            elif coupled:
                 TE = T0 + 1j * w[:, None, None, None, None, None] * T1   # (s, n, c, c, r, r)
                 # block (k, l) = R_k dS_{k-l} E_l; r = 2 per mesh, so sum explicitly
                 TEm = TE.transpose(0, 1, 2, 4, 3, 5).reshape(w.size, idx.shape[0], c, r, N)
@@ -127,6 +162,81 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
                 conj_idx = [index[-int(k)] for k in hs[cls]]
                 out[s0:s0 + chunk, :, conj_idx] = np.conj(vals[:, n].transpose(0, 2, 1))
     return out
+
+
+def _splits(prep: Prepared, ks: np.ndarray, N: int) -> bool:
+    """Whether classes ks (n_cls, c) are large and split into several preconditioner blocks."""
+    gp = preconditioner_gcd(prep)
+    return N >= ITERATIVE_MIN_SIZE and gp > 0 and np.unique(ks[0] % gp).size > 1
+
+
+def _apply_T(T0, T1, w, z):
+    """sum_l dS_{k-l} (I + i l w0 D) z_l for z (s, n, c, r) -> (s, n, c, r)."""
+    s_, n, c, r = z.shape
+    A0 = T0.transpose(0, 1, 3, 2, 4).reshape(n, c * r, c * r)
+    A1 = T1.transpose(0, 1, 3, 2, 4).reshape(n, c * r, c * r)
+    x = z.reshape(s_, n, c * r).transpose(1, 2, 0)                    # (n, N, s)
+    y = (A0 @ x).transpose(2, 0, 1) + 1j * w[:, None, None] * (A1 @ x).transpose(2, 0, 1)
+    return y.reshape(s_, n, c, r)
+
+
+def _iterative(prep, ks, T0, T1, R, P, w, tolerance, statistics):
+    """GMRES on G z = P, G = I + R (T0 + i w T1), one class at a time, speeds batched.
+
+    Preconditioner: the exact G restricted to couplings k - l = 0 mod g_p (block diagonal after
+    sorting the class by k mod g_p; each block inverted per speed). Returns z (s, n, c, r).
+    """
+    s_, n, c, r = P.shape
+    N = c * r
+    gp = preconditioner_gcd(prep)
+    z = np.empty_like(P)
+    for m in range(n):
+        A0 = T0[m].transpose(0, 2, 1, 3).reshape(N, N)
+        A1 = T1[m].transpose(0, 2, 1, 3).reshape(N, N)
+        Rm = R[:, m]                                                  # (s, c, r, r)
+        blocks = []                                                   # (positions, inverse)
+        key = ks[m] % gp
+        for kk in np.unique(key):
+            pos = np.nonzero(key == kk)[0]
+            sub = (pos[:, None] * r + np.arange(r)).ravel()
+            TEb = (A0[np.ix_(sub, sub)][None] + 1j * w[:, None, None] * A1[np.ix_(sub, sub)][None])
+            Gb = np.einsum("skab,skbn->skan", Rm[:, pos], TEb.reshape(s_, pos.size, r, sub.size))
+            Gb = Gb.reshape(s_, sub.size, sub.size) + np.eye(sub.size)
+            blocks.append((sub, np.linalg.inv(Gb)))
+
+        def operator(x, act):
+            y = (x @ A0.T) + 1j * w[act, None] * (x @ A1.T)
+            return x + np.einsum("skab,skb->ska", Rm[act], y.reshape(-1, c, r)).reshape(-1, N)
+
+        def preconditioner(x, act):
+            y = np.empty_like(x)
+            for sub, inv in blocks:
+                y[:, sub] = np.einsum("sab,sb->sa", inv[act], x[:, sub])
+            return y
+
+        b = P[:, m].reshape(s_, N)
+        x, rel, its = gmres_batched(operator, preconditioner, b, tolerance=tolerance)
+        bad = np.nonzero(rel > tolerance)[0]
+        for j in bad:                                                 # LU where GMRES failed
+            G = np.eye(N) + np.einsum("kab,kbn->kan", Rm[j],
+                                      (A0 + 1j * w[j] * A1).reshape(c, r, N)).reshape(N, N)
+            try:
+                x[j] = np.linalg.solve(G, b[j])
+            except np.linalg.LinAlgError as exc:
+                raise SolverError(f"singular harmonic balance matrix at w0 = {w[j]} rad/s") \
+                    from exc
+        if statistics is not None:
+            statistics["iterative_solves"] = statistics.get("iterative_solves", 0) + s_
+            statistics["direct_fallbacks"] = statistics.get("direct_fallbacks", 0) + bad.size
+            statistics["max_iterations"] = max(statistics.get("max_iterations", 0),
+                                               int(its.max(initial=0)))
+            ok = rel[rel <= tolerance]
+            statistics["max_relative_residual"] = max(
+                statistics.get("max_relative_residual", 0.0), float(ok.max(initial=0.0)))
+            statistics["tolerance"] = tolerance
+            statistics["preconditioner_gcd"] = gp
+        z[:, m] = x.reshape(s_, c, r)
+    return z
 
 
 def rigid_coordinates(prep: Prepared, hs: np.ndarray, w0: np.ndarray, F_hs: np.ndarray) -> np.ndarray:

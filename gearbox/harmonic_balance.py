@@ -45,11 +45,14 @@ from ._reduced_galerkin import force_matrix, one_sided, rigid_coordinates, solve
 from .harmonic_sets import HarmonicSet, SteadyState, as_set
 
 __all__ = ["HarmonicSet", "SteadyState", "solve", "solve_full", "newton_iterate", "lti_system",
-           "lti_response", "speed_map", "prepare", "stiffness_orders", "excitation_orders"]
+           "lti_response", "speed_map", "prepare", "stiffness_orders", "excitation_orders",
+           "SPEED_MAP_TOLERANCE"]
+
+SPEED_MAP_TOLERANCE = 1e-12   # relative residual of the iterative reduced solve in speed maps
 
 
 def solve(system: LTVSystem, speed_hz: float, harmonics, *, external_force=None,
-          prepared: Prepared | None = None) -> SteadyState:
+          prepared: Prepared | None = None, tolerance: float | None = None) -> SteadyState:
     """Periodic steady state by harmonic balance at one speed (eqs. 31-35, one linear solve).
 
     Parameters
@@ -64,6 +67,10 @@ def solve(system: LTVSystem, speed_hz: float, harmonics, *, external_force=None,
         system's common period, added to the STE force.
     prepared : Prepared, optional
         Result of :func:`prepare` for this system and force (reuse across calls).
+    tolerance : float, optional
+        None (default): every coupled harmonic class is solved by LU (exact to rounding). A
+        value: large classes (shaft-order stiffness) by preconditioned GMRES to this relative
+        residual of the reduced system, LU where it does not converge (see :func:`speed_map`).
 
     Returns
     -------
@@ -75,7 +82,7 @@ def solve(system: LTVSystem, speed_hz: float, harmonics, *, external_force=None,
     w0 = np.array([2.0 * np.pi * f / system.period_revs])
     hs = two_sided(H)
     F_hs = force_matrix(prep, hs)
-    eta = solve_reduced(prep, hs, w0, np.eye(prep.n_elastic), F_hs)[0]
+    eta = solve_reduced(prep, hs, w0, np.eye(prep.n_elastic), F_hs, _tolerance(tolerance))[0]
     Q = prep.elastic @ eta + prep.rigid @ rigid_coordinates(prep, hs, w0, F_hs)[0]
     Q = Q[:, one_sided(hs, H)]
     if not np.all(np.isfinite(Q)):
@@ -285,8 +292,19 @@ def lti_response(system: LTVSystem, speed_hz: float, harmonics, *,
     return dataclasses.replace(st, model="LTI")
 
 
+def _tolerance(tolerance):
+    if tolerance is None:
+        return None
+    t = float(tolerance)
+    if not np.isfinite(t) or not 0 < t < 1e-2:
+        raise SpecError([Problem("tolerance", "must be None or a relative residual in (0, 1e-2)",
+                                 tolerance)])
+    return t
+
+
 def speed_map(system: LTVSystem, speeds_hz, harmonics, dof, *, model: str = "LTV",
-              external_force=None) -> np.ndarray:
+              external_force=None, tolerance: float | None = SPEED_MAP_TOLERANCE,
+              statistics: dict | None = None) -> np.ndarray:
     """r.m.s. of the dynamic response of one DOF against speed (paper §6, Figs. 16-17).
 
     Parameters
@@ -300,15 +318,27 @@ def speed_map(system: LTVSystem, speeds_hz, harmonics, dof, *, model: str = "LTV
         DOF name or index.
     model : {"LTV", "LTI"}
 
+    tolerance : float or None
+        Relative residual ||P - G z|| / ||P|| to which large coupled classes (stiffness varying
+        at shaft orders, Table 5 cases III and IV) are solved by GMRES preconditioned with the
+        mesh-order blocks (default :data:`SPEED_MAP_TOLERANCE`, 1e-12; measured error
+        against LU < 1e-11 relative on configuration 1). Speeds where GMRES does not reach it are
+        solved by LU. None: LU everywhere (exact to rounding, ~20x slower for cases III/IV).
+    statistics : dict, optional
+        Filled with ``tolerance``, ``iterative_solves``, ``direct_fallbacks``,
+        ``max_iterations``, ``max_relative_residual`` and ``preconditioner_gcd`` when the
+        iterative path is used.
+
     Returns
     -------
     ndarray (n_s,)
         r.m.s. of q_dof - mean over the period [m or rad]. Speeds are solved in batches (one
-        batched LU per harmonic class), without diagnostics.
+        batched LU or batched GMRES per harmonic class), without diagnostics.
     """
     if model not in ("LTV", "LTI"):
         raise SpecError([Problem("model", "must be 'LTV' or 'LTI'", model)])
     speeds = check_speed(speeds_hz, "speeds_hz").ravel()
+    tol = _tolerance(tolerance)
     sys_ = lti_system(system) if model == "LTI" else system
     if isinstance(dof, str):
         if dof not in system.dof_names:
@@ -332,7 +362,7 @@ def speed_map(system: LTVSystem, speeds_hz, harmonics, dof, *, model: str = "LTV
         hs = two_sided(H)
         F_hs = force_matrix(prep, hs)
         w0 = 2.0 * np.pi * speeds[js] / system.period_revs
-        q = solve_reduced(prep, hs, w0, prep.elastic[i:i + 1], F_hs)[:, 0]        # (S, n_hs)
+        q = solve_reduced(prep, hs, w0, prep.elastic[i:i + 1], F_hs, tol, statistics)[:, 0]
         q = q + np.einsum("r,srk->sk", prep.rigid[i], rigid_coordinates(prep, hs, w0, F_hs))
         out[js] = np.sqrt(np.sum(np.abs(q[:, hs != 0]) ** 2, axis=1))
     if not np.all(np.isfinite(out)):

@@ -261,3 +261,62 @@ def test_bad_solver_input_raises(pair):
         hb.speed_map(system, [10.0, 0.0], H, 0)
     with pytest.raises(SpecError, match="dof"):
         hb.solve(system, 10.0, H).rms("nope")
+
+
+# ---- iterative reduced solve (shaft-order stiffness) ------------------------------------------
+@pytest.fixture(scope="module")
+def config1_case_iv():
+    from gearbox import description_io, model, speedmaps
+    tx = description_io.load("config1")
+    system = model.build(tx, model.ModelSettings(case="IV"))
+    return system, speedmaps.paper_harmonic_set(tx, 4, 2, system=system)
+
+
+def test_iterative_speed_map_equals_direct_lu(config1_case_iv):
+    """Case IV (stiffness at shaft orders: one 450-unknown class): GMRES preconditioned by the
+    mesh-order blocks against LU, across resonances of the map."""
+    system, H = config1_case_iv
+    speeds = np.array([3.0, 28.12, 30.0, 48.5, 53.5, 120.0, 400.0, 911.0, 1800.0])
+    stats = {}
+    fast = hb.speed_map(system, speeds, H, "pinion.y", statistics=stats)
+    exact = hb.speed_map(system, speeds, H, "pinion.y", tolerance=None)
+    assert np.allclose(fast, exact, rtol=1e-10, atol=0)
+    assert stats["tolerance"] == hb.SPEED_MAP_TOLERANCE and stats["direct_fallbacks"] == 0
+    assert stats["iterative_solves"] == speeds.size and stats["preconditioner_gcd"] == 918
+    assert 0 < stats["max_relative_residual"] <= hb.SPEED_MAP_TOLERANCE
+    one = hb.solve(system, 48.5, H, tolerance=1e-12)
+    ref = hb.solve(system, 48.5, H)
+    assert _rel(one.Q, ref.Q) < 1e-10
+    assert abs(one.residual_norm - ref.residual_norm) < 1e-8 * ref.residual_norm
+
+
+def test_iterative_solve_falls_back_to_lu_when_tolerance_is_unreachable(config1_case_iv):
+    system, H = config1_case_iv
+    speeds = np.array([30.0, 53.5])
+    stats = {}
+    fast = hb.speed_map(system, speeds, H, "pinion.y", tolerance=1e-30, statistics=stats)
+    exact = hb.speed_map(system, speeds, H, "pinion.y", tolerance=None)
+    assert stats["direct_fallbacks"] == speeds.size
+    assert np.allclose(fast, exact, rtol=1e-12, atol=0)
+
+
+def test_batched_gmres_solves_independent_systems():
+    from gearbox._krylov import gmres_batched
+    rng = np.random.default_rng(4)
+    S, N = 5, 40
+    A = np.eye(N) + 0.3 * (rng.standard_normal((S, N, N)) + 1j * rng.standard_normal((S, N, N))) \
+        / np.sqrt(N)
+    b = rng.standard_normal((S, N)) + 1j * rng.standard_normal((S, N))
+    b[2] = 0.0
+    x, rel, its = gmres_batched(lambda v, a: np.einsum("sij,sj->si", A[a], v), lambda v, a: v, b,
+                                tolerance=1e-12, max_iterations=N)
+    ref = np.linalg.solve(A, b[..., None])[..., 0]
+    assert np.abs(x - ref).max() < 1e-10 * np.abs(ref).max()
+    assert np.all(rel <= 1e-12) and its[2] == 0 and np.all(its[[0, 1, 3, 4]] > 1)
+
+
+@pytest.mark.parametrize("tolerance", [0.0, -1e-10, 0.5, np.nan])
+def test_bad_tolerance_raises(pair, tolerance):
+    system, info = pair
+    with pytest.raises(SpecError, match="tolerance"):
+        hb.speed_map(system, [10.0], hb.HarmonicSet.from_orders([12]), 0, tolerance=tolerance)

@@ -1,0 +1,112 @@
+"""Right-preconditioned GMRES for many independent linear systems at once (one per speed).
+
+The harmonic-balance speed map solves A_s x_s = b_s for hundreds of speeds s with the same
+structure; running the Arnoldi process for all of them together turns every operator application
+into one matrix-matrix product. Givens rotations (complex form) give each system's residual norm
+at every step; each system stops at its own step count. With right preconditioning the GMRES
+residual is the residual of the original system, so the tolerance is on ||b - A x|| / ||b||; the
+caller re-checks it on the returned x. Pure numerics: no I/O.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+
+def gmres_batched(apply_operator: Callable, apply_preconditioner: Callable, b: np.ndarray, *,
+                  tolerance: float, max_iterations: int = 60, restarts: int = 3):
+    """Solve A_s x_s = b_s for every s with GMRES(max_iterations), preconditioner M_s ~ A_s.
+
+    Parameters
+    ----------
+    apply_operator, apply_preconditioner : callable ``(x, active) -> y``
+        x (n_active, N) complex; active the indices of the systems in x. Return A_s x_s and
+        M_s^-1 x_s, same shape.
+    b : ndarray of complex, shape (S, N)
+    tolerance : float
+        Target relative residual ||b - A x|| / ||b||.
+    max_iterations : int
+        Krylov dimension per cycle.
+    restarts : int
+        Further cycles started from the current residual for systems not yet converged.
+
+    Returns
+    -------
+    x : ndarray (S, N)
+    relative_residual : ndarray (S,)
+        ||b - A x|| / ||b||, recomputed from x (0 where b = 0).
+    iterations : ndarray of int (S,)
+        Operator applications used per system.
+    """
+    S, N = b.shape
+    x = np.zeros_like(b)
+    bnorm = np.linalg.norm(b, axis=1)
+    iterations = np.zeros(S, dtype=np.int64)
+    rel = np.zeros(S)
+    active = np.nonzero(bnorm > 0)[0]
+    r = b[active]
+    for _ in range(1 + int(restarts)):
+        if active.size == 0:
+            break
+        dx, used = _cycle(apply_operator, apply_preconditioner, r, active,
+                          tolerance * bnorm[active], int(max_iterations))
+        x[active] += dx
+        iterations[active] += used
+        r = b[active] - apply_operator(x[active], active)
+        rel[active] = np.linalg.norm(r, axis=1) / bnorm[active]
+        keep = rel[active] > tolerance
+        active, r = active[keep], r[keep]
+    return x, rel, iterations
+
+
+def _cycle(apply_operator, apply_preconditioner, r0, active, target, m):
+    """One GMRES(m) cycle from residual r0 (n, N); returns (correction, steps used)."""
+    n, N = r0.shape
+    beta = np.linalg.norm(r0, axis=1)
+    V = np.zeros((n, m + 1, N), dtype=complex)
+    V[:, 0] = r0 / beta[:, None]
+    Hs = np.zeros((n, m + 1, m), dtype=complex)
+    cs, sn = np.zeros((n, m)), np.zeros((n, m), dtype=complex)
+    g = np.zeros((n, m + 1), dtype=complex)
+    g[:, 0] = beta
+    steps = np.full(n, m)
+    done = np.zeros(n, dtype=bool)
+    tiny = np.finfo(float).tiny
+    for j in range(m):
+        w = apply_operator(apply_preconditioner(V[:, j], active), active)
+        h = np.zeros((n, j + 2), dtype=complex)
+        for _ in range(2):              # classical Gram-Schmidt, twice (orthogonal to rounding)
+            c = np.einsum("sjn,sn->sj", V[:, :j + 1].conj(), w)
+            w = w - np.einsum("sjn,sj->sn", V[:, :j + 1], c)
+            h[:, :j + 1] += c
+        hn = np.linalg.norm(w, axis=1)
+        h[:, j + 1] = hn
+        V[:, j + 1] = w / np.where(hn > tiny, hn, 1.0)[:, None]
+        for i in range(j):              # previous rotations on the new column
+            a, bb = h[:, i].copy(), h[:, i + 1].copy()
+            h[:, i] = cs[:, i] * a + sn[:, i] * bb
+            h[:, i + 1] = -np.conj(sn[:, i]) * a + cs[:, i] * bb
+        a, bb = h[:, j], h[:, j + 1]
+        den = np.sqrt(np.abs(a) ** 2 + np.abs(bb) ** 2)
+        den = np.where(den > tiny, den, 1.0)
+        phase = np.where(np.abs(a) > tiny, a / np.where(np.abs(a) > tiny, np.abs(a), 1.0), 1.0)
+        cs[:, j] = np.abs(a) / den
+        sn[:, j] = phase * np.conj(bb) / den
+        h[:, j] = phase * den
+        h[:, j + 1] = 0.0
+        g[:, j + 1] = -np.conj(sn[:, j]) * g[:, j]
+        g[:, j] = cs[:, j] * g[:, j]
+        Hs[:, :j + 2, j] = h
+        newly = ~done & ((np.abs(g[:, j + 1]) <= target) | (hn <= tiny))
+        steps[newly] = j + 1
+        done |= newly
+        if done.all():
+            break
+    dx = np.zeros((n, N), dtype=complex)
+    for k in np.unique(steps):
+        sel = np.nonzero(steps == k)[0]
+        R = Hs[sel, :k, :k]
+        y = np.linalg.solve(R, g[sel, :k, None])[..., 0]         # upper triangular, k small
+        dx[sel] = np.einsum("sjn,sj->sn", V[sel, :k], y)
+    return apply_preconditioner(dx, active), steps
