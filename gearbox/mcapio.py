@@ -160,7 +160,7 @@ class McapFile:
 
     # -- chunks -----------------------------------------------------------------------------
     def _reset_chunk(self) -> None:
-        self._parts: list[bytes] = []
+        self._parts: list = []            # bytes and record arrays (buffers)
         self._chunk_bytes = 0
         self._index_parts: dict[int, list] = {}  # channel -> [(times, offsets), ...]
         self._chunk_start = MAX_TIME_NS
@@ -194,7 +194,7 @@ class McapFile:
         records["cdr"] = 0x100  # bytes 00 01 00 00
         records["values"] = values
         offsets = self._chunk_bytes + dtype.itemsize * np.arange(n, dtype=np.uint64)
-        self._parts.append(records.tobytes())
+        self._parts.append(records)      # joined (one copy) when the chunk is written
         self._chunk_bytes += n * dtype.itemsize
         self._note_messages(channel_id, np.asarray(times, dtype=np.uint64), offsets)
 

@@ -60,6 +60,7 @@ import numpy as np
 
 from .errors import LogError, Problem, SolverError, SpecError
 from .logfile import TopicData, read_log
+from .logpoints import PointOutputs
 from .model import ModelSettings
 from .speedmaps import SpeedMapResult, compute_speed_map  # noqa: F401  (re-exported)
 from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
@@ -74,6 +75,7 @@ __all__ = ["KINDS", "STE_MODES", "STATE_ATTACHMENT", "TransientLog", "log_steady
 KINDS = ("transient", "steady_state", "speed_map", "fmu")
 STE_MODES = ("add", "replace")                # encoded as their index in /gear/inputs
 STATE_ATTACHMENT = "stepper_state.bin"
+_perf_counter = time.perf_counter  # bound once: record() is on the hot path
 STATS_FIELDS = ("t", "steps", "rhs_evaluations", "rejected_steps", "interval_wall_time_s",
                 "wall_time_s")
 
@@ -144,10 +146,6 @@ def _kept(a, zeros=None) -> np.ndarray:
     return np.array(a, dtype=float)
 
 
-def _same(a):
-    return a
-
-
 def _common_metadata(kind, description_label, model_settings, solver_settings, names, extra):
     if kind not in KINDS:
         raise SpecError([Problem("kind", f"must be one of {list(KINDS)}", kind)])
@@ -201,6 +199,14 @@ class TransientLog:
         Further solver settings (e.g. ``{"mode": "transient"}`` of the FMU).
     **recorder_options
         ``flush_interval_s``, ``compression``, ... of :class:`~gearbox.recorder.Recorder`.
+
+    Attributes
+    ----------
+    points : int
+        Points recorded so far (point 0 included).
+    derived_points : int
+        Points written so far whose dte and force were derived per block from the logged
+        state (:mod:`gearbox.logpoints`) rather than by one ``Stepper.outputs()`` call each.
     """
 
     BLOCK_ROWS = 256
@@ -246,16 +252,20 @@ class TransientLog:
         self._state = rec.add_channel(TOPIC_STATE, state_fields(stepper.dof_names))
         self._stats = rec.add_channel(TOPIC_SOLVER_STATS, STATS_FIELDS)
         ng, nm, n = len(stepper.gear_names), len(stepper.mesh_names), len(stepper.dof_names)
-        # Points are kept here (references to the stepper's read-only arrays) and handed to
-        # the recorder as blocks, one write_many per topic: per-point numpy row assembly and
-        # four Channel.write calls would cost about half a fast step. Blocks go out when full
-        # and at least every flush interval, so the crash-loss bound stays one interval.
+        # Points are kept here (the state as bytes, references to the stepper's read-only
+        # arrays and tuples) and handed to the recorder as blocks, one write_many per topic,
+        # with the derived outputs computed per block (gearbox.logpoints): per-point numpy
+        # work would cost about half a fast step. Blocks go out when full and at least every
+        # flush interval, so the crash-loss bound stays one interval.
         self._pending: list = []
         self._zero_torque = np.zeros(ng)
         self._zero_ste = np.zeros(nm)
         self._zero_ste.flags.writeable = self._zero_torque.flags.writeable = False
         self._flush_interval = self.recorder.flush_interval_s
-        self._next_flush = time.monotonic() + self._flush_interval
+        self._next_flush = _perf_counter() + self._flush_interval
+        self._points = PointOutputs.for_stepper(stepper)
+        self._last_inputs = (None, None)
+        self.derived_points = 0
         self._slices = (3, 3 + ng, 3 + ng + nm, n, nm)
         self.points = 0
         self.t = t0
@@ -285,48 +295,72 @@ class TransientLog:
             (None: ``stepper.inputs``).
         stepper : Stepper
         outputs : StepOutputs, optional
-            ``stepper.outputs()`` if the caller already has them (the FMU does). Read-only
+            ``stepper.outputs()`` if the caller already has them; logged as given. Read-only
             arrays (the stepper's) are kept by reference until the block is written; writable
-            ones are copied.
+            ones are copied. Without them the outputs are those of ``stepper.outputs()``,
+            bit for bit (see :mod:`gearbox.logpoints`).
         wall_time_s : float, optional
             Wall time of the interval [s]; default the time since the previous point.
         """
-        if outputs is None:
-            out = stepper.outputs()      # read-only arrays, kept by reference
-            keep = _same
+        now = _perf_counter()
+        held = stepper.inputs                # the stepper's validated, read-only copy
+        if outputs is not None:
+            out = outputs
+            t, theta, speed_out = out.t, out.theta, out.speed_hz
+            state = out.displacement.tobytes() + out.velocity.tobytes()
+            mesh, exact = None, (_kept(out.transmission_error), _kept(out.mesh_force))
         else:
-            out, keep = outputs, _kept
-        t = out.t
+            t, theta = stepper.t, stepper.theta
+            point = None if self._points is None else self._points.point(stepper)
+            if point is None:            # the stepper evaluates (or is not a known kind)
+                out = stepper.outputs()
+                state = out.displacement.tobytes() + out.velocity.tobytes()
+                mesh, exact = None, (out.transmission_error, out.mesh_force)
+                speed_out = out.speed_hz
+            else:                        # derived outputs computed per block (bit-identical)
+                (state, mesh), exact = point, None
+                speed_out = held.speed_hz if held.speed_hz_end is None else held.speed_hz_end
         if self.points and not t > self.t:
             self.recorder.log(max(0, int(round(t * 1e9))), f"time went back from t = {self.t!r}"
                               f" s to {t!r} s (a state was restored); replay stops here",
                               level="warning")
-        t_ns = self._time_ns(t)
-        if inputs is None or inputs is stepper.inputs:
-            inputs = stepper.inputs      # the stepper's validated, read-only copy
+        if self._dt_ns is None:
+            t_ns = int(round(t * 1e9))
+        else:
+            t_ns = self._t0_ns + self.points * self._dt_ns
+            if abs(t * 1e9 - t_ns) > 0.5 + 1e-12 * t_ns:
+                t_ns = self._time_ns(t)      # raises
+        if inputs is None or inputs is held:
+            inputs = held
             torque, ste = inputs.torque, inputs.ste
+        elif inputs is self._last_inputs[0]:
+            torque, ste = self._last_inputs[1]
         else:
             torque = _kept(inputs.torque, self._zero_torque)
             ste = _kept(inputs.ste, self._zero_ste)
-        now = time.perf_counter()
+            if not (torque.flags.writeable or ste.flags.writeable):
+                # kept by reference (None or read-only arrays): the same for the same inputs
+                self._last_inputs = (inputs, (torque, ste))
         end = inputs.speed_hz_end
         self._pending.append((
             t_ns, t, inputs.speed_hz, math.nan if end is None else end, torque, ste,
-            0.0 if inputs.ste_mode == "add" else 1.0, out.theta, out.speed_hz,
-            keep(out.displacement), keep(out.velocity), keep(out.transmission_error),
-            keep(out.mesh_force), stepper.steps, stepper.rhs_evaluations,
-            stepper.rejected_steps, now - self._wall_last if wall_time_s is None else wall_time_s,
-            now - self._wall_start))
+            inputs.ste_mode != "add", theta, speed_out, state, mesh, exact, held,
+            stepper.steps, stepper.rhs_evaluations, stepper.rejected_steps,
+            now - self._wall_last if wall_time_s is None else wall_time_s, now - self._wall_start))
         self._wall_last = now
         self.points += 1
         self.t = t
-        if len(self._pending) == self.BLOCK_ROWS or time.monotonic() >= self._next_flush:
-            self._drain()
-            if time.monotonic() >= self._next_flush:
+        if len(self._pending) == self.BLOCK_ROWS or now >= self._next_flush:
+            self._drain(stepper)
+            if now >= self._next_flush:
                 self.flush()
 
-    def _drain(self) -> None:
-        """Hand the kept points to the recorder, one block per topic."""
+    def _drain(self, stepper=None) -> None:
+        """Hand the kept points to the recorder, one block per topic.
+
+        ``stepper``: the stepper, still at the last kept point (called from :meth:`record`),
+        so the block's derived outputs can be checked against ``stepper.outputs()``.
+        """
         if not self._pending:
             return
         a, b, c, n, nm = self._slices
@@ -346,26 +380,48 @@ class TransientLog:
             block[:, b:c] = stacked(cols[5])
         block[:, c] = cols[6]
         self._inputs.write_many(times, block)
-        q = stacked(cols[9])
+        x = np.frombuffer(b"".join(cols[9]), np.float64).reshape(k, 2 * n)
         block = np.empty((k, 3 + n + 2 * nm))
         block[:, 0], block[:, 1], block[:, 2] = t, cols[7], cols[8]
-        block[:, 3:3 + n] = q
+        block[:, 3:3 + n] = x[:, :n]
         if nm:
-            block[:, 3 + n::2], block[:, 4 + n::2] = stacked(cols[11]), stacked(cols[12])
+            dte, force = block[:, 3 + n::2], block[:, 4 + n::2]
+            derived = [i for i, m in enumerate(cols[10]) if m is not None]
+            if derived:
+                rows = derived if len(derived) < k else slice(None)
+                dte[rows], force[rows] = self._points.mesh_outputs(
+                    x[rows], [cols[10][i] for i in derived], [cols[12][i] for i in derived])
+                self.derived_points += len(derived)
+                if stepper is not None and cols[10][-1] is not None:
+                    self._check_last(stepper, dte[-1], force[-1])
+            for i, pair in enumerate(cols[11]):
+                if pair is not None:
+                    dte[i], force[i] = pair
         self._outputs.write_many(times, block)
         block = np.empty((k, 1 + 2 * n))
-        block[:, 0], block[:, 1:1 + n], block[:, 1 + n:] = t, q, stacked(cols[10])
+        block[:, 0], block[:, 1:] = t, x
         self._state.write_many(times, block)
         block = np.empty((k, len(STATS_FIELDS)))
         block[:, 0] = t
         block[:, 1:] = np.array(cols[13:18]).T
         self._stats.write_many(times, block)
 
+    def _check_last(self, stepper, dte, force) -> None:
+        """Spot check of a derived block against ``stepper.outputs()`` at its last point; on a
+        difference (the stepper's formulas changed) derive no more and say so in the log."""
+        out = stepper.outputs()
+        if (dte.tobytes() != np.asarray(out.transmission_error).tobytes()
+                or force.tobytes() != np.asarray(out.mesh_force).tobytes()):
+            self._points = None
+            self.recorder.log(max(0, int(round(self.t * 1e9))), "outputs derived per block "
+                              "differ from Stepper.outputs() in the last bits; every later point "
+                              "calls Stepper.outputs()", level="warning")
+
     def flush(self) -> None:
         """Write every collected point to the file now (done at least every flush interval)."""
         self._drain()
         self.recorder.flush()
-        self._next_flush = time.monotonic() + self._flush_interval
+        self._next_flush = _perf_counter() + self._flush_interval
 
     def event(self, message: str, level: str = "info") -> None:
         """A ``/sim/log`` event at the time of the last point."""

@@ -245,3 +245,100 @@ def test_logs_that_cannot_be_interpreted_raise_log_errors(tmp_path):
         pass
     with pytest.raises(LogError, match="invalid model_settings"):
         load_run(tmp_path / "s.mcap")
+
+
+def restore_run(path, system, n, restore_at=None, tamper=None, tamper_step=1):
+    """A fast run of n varied steps logged with the default recorder; at step ``restore_at``
+    the state of step restore_at // 2 is restored (time goes back) and the run continues.
+    ``tamper(log)`` is called before point ``tamper_step`` is recorded. Returns (log,
+    expected outputs per point)."""
+    stepper = Stepper.create(system, "fast")
+    expected = [stepper.outputs()]
+    saved = {}
+    with TransientLog(path, stepper=stepper, description_text=TEXT, model_settings=SETTINGS,
+                      flush_interval_s=0.05) as log:
+        t, k = 0.0, 0
+        for step in range(1, n + 1):
+            if step == restore_at:
+                stepper.set_state(saved[restore_at // 2])
+                t, k = stepper.t, restore_at // 2
+            k += 1
+            inputs = varied_inputs(k, stepper.n_gears, stepper.n_mesh)
+            t = k * DT
+            stepper.advance(t, inputs)
+            if step == tamper_step and tamper is not None:
+                tamper(log)
+            log.record(inputs, stepper)
+            expected.append(stepper.outputs())
+            saved[k] = stepper.get_state()
+    return log, expected
+
+
+def logged_mesh_columns(path, system):
+    n = system.n_dof
+    values = load_run(path).topic(TOPIC_OUTPUTS).values
+    return values[:, 3:3 + n], values[:, 3 + n::2], values[:, 4 + n::2]
+
+
+def test_outputs_derived_per_block_are_the_steppers_bit_for_bit(tmp_path, system):
+    # 700 points: several blocks (each checked at its end), inputs and STE modes that change
+    # inside a block, a restored state (time goes back) and flushes by wall time
+    path = tmp_path / "derived.mcap"
+    log, expected = restore_run(path, system, 700, restore_at=420)
+    assert log.derived_points >= 690          # the derivation really ran (all but point 0
+    q, dte, force = logged_mesh_columns(path, system)   # and points after a restore)
+    assert len(dte) == 701
+    assert np.array_equal(bits(q), bits([o.displacement for o in expected]))
+    assert np.array_equal(bits(dte), bits([o.transmission_error for o in expected]))
+    assert np.array_equal(bits(force), bits([o.mesh_force for o in expected]))
+    assert np.abs(dte).max() > 1e-7
+    messages = [e.message for e in load_run(path).events]
+    assert any("time went back" in m for m in messages)
+    assert not any("differ from Stepper.outputs" in m for m in messages)
+
+
+def test_a_derivation_that_differs_from_the_stepper_is_not_used(tmp_path, system):
+    # a deriver whose damping row is off in the last bit: the check on the first derived
+    # point finds it, and every point is logged from Stepper.outputs()
+    def tamper_first(log):
+        log._points._cd = log._points._cd * (1 + 2.0 ** -40)
+    path = tmp_path / "first.mcap"
+    log, expected = restore_run(path, system, 300, tamper=tamper_first)
+    assert log.derived_points == 0
+    q, dte, force = logged_mesh_columns(path, system)
+    assert np.array_equal(bits(force), bits([o.mesh_force for o in expected]))
+
+    # found only at the end of a block (after a successful first check): a warning in the
+    # log, and every point after that block is exact again
+    def tamper_later(log):
+        log._points._cd = log._points._cd * (1 + 2.0 ** -40)
+    path = tmp_path / "later.mcap"
+    log, expected = restore_run(path, system, 600, tamper=tamper_later, tamper_step=2)
+    run = load_run(path)
+    assert any("differ from Stepper.outputs" in e.message and e.level == "warning"
+               for e in run.events)
+    q, dte, force = logged_mesh_columns(path, system)
+    reference = np.array([o.mesh_force for o in expected])
+    assert not np.array_equal(bits(force), bits(reference))   # the tampered block
+    assert 0 < log.derived_points < 600
+    first_exact = log.derived_points + 1
+    assert np.array_equal(bits(force[first_exact:]), bits(reference[first_exact:]))
+
+
+def test_outputs_passed_by_the_caller_are_logged_as_given(tmp_path, system):
+    stepper = Stepper.create(system, "fast")
+    given = []
+    with TransientLog(tmp_path / "given.mcap", stepper=stepper, description_text=TEXT,
+                      model_settings=SETTINGS, communication_step_s=DT) as log:
+        for k in range(1, 30):
+            inputs = varied_inputs(k, stepper.n_gears, stepper.n_mesh)
+            stepper.advance(k * DT, inputs)
+            out = stepper.outputs()
+            # writable arrays of the caller's own, changed after the call: copied at record
+            out = dataclasses.replace(out, mesh_force=np.array(out.mesh_force) * 2.0)
+            log.record(inputs, stepper, outputs=out)
+            given.append(np.array(out.mesh_force))
+            out.mesh_force[:] = -1.0
+    assert log.derived_points == 0
+    force = load_run(tmp_path / "given.mcap").topic(TOPIC_OUTPUTS).values[1:, 4 + system.n_dof::2]
+    assert np.array_equal(bits(force), bits(given))
