@@ -9,16 +9,22 @@ side by side in one run:
 - fmpy: the built FMU through fmpy's ``FMU2Slave`` in a child process, ``setReal(speed)`` +
   ``doStep`` + ``getReal`` of every output (what a Python co-simulation host pays).
 
-Every path must give the same final outputs before its time counts. Real-time factor =
-simulated time / wall time (> 1 is faster than real time). Writes benchmarks/results/fmu.txt.
+Every path must give the same final outputs before its time counts. Each path first takes
+``--warmup`` untimed steps (the one-off set-up of the sub-step matrices, caches, imports), then
+``--repeats`` timed runs of ``--steps`` steps each, continuing the same run; the fastest run
+counts (the machine is shared: the minimum is the least disturbed). Figures per path:
+microseconds per communication step, real-time factor = simulated time / wall time (> 1 is
+faster than real time), and the ratio of its time to the stepper's, measured in the same run.
+Writes benchmarks/results/fmu.txt.
 
-    python benchmarks/bench_fmu.py [--steps N]
+    python benchmarks/bench_fmu.py [--steps N] [--repeats R] [--warmup W]
 """
 from __future__ import annotations
 
 import argparse
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -44,7 +50,7 @@ CHILD = textwrap.dedent('''
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     path, case, n, step = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
-    outputs = json.loads(sys.argv[5])
+    outputs, warmup, repeats = json.loads(sys.argv[5]), int(sys.argv[6]), int(sys.argv[7])
     md = read_model_description(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
@@ -53,32 +59,41 @@ CHILD = textwrap.dedent('''
     s.setString([vr["case"]], [case]); s.setReal([vr["damping"]], [1e-4])
     s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode()
     out_vrs = [vr[o] for o in outputs]
-    wall = time.perf_counter()
-    for k in range(n):
-        s.setReal([vr["speed"]], [30.0])
-        s.doStep(k * step, step)
-        values = s.getReal(out_vrs)
-    wall = time.perf_counter() - wall
+    speed_vr = [vr["speed"]]
+    walls, k = [], 0
+    for run in range(repeats + 1):
+        wall = time.perf_counter()
+        for _ in range(warmup if run == 0 else n):
+            s.setReal(speed_vr, [30.0])
+            s.doStep(k * step, step)
+            values = s.getReal(out_vrs)
+            k += 1
+        walls.append(time.perf_counter() - wall)
     s.terminate(); s.freeInstance()
-    print("RESULT " + json.dumps({"wall": wall, "last": list(values)}))
+    print("RESULT " + json.dumps({"wall": min(walls[1:]), "last": list(values)}))
 ''')
 
 
-def bench_stepper(case, n):
+def bench_stepper(case, n, warmup, repeats):
     system = model.build(description_io.load("config1"),
                          model.ModelSettings(model="LTV", damping=DAMPING, case=case))
     stepper = Stepper.create(system, "fast")
     inputs = StepInputs(SPEED)
-    wall = time.perf_counter()
-    for k in range(n):
-        stepper.advance(k * STEP + STEP, inputs)  # as the FMU: t_k + h
-        o = stepper.outputs()
-    wall = time.perf_counter() - wall
+    walls, k = [], 0
+    for run in range(repeats + 1):
+        wall = time.perf_counter()
+        for _ in range(warmup if run == 0 else n):
+            stepper.advance(k * STEP + STEP, inputs)  # as the FMU: t_k + h
+            o = stepper.outputs()
+            k += 1
+        walls.append(time.perf_counter() - wall)
+    wall = min(walls[1:])
     mesh = np.column_stack([o.transmission_error, o.mesh_force]).ravel()
-    return wall, np.concatenate([[o.theta], o.displacement, o.velocity, mesh]), stepper.steps
+    return (wall, np.concatenate([[o.theta], o.displacement, o.velocity, mesh]),
+            stepper.steps / k)
 
 
-def bench_slave(case, n, resources):
+def bench_slave(case, n, resources, warmup, repeats):
     spec = importlib.util.spec_from_file_location("gearbox_fmu_slave", GEARBOX_FMU_SCRIPT)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -90,19 +105,25 @@ def bench_slave(case, n, resources):
     slave.enter_initialization_mode()
     slave.exit_initialization_mode()
     out_vrs = [vr[o] for o in OUTPUTS]
-    wall = time.perf_counter()
-    for k in range(n):
-        slave.set_real([vr["speed"]], [SPEED])
-        assert slave.do_step(k * STEP, STEP)
-        values = slave.get_real(out_vrs)
-    return time.perf_counter() - wall, np.array(values)
+    speed_vr = [vr["speed"]]
+    walls, k = [], 0
+    for run in range(repeats + 1):
+        wall = time.perf_counter()
+        for _ in range(warmup if run == 0 else n):
+            slave.set_real(speed_vr, [SPEED])
+            assert slave.do_step(k * STEP, STEP)
+            values = slave.get_real(out_vrs)
+            k += 1
+        walls.append(time.perf_counter() - wall)
+    return min(walls[1:]), np.array(values)
 
 
-def bench_fmpy(case, n, fmu, work):
+def bench_fmpy(case, n, fmu, work, warmup, repeats):
     script = Path(work) / "child.py"
     script.write_text(CHILD)
     done = subprocess.run([sys.executable, "-I", str(script), str(fmu), case, str(n), str(STEP),
-                           json.dumps(OUTPUTS)], capture_output=True, text=True, timeout=900)
+                           json.dumps(OUTPUTS), str(warmup), str(repeats)],
+                          capture_output=True, text=True, timeout=900)
     if done.returncode != 0:
         raise RuntimeError(done.stdout + done.stderr)
     line = next(x for x in done.stdout.splitlines() if x.startswith("RESULT "))
@@ -112,25 +133,30 @@ def bench_fmpy(case, n, fmu, work):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--steps", type=int, default=3000, help="steps per timed run")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs; the fastest counts")
+    parser.add_argument("--warmup", type=int, default=200, help="untimed steps first")
     args = parser.parse_args(argv)
-    n = args.steps
+    n, w, r = args.steps, args.warmup, args.repeats
+    load_avg = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines = [f"gearbox FMU benchmark: configuration 1, {SPEED:g} Hz, transient, method fast, "
-             f"communication step {STEP:g} s, {n} steps ({n * STEP:g} s simulated), "
-             f"c_d = {DAMPING:g} s", ""]
+             f"communication step {STEP:g} s, c_d = {DAMPING:g} s",
+             f"{w} untimed warm-up steps, then the fastest of {r} runs of {n} steps "
+             f"({n * STEP:g} s simulated each); 1-minute load average at start {load_avg:.2f}",
+             "real-time factor = simulated time / wall time (> 1: faster than real time)", ""]
     with tempfile.TemporaryDirectory(prefix="bench_fmu_") as work:
         fmu = build_fmu(work)
         resources = Path(work) / "resources"
         resources.mkdir()
         write_build_info(resources)
         for case in ("I", "IV"):
-            t_step, ref, substeps = bench_stepper(case, n)
-            t_slave, slave_out = bench_slave(case, n, resources)
-            t_fmpy, fmpy_out = bench_fmpy(case, n, fmu, work)
+            t_step, ref, substeps = bench_stepper(case, n, w, r)
+            t_slave, slave_out = bench_slave(case, n, resources, w, r)
+            t_fmpy, fmpy_out = bench_fmpy(case, n, fmu, work, w, r)
             # the three paths run the same code: identical outputs before any time counts
             assert np.array_equal(ref, slave_out), "slave differs from the stepper"
             assert np.array_equal(ref, fmpy_out), "fmpy-hosted FMU differs from the stepper"
-            lines.append(f"case {case}: {substeps / n:g} internal sub-steps per communication step")
+            lines.append(f"case {case}: {substeps:g} internal sub-steps per communication step")
             for label, wall in (("stepper (baseline)", t_step), ("slave in-process", t_slave),
                                 ("FMU through fmpy", t_fmpy)):
                 lines.append(f"  {label:20s} {wall / n * 1e6:8.1f} us/step   real-time factor "

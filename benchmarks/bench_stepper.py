@@ -16,11 +16,14 @@ For each system, 1 s of simulated time at 30 Hz pinion speed with a 1e-4 s commu
 
 Validity is asserted before timing is reported: the fast run must agree with DOP853 on the pair
 and with the exact harmonic balance of case I to <= 1e-3 relative r.m.s. Timings are
-wall-clock on a shared machine: compare the ratios.
+wall-clock on a shared machine: compare the ratios. Real-time factor = simulated time / wall
+time (> 1: faster than real time), as in benchmarks/bench_fmu.py; per-step figures are wall
+microseconds per communication step (advance + outputs).
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -68,8 +71,11 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="0.2 s runs, small harmonic set")
     args = ap.parse_args(argv)
     duration = 0.2 if args.quick else DURATION
+    load_avg = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines = [f"Stepper benchmark: {SPEED} Hz pinion speed, communication step {COMM} s, "
-             f"{duration} s simulated from rest, advance + outputs per step", ""]
+             f"{duration} s simulated from rest, advance + outputs per step",
+             "real-time factor = simulated time / wall time (> 1: faster than real time); "
+             f"1-minute load average at start {load_avg:.2f}", ""]
 
     def report(text):
         print(text, flush=True)
@@ -85,10 +91,11 @@ def main(argv=None):
     assert err_f <= 1e-3, f"fast disagrees with DOP853 on the pair: {err_f:.2e}"
     report("hand-built 12-DOF pair (tests/stepper_cases.py), c_d = 1e-5 s")
     report(f"  fast   (order 6, {st.steps} sub-steps): wall {w_fast:7.2f} s  "
-           f"real-time factor {w_fast / duration:6.3f}  ({1e6 * w_fast * COMM / duration:.1f} us "
+           f"real-time factor {duration / w_fast:6.3f}  ({1e6 * w_fast * COMM / duration:.1f} us "
            f"per step)  DTE error vs DOP853 1e-11 (first {min(duration, 0.2)} s) {err_f:.1e}")
     report(f"  rk45   (rtol 1e-6, {rk.steps} steps, {rk.rhs_evaluations} rhs): wall {w_rk:7.2f} s  "
-           f"real-time factor {w_rk / duration:6.3f}  DTE error {err_r:.1e}")
+           f"real-time factor {duration / w_rk:6.3f}  ({1e6 * w_rk * COMM / duration:.1f} us per "
+           f"step)  DTE error {err_r:.1e}")
     report(f"  ratio rk45 / fast wall time: {w_rk / w_fast:.1f}")
     report("")
 
@@ -126,15 +133,17 @@ def main(argv=None):
         for name, (w, dte, q, s) in runs.items():
             if dte.shape[0] != t.size:
                 report(f"  {name:5s}  wall {w:7.2f} s per simulated second (0.1 s run, "
-                       f"{s.steps} steps)")
+                       f"{s.steps} steps)  real-time factor {duration / w:6.3f}  "
+                       f"({1e6 * w * COMM / duration:.1f} us per step)")
                 continue
             e_dte = rel_rms(dte[late, 0], dte_hb)
             e_dyn = rel_rms(dte[late, 0] - dte[late, 0].mean(), dte_hb - dte_hb.mean())
             e_y = rel_rms(q[late, iy], q_hb[iy])
             if case == "I" and name == "fast" and not args.quick:
                 assert e_dte <= 1e-3, f"fast disagrees with the exact harmonic balance: {e_dte}"
-            report(f"  {name:5s}  wall {w:7.2f} s  real-time factor {w / duration:6.3f}  "
-                   f"({s.steps} steps)  vs HB over the last {window} s: DTE {e_dte:.1e}, "
+            report(f"  {name:5s}  wall {w:7.2f} s  real-time factor {duration / w:6.3f}  "
+                   f"({1e6 * w * COMM / duration:.1f} us per step, {s.steps} sub-steps)  "
+                   f"vs HB over the last {window} s: DTE {e_dte:.1e}, "
                    f"dynamic DTE {e_dyn:.1e}, pinion.y {e_y:.1e} (rel. r.m.s.)")
         if "rk45" in runs:
             n_r = runs["rk45"][1].shape[0]

@@ -513,8 +513,8 @@ class ExponentialStepper(Stepper):
     The held torque is integrated exactly (phi_1). Exact for LTI systems at any step.
 
     Internal step: the interval is split into ``ceil(dt / max_step)`` equal sub-steps, so a
-    fixed communication step gives one cached set of matrices (keyed by h rounded to 12
-    significant digits), and advancing over a grid of whole multiples of ``max_step`` gives the
+    fixed communication step gives one cached set of matrices (keyed by h rounded, see
+    :meth:`matrix_key`), and advancing over a grid of whole multiples of ``max_step`` gives the
     same sub-steps however the grid is cut into communication steps.
 
     Options
@@ -554,17 +554,34 @@ class ExponentialStepper(Stepper):
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
 
-    def substeps(self, dt: float, speed_hz: float, speed_hz_end: float | None = None) -> int:
+    def substeps(self, dt: float, speed_hz: float, speed_hz_end: float | None = None,
+                 t_end: float = 0.0) -> int:
         """Number of equal sub-steps for an interval dt [s] at the given speed(s) [rev/s]:
-        h <= max_step and h * (highest mesh-function harmonic [rad/s]) <= max_phase_step."""
+        h <= max_step and h * (highest mesh-function harmonic [rad/s]) <= max_phase_step.
+
+        ``t_end`` [s], the time at the end of the interval: dt = t_end - t carries the rounding
+        of both times (a few ulp(t_end)), so an interval meant to be a whole number of sub-steps
+        can come out longer by that much; this slack adds no sub-step (without it, a host
+        stepping 1e-4 s at t > ~0.5 s got two sub-steps on about half of its steps).
+        """
         f = max(abs(speed_hz), abs(speed_hz if speed_hz_end is None else speed_hz_end))
         h = self.options["max_step"]
         if f * self._rate > 0:
             h = min(h, self.options["max_phase_step"] / (2.0 * math.pi * f * self._rate))
-        return max(1, math.ceil(dt / h * (1.0 - 1e-12)))
+        slack = 1e-12 * dt + 4.0 * math.ulp(abs(t_end))
+        return max(1, math.ceil((dt - slack) / h))
 
-    def _matrices(self, h: float) -> SubstepMaps:
-        key = float(f"{h:.12g}")
+    @staticmethod
+    def matrix_key(h: float, t_end: float = 0.0) -> float:
+        """The sub-step size the matrices are built for: h rounded to 12 significant digits,
+        fewer when the rounding of times near ``t_end`` [s] (8 ulp) is larger than that, so
+        that a fixed communication step keeps one set of matrices over a long run."""
+        rel = 8.0 * math.ulp(abs(t_end)) / h if h > 0 else 0.0
+        digits = 12 if rel <= 1e-12 else max(6, min(12, int(-math.log10(rel))))
+        return float(f"{h:.{digits}g}")
+
+    def _matrices(self, h: float, t_end: float = 0.0) -> SubstepMaps:
+        key = self.matrix_key(h, t_end)
         maps = self._cache.get(key)
         if maps is None:
             mats = CollocationMatrices(self.model, key, self.nodes)
@@ -589,9 +606,9 @@ class ExponentialStepper(Stepper):
 
     def _integrate(self, t0, t1, x, theta0, inputs):
         dt = t1 - t0
-        n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end)
+        n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
         hs = dt / n_sub
-        maps = self._matrices(hs)
+        maps = self._matrices(hs, t1)
         s = self.nodes.size
         if self.n_mesh == 0:
             bt = maps.Ht @ inputs.torque
