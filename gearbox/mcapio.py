@@ -1,4 +1,4 @@
-"""Byte-level MCAP output for :mod:`gearbox.recorder` and the salvage pass of :mod:`gearbox.logfile`.
+"""Byte-level MCAP output for :mod:`gearbox.recorder` and the salvage of :mod:`gearbox.logsalvage`.
 
 Writes the records of the MCAP format (serialised by ``mcap.records``) to an unbuffered file, and
 builds chunks of fixed-size float64 CDR messages with numpy: about 50 ns per message instead of
@@ -86,7 +86,7 @@ class McapFile:
     """Low-level MCAP writer: records straight to an unbuffered file, chunks built with numpy.
 
     Not thread-safe and not for direct use; :class:`Recorder` (and the salvage pass of
-    :mod:`gearbox.logfile`) serialise calls. Schema and Channel records go to the data section
+    :mod:`gearbox.logsalvage`) serialise calls. Schema and Channel records go to the data section
     as soon as they are registered, so a salvage pass knows every channel.
     """
 

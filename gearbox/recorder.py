@@ -20,7 +20,7 @@ Crash safety: the header, run metadata and description are written and flushed b
 first message; the file is unbuffered at the Python level and every write hands a whole record
 to the operating system; the open chunk and the row buffers are flushed at least once per
 ``flush_interval_s`` of wall time (checked on every write with ``time.monotonic``). A process
-killed with SIGKILL therefore loses at most the data of the last interval; ``gearbox.logfile
+killed with SIGKILL therefore loses at most the data of the last interval; ``gearbox.logsalvage
 .recover`` rewrites the complete chunks into a finished, indexed file.
 
 This module only writes; it must not import the model or solver modules.

@@ -16,9 +16,7 @@ copies of attached excitation tables.
 """
 from __future__ import annotations
 
-import json
 import math
-import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +27,8 @@ from .description_io import parse_text, text_hash
 from .errors import LogError, SpecError
 from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
                        TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS)
-from .runlog import STATE_ATTACHMENT, STE_MODES, Run, load_run
+from .runlog import STATE_ATTACHMENT, STE_MODES
+from .runread import Run, load_run
 
 __all__ = ["replay", "replay_run", "ReplayReport", "TopicComparison", "compare_arrays"]
 
@@ -275,7 +274,7 @@ def _replay_speed_map(run: Run, system):
 
 
 def replay_run(run: Run) -> ReplayReport:
-    """Replay a loaded :class:`~gearbox.runlog.Run` (see :func:`replay`)."""
+    """Replay a loaded :class:`~gearbox.runread.Run` (see :func:`replay`)."""
     from . import __version__
 
     with tempfile.TemporaryDirectory(prefix="gearbox-replay-") as tmp:

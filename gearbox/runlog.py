@@ -1,8 +1,9 @@
 """The log layout of every kind of run, and the one adapter between runs and the recorder.
 
-Scripts, the CLI, the FMU and replays write and read logs only through this module, so a log
-of each kind of run has one layout (Foxglove conventions; field names are the library's DOF,
-gear and mesh names):
+Scripts, the CLI, the FMU and replays write and read logs only through this module (reading,
+:func:`load_run` and :class:`Run`, lives in :mod:`gearbox.runread` and is re-exported here), so
+a log of each kind of run has one layout (Foxglove conventions; field names are the library's
+DOF, gear and mesh names):
 
 ``run`` metadata (strings; JSON where structured)
     ``kind`` (``transient``, ``steady_state``, ``speed_map``, ``fmu``), ``gearbox_version``,
@@ -53,26 +54,24 @@ import math
 import os
 import time
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .errors import LogError, Problem, SolverError, SpecError
-from .logfile import TopicData, read_log
 from .logpoints import PointOutputs
 from .model import ModelSettings
+from .runread import KINDS, Run, load_run  # noqa: F401  (re-exported)
 from .speedmaps import SpeedMapResult, compute_speed_map  # noqa: F401  (re-exported)
-from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
-                       TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS,
-                       Recorder)
+from .recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS, TOPIC_SPEED_MAP_POINTS,
+                       TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS, Recorder)
 
 __all__ = ["KINDS", "STE_MODES", "STATE_ATTACHMENT", "TransientLog", "log_steady_state",
            "log_speed_map", "compute_speed_map", "SpeedMapResult", "simulate",
            "SimulationSummary", "load_run", "Run", "input_fields", "output_fields",
            "state_fields", "STATS_FIELDS"]
 
-KINDS = ("transient", "steady_state", "speed_map", "fmu")
 STE_MODES = ("add", "replace")                # encoded as their index in /gear/inputs
 STATE_ATTACHMENT = "stepper_state.bin"
 _perf_counter = time.perf_counter  # bound once: record() is on the hot path
@@ -563,127 +562,3 @@ def log_speed_map(path, result: SpeedMapResult, *, description_text: str,
                   **recorder_options) as rec:
         rec.add_channel(TOPIC_SPEED_MAP_POINTS, fields).write_many(np.arange(n, dtype=np.int64),
                                                                    rows)
-
-
-# ---------------------------------------------------------------------------------------------
-# reading
-# ---------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Run:
-    """A logged run: settings, description and columnar data (:func:`load_run`).
-
-    Attributes
-    ----------
-    path, kind, status : str
-        ``status`` from the run-end record (``"recovered"`` for a salvaged log).
-    version : str
-        gearbox version that wrote the log.
-    model_settings : ModelSettings
-    solver : dict
-        Solver settings (method, options, communication step, harmonics, ...).
-    description : str
-        The description text, verbatim (its SHA-256 checked).
-    description_label, description_sha256 : str
-    run_metadata, run_end : dict of str to str
-    topics : dict of str to TopicData
-    events : tuple of LogEvent
-    attachments : dict of str to (media_type, bytes)
-    """
-
-    path: str
-    kind: str
-    status: str | None
-    version: str
-    model_settings: ModelSettings
-    solver: dict
-    description: str
-    description_label: str
-    description_sha256: str
-    run_metadata: dict
-    run_end: dict
-    topics: dict
-    events: tuple = ()
-    attachments: dict = field(default_factory=dict)
-
-    def topic(self, name: str) -> TopicData:
-        """Data of a topic; LogError if the log has none."""
-        try:
-            return self.topics[name]
-        except KeyError:
-            raise LogError(f"{self.path}: no topic {name!r} in this {self.kind} log; topics: "
-                           f"{sorted(self.topics)}") from None
-
-    def columns(self, name: str) -> dict:
-        """``{field: column (n_messages,)}`` of a topic."""
-        data = self.topic(name)
-        return {f: data.values[:, i] for i, f in enumerate(data.field_names)}
-
-    def names(self, key: str) -> list:
-        """A JSON list of the run metadata (``dof_names``, ``gear_names``, ``mesh_names``)."""
-        return self.run_metadata_json(key)
-
-    def run_metadata_json(self, key: str):
-        try:
-            return json.loads(self.run_metadata[key])
-        except KeyError:
-            raise LogError(f"{self.path}: the run metadata has no {key!r}") from None
-        except ValueError:
-            raise LogError(f"{self.path}: run metadata {key!r} is not valid JSON") from None
-
-    def steady_state(self):
-        """The logged :class:`~gearbox.harmonic_balance.SteadyState` (steady-state logs)."""
-        from .harmonic_balance import SteadyState
-
-        if self.kind != "steady_state":
-            raise LogError(f"{self.path} is a {self.kind} log, not a steady state")
-        data = self.topic(TOPIC_STEADY_STATE_HARMONICS)
-        dofs = tuple(self.names("dof_names"))
-        Q = data.values[:, 2::2].T + 1j * data.values[:, 3::2].T
-        end = self.run_end
-        return SteadyState(data.values[:, 0].astype(np.int64), Q, float(self.solver["speed_hz"]),
-                           int(end.get("period_revs", 1)), dofs,
-                           float(end.get("residual_norm", "nan")),
-                           float(end.get("error_estimate", "nan")), end.get("model", "LTV"))
-
-
-def load_run(path) -> Run:
-    """Read a gearbox run log (any kind) completely.
-
-    Raises
-    ------
-    LogError
-        Not a finished gearbox log (see :func:`gearbox.logfile.read_log`: truncated, foreign,
-        altered description), an unknown kind, or missing or invalid settings.
-    """
-    log = read_log(path)
-    run = log.run
-    kind = run.get("kind")
-    if kind not in KINDS:
-        raise LogError(f"{path}: a log of kind {kind!r}, which this gearbox cannot interpret "
-                       f"(known: {', '.join(KINDS)})")
-    loaded = {}
-    for key in ("model_settings", "solver_settings"):
-        if key not in run:
-            raise LogError(f"{path}: the run metadata has no {key!r}; the log cannot be "
-                           "interpreted (written by another tool or an older gearbox?)")
-        try:
-            loaded[key] = json.loads(run[key])
-        except ValueError:
-            raise LogError(f"{path}: run metadata {key!r} is not valid JSON") from None
-    try:
-        settings = ModelSettings(**loaded["model_settings"])
-    except TypeError as exc:
-        raise LogError(f"{path}: model_settings do not match this gearbox ({exc})") from None
-    problems = settings.problems()
-    if problems:
-        raise LogError(f"{path}: invalid model_settings: " + "; ".join(map(str, problems)))
-    if log.description is None:
-        raise LogError(f"{path}: the log has no attached description; the model cannot be "
-                       "rebuilt")
-    return Run(path=os.fspath(path), kind=kind, status=log.status,
-               version=run.get("gearbox_version", "?"), model_settings=settings,
-               solver=loaded["solver_settings"], description=log.description,
-               description_label=run.get("description_label", ""),
-               description_sha256=run.get("description_sha256", ""), run_metadata=dict(run),
-               run_end=dict(log.metadata.get("run_end", {})), topics=log.topics,
-               events=log.events, attachments=log.attachments)
