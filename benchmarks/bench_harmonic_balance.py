@@ -2,8 +2,9 @@
 
 Measures, in one run:
 - the 2000-point LTV r.m.s. speed map of Y1 (pinion.y), 1-1800 Hz, paper set eq. (38) with
-  n_m = 4 and n_s = 2, 4, for Table 5 excitation cases I and II (mesh-order stiffness) and, on
-  fewer speeds, III (shaft-order stiffness: one coupled harmonic class);
+  n_m = 4 and n_s = 2, 4, for Table 5 excitation cases I and II (mesh-order stiffness), and for
+  III and IV (shaft-order stiffness: one coupled harmonic class) by preconditioned GMRES against
+  LU (measured on every 20th speed in the same run);
 - harmonic balance time per speed against scipy RK45 run from rest to steady state (14 / (zeta_1
   omega_1) plus one mesh cycle, MODEL.md §5) at a few speeds, with the agreement of the two;
 - shooting (one mesh cycle, DOP853 rtol 1e-12) time per speed.
@@ -17,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from gearbox import excitation as ex
@@ -79,13 +81,37 @@ def main():
                        for _ in range(3))
             out(f"case {case:3s} n_m=4 n_s={ns}: |H|={len(H):4d}  2000-point LTV map "
                 f"{best:.3f} s  ({1e3 * best / 2000:.3f} ms/speed)")
-    system, o = config1("III")
-    H = hb.HarmonicSet.paper(4, 2, o["mesh"], (o["shaft_i"], o["shaft_j"]))
-    few = speeds[::100]
-    t = _timed(lambda: hb.speed_map(system, few, H, "pinion.y"))
-    out(f"case III n_m=4 n_s=2: |H|={len(H):4d}  shaft-order stiffness couples all harmonics "
-        f"(one class, {2 * (2 * len(H) - 1)} unknowns): {1e3 * t / few.size:.1f} ms/speed "
-        f"-> 2000 points ~{2000 * t / few.size:.0f} s")
+    for case in ("III", "IV"):
+        system, o = config1(case)
+        H = hb.HarmonicSet.paper(4, 2, o["mesh"], (o["shaft_i"], o["shaft_j"]))
+        few = speeds[::20]
+        exact = hb.speed_map(system, few, H, "pinion.y", tolerance=None)
+        t_lu = _timed(lambda: hb.speed_map(system, few, H, "pinion.y", tolerance=None))
+        stats = {}
+        t_it = _timed(lambda: hb.speed_map(system, speeds, H, "pinion.y", statistics=stats))
+        fast = hb.speed_map(system, speeds, H, "pinion.y")[::20]
+        err = float(np.max(np.abs(fast - exact) / exact))
+        assert err < 1e-10 and stats["direct_fallbacks"] == 0
+        lu_2000 = 2000 * t_lu / few.size
+        out(f"case {case:3s} n_m=4 n_s=2: |H|={len(H):4d}  shaft-order stiffness couples all "
+            f"harmonics (one class, {2 * (2 * len(H) - 1)} unknowns)")
+        out(f"    LU (tolerance=None): {1e3 * t_lu / few.size:.1f} ms/speed -> 2000 points "
+            f"~{lu_2000:.0f} s (measured on {few.size} speeds)")
+        out(f"    GMRES (tolerance {stats['tolerance']:.0e}, mesh-order preconditioner, g_p = "
+            f"{stats['preconditioner_gcd']}): 2000-point map {t_it:.2f} s "
+            f"({1e3 * t_it / 2000:.2f} ms/speed), ratio {lu_2000 / t_it:.0f}x; at most "
+            f"{stats['max_iterations']} iterations, max residual "
+            f"{stats['max_relative_residual']:.1e}, {stats['direct_fallbacks']} LU fallbacks, "
+            f"max r.m.s. difference to LU {err:.1e} (relative)")
+    n = 450
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((n, n)) + 1j * rng.standard_normal((n, n))
+    rhs = rng.standard_normal(n) + 0j
+    t_np = min(_timed(lambda: np.linalg.solve(A, rhs)) for _ in range(5))
+    t_sp = min(_timed(lambda: scipy.linalg.lu_solve(scipy.linalg.lu_factor(A), rhs))
+               for _ in range(5))
+    out(f"one 450x450 complex solve: numpy.linalg.solve {1e3 * t_np:.2f} ms, "
+        f"scipy lu_factor+lu_solve {1e3 * t_sp:.2f} ms")
 
     system, o = config1("I")
     H = hb.HarmonicSet.paper(4, 2, o["mesh"], (o["shaft_i"], o["shaft_j"]))

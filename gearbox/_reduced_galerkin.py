@@ -19,7 +19,6 @@ from ._periodic import Prepared
 
 _MEMORY_ELEMENTS = 4_000_000  # complex elements per batched block matrix chunk (~64 MB)
 ITERATIVE_MIN_SIZE = 96       # classes with fewer reduced unknowns are always solved directly
-PRECONDITIONER_FRACTION = 0.3  # see preconditioner_gcd
 
 
 def classes(prep: Prepared, hs: np.ndarray):
@@ -55,18 +54,16 @@ def _toeplitz(prep: Prepared, ks: np.ndarray) -> np.ndarray:
     return np.where((diff < 0)[..., None, None], np.conj(T), T)
 
 
-def preconditioner_gcd(prep: Prepared, fraction: float = PRECONDITIONER_FRACTION) -> int:
-    """Period g_p of the dominant stiffness variation: the gcd of the orders whose block S_k is
-    at least ``fraction`` of the largest. Orders multiple of g_p form the block-diagonal
-    preconditioner of the iterative solve (mesh orders when shaft orders are weaker)."""
-    big = {k: np.abs(Sk).max() for k, Sk in prep.S.items() if k > 0}
-    if not big:
-        return 0
-    top = max(big.values())
+def preconditioner_gcd(prep: Prepared) -> int:
+    """Base order g_p whose multiples form the block-diagonal preconditioner of the iterative
+    solve: the gcd over meshes of the order of each mesh's largest stiffness variation (its
+    mesh order, |a0_k| largest, whatever the strength of the shaft-order terms). 0 when the
+    stiffness is constant."""
     g = 0
-    for k, v in big.items():
-        if v >= fraction * top:
-            g = gcd(g, int(k))
+    for i in range(prep.rank // 2):
+        big = {k: abs(Sk[2 * i, 2 * i]) for k, Sk in prep.S.items() if k > 0}
+        if big and max(big.values()) > 0:
+            g = gcd(g, max(big, key=big.get))
     return g
 
 
