@@ -342,3 +342,29 @@ def test_outputs_passed_by_the_caller_are_logged_as_given(tmp_path, system):
     assert log.derived_points == 0
     force = load_run(tmp_path / "given.mcap").topic(TOPIC_OUTPUTS).values[1:, 4 + system.n_dof::2]
     assert np.array_equal(bits(force), bits(given))
+
+
+def test_derived_outputs_of_a_two_mesh_train_are_the_steppers_bit_for_bit(tmp_path):
+    text = embedded_text("config3")
+    system = build(parse_text(text), ModelSettings())
+    stepper = Stepper.create(system, "fast")
+    ng, nm = stepper.n_gears, stepper.n_mesh
+    assert nm == 2
+    expected = [stepper.outputs()]
+    path = tmp_path / "two.mcap"
+    with TransientLog(path, stepper=stepper, description_text=text,
+                      model_settings=ModelSettings(), communication_step_s=DT) as log:
+        for k in range(1, 301):
+            inputs = StepInputs(40.0 + 0.02 * k, np.linspace(-1.0, 1.0, ng) * math.sin(k),
+                                np.array([1e-7 * math.cos(k), -2e-7 * math.sin(3 * k)]),
+                                "replace" if k % 7 == 0 else "add")
+            stepper.advance(k * DT, inputs)
+            log.record(inputs, stepper)
+            expected.append(stepper.outputs())
+    assert log.derived_points == 300
+    n = system.n_dof
+    values = load_run(path).topic(TOPIC_OUTPUTS).values
+    assert np.array_equal(bits(values[:, 3 + n::2]),
+                          bits([o.transmission_error for o in expected]))
+    assert np.array_equal(bits(values[:, 4 + n::2]), bits([o.mesh_force for o in expected]))
+    assert np.abs(values[:, 4 + n::2]).max(axis=0).min() > 1.0    # both meshes carry force
