@@ -70,6 +70,11 @@ class CoefficientTable:
             self._bsgs = (1j * L * np.arange(orders.max() // L + 1), 1j * np.arange(L),
                           orders // L, orders % L)
         self._means = np.array([s.mean for s in series]).reshape(self.n_mesh, 6)
+        # Re(E @ P) as one real product: E viewed as interleaved (re, im) pairs against the
+        # rows [Re P_k; -Im P_k] (half the flops of the complex product, no copy of E)
+        self._P_interleaved = np.empty((2 * orders.size, len(series)))
+        self._P_interleaved[0::2] = P.real
+        self._P_interleaved[1::2] = -P.imag
 
     @property
     def means(self) -> np.ndarray:
@@ -92,6 +97,32 @@ class CoefficientTable:
         keep = (amp >= rel_amplitude * top[None, :]) & (amp > 0)
         rows = np.nonzero(keep.any(axis=1))[0]
         return float(self.nu[rows].max()) if rows.size else 0.0
+
+    def phase_factors(self, offsets) -> np.ndarray:
+        """exp(i nu_k offset) of every order, shape ``offsets.shape + (n_orders,)`` (complex):
+        the factors :meth:`values_shifted` multiplies by. offsets [rad] should be small (a
+        sub-step's phase advance), so that the products are accurate to rounding."""
+        return np.exp(np.multiply.outer(np.asarray(offsets, dtype=float), self._inu))
+
+    def values_shifted(self, theta0: float, factors: np.ndarray) -> np.ndarray:
+        """:meth:`values` at the angles theta0 + offsets, with ``factors`` =
+        :meth:`phase_factors` (offsets), shape ``offsets.shape + (n_mesh, 6)``.
+
+        exp(i nu (theta0 + d)) = exp(i nu theta0) exp(i nu d): at a constant speed the node
+        offsets of a sub-step are the same every step, so their factors are computed once and
+        each step evaluates the exponentials at one angle only (exact up to rounding: the
+        result agrees with :meth:`values` to a few ulp of the largest term).
+        """
+        th = math.remainder(theta0, self.period_rad)
+        if self._bsgs is None:
+            e0 = np.exp(th * self._inu)
+        else:
+            giant, baby, q, r = self._bsgs
+            phi = th / self._lcm
+            e0 = np.exp(phi * giant)[q] * np.exp(phi * baby)[r]
+        E = factors * e0
+        v = E.view(np.float64) @ self._P_interleaved
+        return v.reshape(factors.shape[:-1] + (self.n_mesh, 6))
 
     def values(self, theta) -> np.ndarray:
         th = np.remainder(theta, self.period_rad)

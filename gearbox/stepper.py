@@ -551,6 +551,7 @@ class ExponentialStepper(Stepper):
         self.model = ModalModel(system, self.torque_dofs)
         self._cache = OrderedDict()
         self._tau_cache = {}
+        self._phase_cache = {}      # (2 pi speed, n_sub, h) -> CoefficientTable.phase_factors
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
 
@@ -622,8 +623,18 @@ class ExponentialStepper(Stepper):
             # the common case (one or two sub-steps per communication step): each sub-step
             # applied to the state directly, without forming its 2n x 2n matrix
             tau = self._node_times(n_sub, hs)
-            th = theta_mod + a * tau if c == 0.0 else theta_mod + tau * (a + c * tau)
-            vals = self.table.values(th)
+            if c == 0.0:
+                # constant speed: the nodes' phase offsets a * tau recur every step, so their
+                # factors exp(i nu a tau) are kept and the harmonics are evaluated at one angle
+                key = (a, n_sub, hs)
+                factors = self._phase_cache.get(key)
+                if factors is None:
+                    if len(self._phase_cache) >= 8:
+                        self._phase_cache.clear()
+                    factors = self._phase_cache[key] = self.table.phase_factors(a * tau)
+                vals = self.table.values_shifted(theta_mod, factors)
+            else:
+                vals = self.table.values(theta_mod + tau * (a + c * tau))
             ste, torque, mode = inputs.ste, inputs.torque, inputs.ste_mode
             for k in range(n_sub):
                 x = maps.step(x, vals[k], ste, torque, mode)

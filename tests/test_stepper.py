@@ -86,6 +86,27 @@ def test_coefficient_table_with_many_orders_is_exact():
     assert np.allclose(table.values(th)[:, 0, 0], f(th), rtol=0, atol=1e-10)
 
 
+def test_shifted_evaluation_matches_fourier_series_on_case_iv():
+    """The constant-speed path (factors exp(i nu d) of the node offsets kept, harmonics at one
+    angle) against FourierSeries evaluated directly, on configuration 1 case IV (~2300 orders,
+    baby-step giant-step): no approximation, only rounding of the phases."""
+    from gearbox import description_io, model
+    system = model.build(description_io.load("config1"), model.ModelSettings(case="IV"))
+    table = CoefficientTable(system.meshes)
+    assert table._bsgs is not None
+    m = system.meshes[0]
+    offsets = 2 * math.pi * 30.0 * np.array([[0.0, 0.2, 0.7, 1.0], [1.0, 1.2, 1.7, 2.0]]) * 5e-5
+    factors = table.phase_factors(offsets)
+    funcs = (m.a0, m.a1, m.a2, m.ste)
+    for theta0 in (0.0, 0.4, 37.0, table.period_rad - 1e-3):
+        got = table.values_shifted(theta0, factors)[:, :, 0, :4]
+        for c, f in enumerate(funcs):
+            want = f(theta0 + offsets)
+            # phases nu theta up to ~5e4 rad carry ~1e-11 rad of rounding in either evaluation
+            scale = np.abs(want).max()
+            assert np.abs(got[..., c] - want).max() <= 1e-10 * scale, (theta0, c)
+
+
 def test_modal_basis_of_pair_reproduces_table_2():
     """The hand-built pair is configuration 1; its modes must be Table 2's within ~1 %."""
     lam, Phi = modal_basis(gear_pair().M, gear_pair().mean_stiffness())
