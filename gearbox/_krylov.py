@@ -77,8 +77,8 @@ def _cycle(apply_operator, apply_preconditioner, r0, active, target, m):
         w = apply_operator(apply_preconditioner(V[:, j], active), active)
         h = np.zeros((n, j + 2), dtype=complex)
         for _ in range(2):              # classical Gram-Schmidt, twice (orthogonal to rounding)
-            c = np.einsum("sjn,sn->sj", V[:, :j + 1].conj(), w)
-            w = w - np.einsum("sjn,sj->sn", V[:, :j + 1], c)
+            c = np.conj(V[:, :j + 1] @ np.conj(w)[..., None])[..., 0]
+            w = w - (c[:, None, :] @ V[:, :j + 1])[:, 0]
             h[:, :j + 1] += c
         hn = np.linalg.norm(w, axis=1)
         h[:, j + 1] = hn
@@ -108,5 +108,5 @@ def _cycle(apply_operator, apply_preconditioner, r0, active, target, m):
         sel = np.nonzero(steps == k)[0]
         R = Hs[sel, :k, :k]
         y = np.linalg.solve(R, g[sel, :k, None])[..., 0]         # upper triangular, k small
-        dx[sel] = np.einsum("sjn,sj->sn", V[sel, :k], y)
+        dx[sel] = (y[:, None, :] @ V[sel, :k])[:, 0]
     return apply_preconditioner(dx, active), steps

@@ -201,14 +201,17 @@ def _iterative(prep, ks, T0, T1, R, P, w, tolerance, statistics):
             Gb = Gb.reshape(s_, sub.size, sub.size) + np.eye(sub.size)
             blocks.append((sub, np.linalg.inv(Gb)))
 
+        lD = (ks[m][:, None] * prep.D[None, :]).ravel()               # T1 = T0 diag(l D)
+        A0T = np.ascontiguousarray(A0.T)
+
         def operator(x, act):
-            y = (x @ A0.T) + 1j * w[act, None] * (x @ A1.T)
-            return x + np.einsum("skab,skb->ska", Rm[act], y.reshape(-1, c, r)).reshape(-1, N)
+            y = (x * (1.0 + 1j * w[act, None] * lD)) @ A0T              # one product for T0, T1
+            return x + (Rm[act] @ y.reshape(-1, c, r, 1)).reshape(-1, N)
 
         def preconditioner(x, act):
             y = np.empty_like(x)
             for sub, inv in blocks:
-                y[:, sub] = np.einsum("sab,sb->sa", inv[act], x[:, sub])
+                y[:, sub] = (inv[act] @ x[:, sub, None])[..., 0]
             return y
 
         b = P[:, m].reshape(s_, N)
