@@ -70,11 +70,15 @@ class CoefficientTable:
             self._bsgs = (1j * L * np.arange(orders.max() // L + 1), 1j * np.arange(L),
                           orders // L, orders % L)
         self._means = np.array([s.mean for s in series]).reshape(self.n_mesh, 6)
-        # Re(E @ P) as one real product: E viewed as interleaved (re, im) pairs against the
-        # rows [Re P_k; -Im P_k] (half the flops of the complex product, no copy of E)
-        self._P_interleaved = np.empty((2 * orders.size, len(series)))
-        self._P_interleaved[0::2] = P.real
-        self._P_interleaved[1::2] = -P.imag
+        # values_shifted takes Re(E P) as a real product of (re, im)-interleaved views: a small
+        # table against the rows [Re P_k; -Im P_k]; a large one (where forming E costs more
+        # than the product) against conj(e0 P) of the series that are not identically zero
+        if self._bsgs is None:
+            self._P_interleaved = np.empty((2 * orders.size, len(series)))
+            self._P_interleaved[0::2], self._P_interleaved[1::2] = P.real, -P.imag
+        else:
+            self._nonzero = np.nonzero(np.any(P != 0, axis=0))[0]
+            self._conj_P_rows = np.ascontiguousarray(np.conj(P[:, self._nonzero]).T)
 
     @property
     def means(self) -> np.ndarray:
@@ -110,18 +114,28 @@ class CoefficientTable:
 
         exp(i nu (theta0 + d)) = exp(i nu theta0) exp(i nu d): at a constant speed the node
         offsets of a sub-step are the same every step, so their factors are computed once and
-        each step evaluates the exponentials at one angle only (exact up to rounding: the
-        result agrees with :meth:`values` to a few ulp of the largest term).
+        each step evaluates the exponentials at one angle only. No approximation: the result
+        differs from :meth:`values` by the rounding of the phases nu theta, which both carry
+        (~4e-12 of a function's largest value for configuration 1, case IV, ~2300 orders).
         """
         th = math.remainder(theta0, self.period_rad)
         if self._bsgs is None:
-            e0 = np.exp(th * self._inu)
+            E = factors * np.exp(th * self._inu)
+            v = E.view(np.float64) @ self._P_interleaved
+            return v.reshape(factors.shape[:-1] + (self.n_mesh, 6))
+        giant, baby, q, r = self._bsgs
+        phi = th / self._lcm
+        e0 = np.exp(phi * giant)[q] * np.exp(phi * baby)[r]
+        # Re sum_k F_k e0_k P_k = sum_k (Re F_k Re Q_k - Im F_k Im Q_k), Q_k = e0_k P_k: one
+        # real product of the (re, im)-interleaved views of F and conj(Q) = conj(e0) conj(P)
+        conj_q = np.conj(e0) * self._conj_P_rows                  # (n_nonzero, n_orders)
+        F = factors.reshape(-1, factors.shape[-1]).view(np.float64)
+        nz = self._nonzero
+        if nz.size == self._P.shape[1]:
+            v = F @ conj_q.view(np.float64).T
         else:
-            giant, baby, q, r = self._bsgs
-            phi = th / self._lcm
-            e0 = np.exp(phi * giant)[q] * np.exp(phi * baby)[r]
-        E = factors * e0
-        v = E.view(np.float64) @ self._P_interleaved
+            v = np.zeros((F.shape[0], self._P.shape[1]))
+            v[:, nz] = F @ conj_q.view(np.float64).T
         return v.reshape(factors.shape[:-1] + (self.n_mesh, 6))
 
     def values(self, theta) -> np.ndarray:
