@@ -257,13 +257,13 @@ class Stepper:
         self.n_gears, self.n_mesh = len(self.gear_names), len(self.mesh_names)
         self.table = CoefficientTable(system.meshes)
         self._W, self._cd = mesh_rows(system)
-        self._W0 = np.ascontiguousarray(self._W[0::2])
         # [W q; W q'] in one product for the outputs
         n, r = system.n_dof, self._W.shape[0]
         self._W2 = np.zeros((2 * r, 2 * n))
         self._W2[:r, :n] = self._W2[r:, n:] = self._W
         self._cd0 = self._cd[0::2].copy()
         self._end_array = (None, None)    # (end_values tuple, the same as an array)
+        self._w_at = (None, None)         # (state x, W2 @ x)
         self._internal = {}
         self._checked = (None, None)      # (raw inputs, their checked copy), see _check
         zero_inputs = StepInputs(0.0, _frozen(np.zeros(self.n_gears)),
@@ -429,7 +429,10 @@ class Stepper:
         if not math.isfinite(x.sum()):
             self._fail(f"state became non-finite between t = {self._t!r} s and {t_target!r} s")
         if self.n_mesh:
-            defl = np.abs(self._W0 @ x[:n])
+            # [W q; W q'] once: the divergence guard here, the outputs at this point later
+            w = self._W2 @ x
+            self._w_at = (x, w)
+            defl = np.abs(w[0:2 * self.n_mesh:2])
             if defl.max() > self.options["max_mesh_deflection"]:
                 k = int(np.argmax(defl))
                 self._fail(f"solution diverged: mesh {self.mesh_names[k]!r} deflection "
@@ -476,7 +479,8 @@ class Stepper:
             vals = held[1]
         e = self._effective_ste(vals[:, 3], self._inputs)
         r = 2 * self.n_mesh
-        w = self._W2 @ x                      # [W q; W q']
+        w_at = self._w_at                     # [W q; W q'], formed by advance for this x
+        w = w_at[1] if w_at[0] is x else self._W2 @ x
         a0, a1 = vals[:, 0], vals[:, 1]
         dte = w[0:r:2] - e
         force = a0 * dte + a1 * w[1:r:2] + self._cd0 * (a0 * w[r::2] + a1 * w[r + 1::2])
@@ -551,6 +555,7 @@ class ExponentialStepper(Stepper):
         self.model = ModalModel(system, self.torque_dofs)
         self._cache = OrderedDict()
         self._tau_cache = {}
+        self._last_maps = (None, None, None)    # (h, ulp(t_end), SubstepMaps) of the last lookup
         self._phase_cache = {}      # (2 pi speed, n_sub, h) -> CoefficientTable.phase_factors
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
@@ -582,6 +587,9 @@ class ExponentialStepper(Stepper):
         return float(f"{h:.{digits}g}")
 
     def _matrices(self, h: float, t_end: float = 0.0) -> SubstepMaps:
+        last = self._last_maps            # the same h as last step (a fixed communication step)
+        if last[0] == h and last[1] == math.ulp(abs(t_end)):
+            return last[2]
         key = self.matrix_key(h, t_end)
         maps = self._cache.get(key)
         if maps is None:
@@ -593,6 +601,7 @@ class ExponentialStepper(Stepper):
                 self._cache.popitem(last=False)
         else:
             self._cache.move_to_end(key)
+        self._last_maps = (h, math.ulp(abs(t_end)), maps)
         return maps
 
     def _node_times(self, n_sub: int, hs: float) -> np.ndarray:
