@@ -102,8 +102,9 @@ class Gearbox(Fmi2Slave):
             if index is not None and var.type == "Real":
                 table = self._output_index if var.causality == "output" else self._input_index
                 table[scalar.value_reference] = index
+        self._output_refs = sorted(self._output_index, key=self._output_index.get)
 
-    # -- variable access (never raises) ----------------------------------------------------
+    # -- variable access ----------------------------------------------------------------------
     # pythonfmu's C layer calls get_real/set_real by name with a list of value references
     # and reads back a list of floats; the base class then calls one getter/setter closure
     # per variable after an isinstance check. Outputs and inputs, the per-step traffic, are
@@ -111,6 +112,8 @@ class Gearbox(Fmi2Slave):
     # (same values, same TypeError for a non-Real reference).
     def get_real(self, vrs):
         out, index = self._out, self._output_index
+        if type(vrs) is list and vrs == self._output_refs:   # all outputs in order (usual)
+            return out[:]
         try:
             return [out[index[vr]] for vr in vrs]
         except KeyError:
@@ -125,6 +128,7 @@ class Gearbox(Fmi2Slave):
             else:
                 self._set_input(i, value)
 
+    # the closures behind every variable (never raise)
     def _get_input(self, i):
         if i == 0:
             return self._speed

@@ -95,6 +95,30 @@ def rel_rms(a, b):
 
 
 # -- variables ----------------------------------------------------------------------------------
+def test_vectorised_get_and_set_real_agree_with_pythonfmu_per_variable_path(slave_class, resources):
+    """The slave serves get_real/set_real of outputs and inputs from its lists; pythonfmu's base
+    class (one getter/setter per variable) must see the same values, for any reference order,
+    mixed with parameters, and a non-Real reference still raises TypeError."""
+    from pythonfmu import Fmi2Slave
+    driver = Driver(slave_class, resources, **CASE_I)
+    slave, v = driver.slave, driver.vars
+    driver.set(**{"pinion.torque": 0.3})
+    for _ in range(3):
+        assert driver.step(1e-4)
+    outs = [v[n].value_reference for n in output_names(("pinion", "gear"), ("mesh",))]
+    mixed = outs[::-3] + [v["speed"].value_reference, v["damping"].value_reference, outs[0]]
+    for refs in (outs, outs[::-1], mixed, []):
+        got = slave.get_real(list(refs))
+        assert type(got) is list and got == Fmi2Slave.get_real(slave, list(refs))
+    refs = [v["gear.torque"].value_reference, v["speed"].value_reference]
+    slave.set_real(refs, [-0.7, 31.0])
+    assert Fmi2Slave.get_real(slave, refs) == [-0.7, 31.0] == slave.get_real(refs)
+    with pytest.raises(TypeError):
+        slave.get_real([v["case"].value_reference])
+    with pytest.raises(TypeError):
+        slave.set_real([v["case"].value_reference], [1.0])
+
+
 def test_variables_are_the_library_names(slave_class, resources):
     tx, system = config1_system()
     driver = Driver(slave_class, resources)
