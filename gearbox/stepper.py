@@ -259,6 +259,7 @@ class Stepper:
         self._W, self._cd = mesh_rows(system)
         # [W q; W q'] in one product for the outputs
         n, r = system.n_dof, self._W.shape[0]
+        self._n_dof = n
         self._W2 = np.zeros((2 * r, 2 * n))
         self._W2[:r, :n] = self._W2[r:, n:] = self._W
         self._cd0 = self._cd[0::2].copy()
@@ -425,7 +426,6 @@ class Stepper:
                                                              self._theta, inputs)
         except SolverError as err:
             self._fail(str(err))
-        n = self.system.n_dof
         if not math.isfinite(x.sum()):
             self._fail(f"state became non-finite between t = {self._t!r} s and {t_target!r} s")
         if self.n_mesh:
@@ -465,7 +465,7 @@ class Stepper:
 
     def outputs(self) -> StepOutputs:
         """Displacements, velocities, dynamic transmission error and mesh force at t."""
-        n, x = self.system.n_dof, self._x
+        n, x = self._n_dof, self._x
         # mesh functions at t: those the method evaluated at the end of its last interval
         # (part of the state, so outputs after set_state are bit-identical), else evaluated
         internal = self._internal
