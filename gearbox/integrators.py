@@ -499,9 +499,10 @@ class SubstepMaps:
             rows = np.nonzero(np.any(Bt != 0, axis=(1, 2)) | np.any(Br != 0, axis=(1, 2)))[0]
             if rows.size and np.array_equal(rows, np.arange(rows[0], rows[-1] + 1)):
                 rows = slice(int(rows[0]), int(rows[-1]) + 1)   # a view, not a gather
-            Bx = np.concatenate([Bt[rows], Br[rows]], axis=1)
+            Bx = np.concatenate([Bt[rows], Br[rows]], axis=1)          # (k, n2 + q, n2)
             k = Bx.shape[0]
-            Bx = np.ascontiguousarray(Bx.reshape(k * (n2 + q), n2))
+            # [T x; R x] = sum_i v_i Bx_i x = Bx' (v_rows (x) x): one product with the outer product
+            Bx = np.ascontiguousarray(Bx.transpose(1, 0, 2).reshape(n2 + q, k * n2))
             c_cols = np.arange(self._slices[2].start + n2, self._slices[2].stop, n2 + 1)
             Bo = np.ascontiguousarray(np.hstack([B[:, self._slices[0]], B[:, self._slices[1]],
                                                  B[:, c_cols], B[:, self._slices[4]]]))
@@ -548,7 +549,7 @@ class SubstepMaps:
         np.multiply(vals[..., :2], ste[:, None], out=self._v_ste)
         v[self.i_tau:] = torque
         rows, k, Bx, Bo = self._direct[mode]
-        xr = v[rows] @ (Bx @ x).reshape(k, n2 + q)              # [T x; R x]
+        xr = Bx @ np.multiply.outer(v[rows], x).reshape(-1)      # [T x; R x]
         o = v @ Bo                                              # lhs | HD | c | b
         lhs = o[:q * q].reshape(q, q)
         HD = o[q * q:q * q + n2 * q].reshape(n2, q)
