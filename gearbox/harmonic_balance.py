@@ -23,6 +23,17 @@ a system of size 2 n_mesh |H two-sided|, independent of the number of DOF. Harmo
 through the orders of dS, so the set splits exactly into residue classes modulo their gcd
 (one mesh cycle for mesh-order stiffness), and conjugate classes need one solve.
 
+When the stiffness also varies at shaft orders (Table 5 cases III, IV) the gcd is 1 and every
+harmonic couples to every other: one dense class (450 unknowns for configuration 1, n_m = 4,
+n_s = 2). :func:`solve` factors it by LU (exact to rounding, the default); :func:`speed_map` by
+default solves it by GMRES preconditioned with the exact mesh-order blocks, batched over speeds,
+to the relative residual :data:`SPEED_MAP_TOLERANCE` of the reduced system, with LU for any speed
+that does not reach it (:mod:`gearbox._reduced_galerkin`, :mod:`gearbox._krylov`).
+
+Modules: :mod:`gearbox.harmonic_sets` (HarmonicSet, SteadyState), :mod:`gearbox._periodic`
+(speed-independent preparation), :mod:`gearbox._reduced_galerkin` (the reduced solve), this
+module (solvers, diagnostics, the paper's Newton form, LTI model, speed maps).
+
 Rigid modes (null space of the mean stiffness, shared by every W_m) decouple exactly: their k = 0
 component is a gauge (set to 0) and for k != 0  -k^2 w0^2 r_k = phi_r^T F_k. No grounding spring.
 
