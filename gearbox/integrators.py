@@ -485,7 +485,7 @@ class SubstepMaps:
             B[i_tau:, self._slices[4]] += mats.Ht.T
         self.big = {"add": add, "replace": rep}
         self.E, self.Ht, self.n_v, self.i_ste, self.i_tau = mats.E, mats.Ht, nv, i_ste(0, 0, 0), i_tau
-        self.s, self.n_mesh = s, n_mesh
+        self.s, self.n_mesh, self.h = s, n_mesh, mats.h
         # One sub-step applied to a known state (:meth:`step`): T x and R x come from the few
         # entries of v that T and R depend on (1 and the node-0 variation), contracted with x
         # first, so T (2n x 2n) is never formed; the rest of big gives lhs, HD, c and b.

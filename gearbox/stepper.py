@@ -631,11 +631,14 @@ class ExponentialStepper(Stepper):
         if n_sub <= self._DIRECT:
             # the common case (one or two sub-steps per communication step): each sub-step
             # applied to the state directly, without forming its 2n x 2n matrix
-            tau = self._node_times(n_sub, hs)
+            # nodes at the sub-step the matrices were built for (maps.h, hs rounded by
+            # matrix_key): hs carries the rounding of the communication times, so keying on it
+            # would recompute the node factors for each of its last-bit variants
+            tau = self._node_times(n_sub, maps.h)
             if c == 0.0:
                 # constant speed: the nodes' phase offsets a * tau recur every step, so their
                 # factors exp(i nu a tau) are kept and the harmonics are evaluated at one angle
-                key = (a, n_sub, hs)
+                key = (a, n_sub, maps.h)
                 factors = self._phase_cache.get(key)
                 if factors is None:
                     if len(self._phase_cache) >= 8:
