@@ -35,7 +35,7 @@ def gmres_batched(apply_operator: Callable, apply_preconditioner: Callable, b: n
     -------
     x : ndarray (S, N)
     relative_residual : ndarray (S,)
-        ||b - A x|| / ||b||, recomputed from x (0 where b = 0).
+        ||b - A x|| / ||b||, recomputed from x (0 where b = 0; NaN after a breakdown).
     iterations : ndarray of int (S,)
         Operator applications used per system.
     """
@@ -55,7 +55,7 @@ def gmres_batched(apply_operator: Callable, apply_preconditioner: Callable, b: n
         iterations[active] += used
         r = b[active] - apply_operator(x[active], active)
         rel[active] = np.linalg.norm(r, axis=1) / bnorm[active]
-        keep = rel[active] > tolerance
+        keep = ~(rel[active] <= tolerance)       # NaN (breakdown) is not converged
         active, r = active[keep], r[keep]
     return x, rel, iterations
 

@@ -199,7 +199,12 @@ def _iterative(prep, ks, T0, T1, R, P, w, tolerance, statistics):
             TEb = (A0[np.ix_(sub, sub)][None] + 1j * w[:, None, None] * A1[np.ix_(sub, sub)][None])
             Gb = np.einsum("skab,skbn->skan", Rm[:, pos], TEb.reshape(s_, pos.size, r, sub.size))
             Gb = Gb.reshape(s_, sub.size, sub.size) + np.eye(sub.size)
-            blocks.append((sub, np.linalg.inv(Gb)))
+            with np.errstate(all="ignore"):
+                try:
+                    inv = np.linalg.inv(Gb)
+                except np.linalg.LinAlgError:         # a singular block: LU for every speed
+                    inv = np.full_like(Gb, np.nan)
+            blocks.append((sub, inv))
 
         lD = (ks[m][:, None] * prep.D[None, :]).ravel()               # T1 = T0 diag(l D)
         A0T = np.ascontiguousarray(A0.T)
@@ -215,8 +220,9 @@ def _iterative(prep, ks, T0, T1, R, P, w, tolerance, statistics):
             return y
 
         b = P[:, m].reshape(s_, N)
-        x, rel, its = gmres_batched(operator, preconditioner, b, tolerance=tolerance)
-        bad = np.nonzero(rel > tolerance)[0]
+        with np.errstate(all="ignore"):
+            x, rel, its = gmres_batched(operator, preconditioner, b, tolerance=tolerance)
+        bad = np.nonzero(~(rel <= tolerance))[0]                     # NaN included
         for j in bad:                                                 # LU where GMRES failed
             G = np.eye(N) + np.einsum("kab,kbn->kan", Rm[j],
                                       (A0 + 1j * w[j] * A1).reshape(c, r, N)).reshape(N, N)
@@ -230,7 +236,7 @@ def _iterative(prep, ks, T0, T1, R, P, w, tolerance, statistics):
             statistics["direct_fallbacks"] = statistics.get("direct_fallbacks", 0) + bad.size
             statistics["max_iterations"] = max(statistics.get("max_iterations", 0),
                                                int(its.max(initial=0)))
-            ok = rel[rel <= tolerance]
+            ok = rel[~np.isin(np.arange(rel.size), bad)]
             statistics["max_relative_residual"] = max(
                 statistics.get("max_relative_residual", 0.0), float(ok.max(initial=0.0)))
             statistics["tolerance"] = tolerance

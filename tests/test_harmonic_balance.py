@@ -320,3 +320,24 @@ def test_bad_tolerance_raises(pair, tolerance):
     system, info = pair
     with pytest.raises(SpecError, match="tolerance"):
         hb.speed_map(system, [10.0], hb.HarmonicSet.from_orders([12]), 0, tolerance=tolerance)
+
+
+def test_batched_gmres_reports_a_breakdown_as_not_converged():
+    """A preconditioner that returns NaN for one system must not pass as converged (the caller
+    then solves that speed by LU)."""
+    from gearbox._krylov import gmres_batched
+    rng = np.random.default_rng(5)
+    A = np.eye(8) + 0.1 * rng.standard_normal((3, 8, 8))
+    b = rng.standard_normal((3, 8)).astype(complex)
+
+    def broken(v, active):
+        out = v.copy()
+        out[active == 1] = np.nan
+        return out
+
+    with np.errstate(all="ignore"):
+        x, rel, _ = gmres_batched(lambda v, a: np.einsum("sij,sj->si", A[a], v), broken, b,
+                                  tolerance=1e-12, max_iterations=8, restarts=1)
+    assert not rel[1] <= 1e-12 and np.all(rel[[0, 2]] <= 1e-12)
+    ref = np.linalg.solve(A, b[..., None])[..., 0]
+    assert np.abs(x[[0, 2]] - ref[[0, 2]]).max() < 1e-10
