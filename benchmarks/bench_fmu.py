@@ -143,7 +143,8 @@ def main(argv=None) -> int:
              f"communication step {STEP:g} s, c_d = {DAMPING:g} s",
              f"{w} untimed warm-up steps, then the fastest of {r} runs of {n} steps "
              f"({n * STEP:g} s simulated each); 1-minute load average at start {load_avg:.2f}",
-             "real-time factor = simulated time / wall time (> 1: faster than real time)", ""]
+             "real-time factor = simulated time / wall time (> 1: faster than real time); "
+             f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}", ""]
     with tempfile.TemporaryDirectory(prefix="bench_fmu_") as work:
         fmu = build_fmu(work)
         resources = Path(work) / "resources"

@@ -75,7 +75,9 @@ def main(argv=None):
     lines = [f"Stepper benchmark: {SPEED} Hz pinion speed, communication step {COMM} s, "
              f"{duration} s simulated from rest, advance + outputs per step",
              "real-time factor = simulated time / wall time (> 1: faster than real time); "
-             f"1-minute load average at start {load_avg:.2f}", ""]
+             f"1-minute load average at start {load_avg:.2f}; OPENBLAS_NUM_THREADS="
+             f"{os.environ.get('OPENBLAS_NUM_THREADS', 'unset')} (threaded BLAS on a loaded shared "
+             "machine slowed rk45 on case IV up to 100x: run with 1)", ""]
 
     def report(text):
         print(text, flush=True)
