@@ -5,9 +5,12 @@
 no STE: the cheapest step, so the largest relative overhead) and the paper's Table 5 case I.
 Each is run alone (``advance`` only), with ``outputs()`` per step, and logged with
 ``runlog.TransientLog`` (``/gear/inputs``, ``/gear/outputs``, ``/gear/state``,
-``/solver/stats`` per step, as ``gearbox simulate`` does). Best of 3 interleaved repetitions
-of process CPU time; ratios to the run alone. Every log is read back and checked (log times
-k * dt_ns, last outputs bit-equal to the unlogged run) before its timing counts.
+``/solver/stats`` per step, as ``gearbox simulate`` does) with each chunk compression (zstd
+level 1, the default; lz4; none), with the file size. Best of 5 interleaved repetitions of
+process CPU time; ratios to the run alone. As a second, less load-sensitive figure, a logged
+run times ``advance()`` and ``record()`` apart (the lowest ratio of the 5). Every log is read
+back and checked (log times k * dt_ns, last outputs bit-equal to the unlogged run) before its
+timing counts.
 (2) A 1e6-message log (/gear/state, 24 fields): time to write it, to read it back with
 ``read_log`` (columnar), and, for reference, ``mcap``'s ``iter_messages`` on the same file.
 
@@ -37,16 +40,40 @@ DT_NS = 10_000
 FIELDS = [f"q{i}" for i in range(WIDTH)]
 TEXT = embedded_text("config1")
 TARGET = 0.20
+REPEATS = 5
+
+
+def split_run(system, settings, path):
+    """A logged run (zstd) timing advance() and record() apart (perf_counter around each call);
+    returns (advance seconds, record seconds + the log's close)."""
+    stepper = Stepper.create(system, "fast")
+    inputs = StepInputs(SPEED_HZ)
+    clock = time.perf_counter
+    t_advance = t_record = 0.0
+    log = TransientLog(path, stepper=stepper, description_text=TEXT, model_settings=settings,
+                       communication_step_s=DT)
+    for k in range(1, N_STEPS + 1):
+        t0 = clock()
+        stepper.advance(k * DT, inputs)
+        t1 = clock()
+        log.record(inputs, stepper)
+        t_advance += t1 - t0
+        t_record += clock() - t1
+    t0 = clock()
+    log.finish()
+    return t_advance, t_record + clock() - t0
 
 
 def transient(system, settings, mode, path):
-    """One run of N_STEPS; returns (process CPU seconds, final outputs)."""
+    """One run of N_STEPS; returns (process CPU seconds, final outputs, log size)."""
     stepper = Stepper.create(system, "fast")
     inputs = StepInputs(SPEED_HZ)
     t = time.process_time()
-    if mode == "logged":
+    if mode.startswith("logged"):
+        compression = mode.split(", ")[1] if ", " in mode else "zstd"
         with TransientLog(path, stepper=stepper, description_text=TEXT,
-                          model_settings=settings, communication_step_s=DT) as log:
+                          model_settings=settings, communication_step_s=DT,
+                          compression=compression) as log:
             for k in range(1, N_STEPS + 1):
                 stepper.advance(k * DT, inputs)
                 log.record(inputs, stepper)
@@ -59,45 +86,62 @@ def transient(system, settings, mode, path):
             stepper.advance(k * DT, inputs)
     elapsed = time.process_time() - t
     final = stepper.outputs()
-    if mode == "logged":  # the log must be complete and exact before its timing counts
+    size = 0
+    if mode.startswith("logged"):  # the log must be complete and exact before its timing counts
         data = read_log(path).topics["/gear/outputs"]
         assert len(data) == N_STEPS + 1
         assert np.array_equal(data.times_ns, np.arange(N_STEPS + 1) * 100_000)
-        assert np.array_equal(data.values[-1, 3:3 + system.n_dof], final.displacement)
-    return elapsed, final
+        n = system.n_dof
+        assert np.array_equal(data.values[-1, 3:3 + n], final.displacement)
+        assert np.array_equal(data.values[-1, 3 + n::2], final.transmission_error)
+        assert np.array_equal(data.values[-1, 4 + n::2], final.mesh_force)
+        size = os.path.getsize(path)
+    return elapsed, final, size
 
 
 def main():
-    lines = [f"gearbox MCAP logging benchmark ({sys.platform}, numpy {np.__version__})"]
+    load = os.getloadavg()[0]
+    lines = [f"gearbox MCAP logging benchmark ({sys.platform}, numpy {np.__version__}, "
+             f"1-min load average at start {load:.2f} on {os.cpu_count()} CPUs)"]
     tmp = tempfile.mkdtemp()
     path = os.path.join(tmp, "bench.mcap")
-    modes = ["advance only", "advance + outputs()", "logged"]
+    modes = ["advance only", "advance + outputs()", "logged, zstd", "logged, lz4",
+             "logged, none"]
     cases = {"embedded config1 (no STE)": ModelSettings(),
              "config1, case I": ModelSettings(case="I")}
     lines.append(f"(1) configuration 1, method fast, {SPEED_HZ:g} Hz, {N_STEPS:.0e} steps of "
-                 f"{DT:g} s; logged: 4 topics per step (TransientLog); best of 3, CPU time:")
+                 f"{DT:g} s; logged: 4 topics per step (TransientLog); best of {REPEATS}, CPU "
+                 "time:")
     worst = own = 0.0
     for label, settings in cases.items():
         system = build(parse_text(TEXT), settings)
         best = {m: float("inf") for m in modes}
-        finals = {}
-        for _ in range(3):
+        finals, sizes, split = {}, {}, (float("inf"), 1.0)
+        for _ in range(REPEATS):
             for mode in modes:
-                elapsed, finals[mode] = transient(system, settings, mode, path)
+                elapsed, finals[mode], sizes[mode] = transient(system, settings, mode, path)
                 best[mode] = min(best[mode], elapsed)
-        # logging must not change the run
-        assert np.array_equal(finals["logged"].displacement, finals["advance only"].displacement)
+            t_advance, t_record = split_run(system, settings, path)
+            if t_record / t_advance < split[0] / split[1]:
+                split = (t_record, t_advance)
+        for mode in modes:  # logging must not change the run
+            assert np.array_equal(finals[mode].displacement, finals["advance only"].displacement)
         lines.append(f"  {label}:")
         base = best["advance only"]
         for mode in modes:
+            size = f"  {sizes[mode] / 1e6:5.1f} MB" if sizes[mode] else ""
             lines.append(f"    {mode:22s} {best[mode]:7.3f} s  {best[mode] / N_STEPS * 1e6:7.1f} "
                          f"us/step  ratio {best[mode] / base:5.3f}  overhead "
-                         f"{100 * (best[mode] / base - 1):+5.1f} %")
-        worst = max(worst, best["logged"] / base - 1)
-        own = max(own, best["logged"] / best["advance + outputs()"] - 1)
-    lines.append(f"    largest logging overhead over the run alone {100 * worst:.1f} % (target < "
-                 f"{100 * TARGET:.0f} %: {'met' if worst < TARGET else 'NOT met'}); over a run "
-                 f"that computes outputs() every step (as the FMU does) {100 * own:.1f} %")
+                         f"{100 * (best[mode] / base - 1):+5.1f} %{size}")
+        lines.append(f"    logged run, record() timed apart: {split[0] / N_STEPS * 1e6:.1f} "
+                     f"us/point = {100 * split[0] / split[1]:.1f} % of its advance() time "
+                     f"({split[1] / N_STEPS * 1e6:.1f} us/step; lowest of {REPEATS})")
+        worst = max(worst, best["logged, zstd"] / base - 1)
+        own = max(own, (best["logged, zstd"] - base) / N_STEPS)
+    verdict = "met" if worst < TARGET else "NOT met"
+    lines.append(f"    largest logging overhead (default zstd) over the run alone "
+                 f"{100 * worst:.1f} % (target < {100 * TARGET:.0f} %: {verdict}); "
+                 f"largest logging cost per point {own * 1e6:.1f} us")
 
     rows = np.random.default_rng(1).standard_normal((N_READ, WIDTH))
     times = np.arange(N_READ, dtype=np.int64) * DT_NS
