@@ -14,6 +14,7 @@ Run: /work/venv/bin/python benchmarks/bench_harmonic_balance.py
 """
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -69,6 +70,7 @@ def main():
 
     speeds = np.linspace(1.0, 1800.0, 2000)
     out("configuration 1 (examples/config1.toml), response pinion.y, speeds 1-1800 Hz")
+    out("load average at start (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
     for case in ("I", "II"):
         system, o = config1(case)
         for ns in (2, 4):
@@ -132,6 +134,7 @@ def main():
             f"{st.error_estimate:.1e})  RK45 {t_rk:7.2f} s ({nfev} evaluations, rms differs "
             f"{agree:.1e})  ratio {t_rk / t_hb:8.0f}x   shooting {t_sh:.2f} s, "
             f"max|mu| {shot.max_multiplier:.6f}")
+    out("load average at end (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
     Path(__file__).with_name("results").mkdir(exist_ok=True)
     Path(__file__).with_name("results").joinpath("harmonic_balance.txt").write_text(
         "\n".join(lines) + "\n")
