@@ -14,12 +14,11 @@ the exponential method evaluated at the end of its interval (an immutable tuple 
 already holds, and the one ``outputs()`` uses) and the held inputs (read-only), and derives
 dte and force for a whole block with the same numpy operations in the same order:
 
-- w q is computed per point by the same BLAS matrix-vector product as the stepper's
-  (``np.matmul`` of the mesh rows with a stack of (n, 1) columns calls gemv once per point,
-  as ``W @ q`` does; a matrix-matrix product would round differently), with the stepper's
-  matrix: the mesh rows W, or the block matrix [[W, 0], [0, W]] applied to [q; q'] when the
-  stepper has one (``_W2``);
-- every other operation is an element-wise IEEE operation, exact whatever the array shape.
+- [W q; W q'] is computed per point by the same BLAS matrix-vector product as the stepper's
+  (``np.matmul`` of its block matrix ``_W2`` with a stack of (2n, 1) columns calls gemv once
+  per point, as ``_W2 @ x`` does; a matrix-matrix product would round differently);
+- dte and force come from :func:`gearbox.stepper.mesh_outputs`, the function
+  ``outputs()`` itself calls: element-wise IEEE operations, exact whatever the array shape.
 
 The result is bit-identical to ``outputs()``; :class:`PointOutputs` checks this on the first
 point it derives, and the log checks the last point of every block; on a difference (the
@@ -28,10 +27,9 @@ Points whose mesh functions the stepper would evaluate itself (before the first 
 Runge-Kutta methods, a theta that changed since) are not derived: their outputs come from
 ``outputs()``.
 
-This module reads the stepper's internal arrays (``_x``, ``_internal``, ``_W``, ``_W2``,
-``_cd``) and mirrors the arithmetic of ``outputs()``; a change there must be made here too
-(``tests/test_runlog.py`` compares the two bit for bit on long runs). It
-is used only for steppers whose class does not override :meth:`Stepper.outputs`.
+This module reads the stepper's internal arrays (``_x``, ``_internal``, ``_W2``, ``_cd0``);
+the formula itself is shared (``tests/test_runlog.py`` compares the two paths bit for bit on
+long runs). It is used only for steppers whose class does not override :meth:`Stepper.outputs`.
 """
 from __future__ import annotations
 
@@ -49,10 +47,9 @@ class PointOutputs:
     def __init__(self, stepper):
         n = stepper.system.n_dof
         self.n_dof, self.n_mesh = n, stepper.n_mesh
-        self._W = stepper._W
-        # a stepper that forms [W q; W q'] in one product of a block matrix rounds that way
-        self._W2 = getattr(stepper, "_W2", None)
-        self._cd = stepper._cd[0::2]
+        # [W q; W q'] is one product of the stepper's block matrix, as in Stepper.outputs
+        self._W2 = stepper._W2
+        self._cd = stepper._cd0
         self._verified = False
         self.enabled = True
 
@@ -62,7 +59,7 @@ class PointOutputs:
 
         if type(stepper).outputs is not Stepper.outputs or not stepper.n_mesh:
             return None
-        if not all(hasattr(stepper, a) for a in ("_x", "_internal", "_W", "_cd", "_theta")):
+        if not all(hasattr(stepper, a) for a in ("_x", "_internal", "_W2", "_cd0", "_theta")):
             return None
         return cls(stepper)
 
@@ -102,23 +99,14 @@ class PointOutputs:
         dte, force : ndarray (k, n_mesh)
             [m], [N].
         """
-        n, k = self.n_dof, len(values)
+        from .stepper import mesh_outputs
+
+        k = len(values)
         vals = np.array(values, dtype=float).reshape(k, self.n_mesh, -1)
-        if self._W2 is None:
-            wq = np.matmul(self._W, x[:, :n, None])[:, :, 0]      # one gemv per point
-            wv = np.matmul(self._W, x[:, n:, None])[:, :, 0]
-        else:
-            w = np.matmul(self._W2, x[:, :, None])[:, :, 0]       # one gemv per point
-            r = 2 * self.n_mesh
-            wq, wv = w[:, :r], w[:, r:]
+        w = np.matmul(self._W2, x[:, :, None])[:, :, 0]       # one gemv per point, as W2 @ x
         first = held[0]
         if all(h is first for h in held):
-            e = first.ste + (vals[:, :, 3] if first.ste_mode == "add" else 0.0)
-        else:
-            ste = np.array([h.ste for h in held])
-            add = np.array([h.ste_mode == "add" for h in held])[:, None]
-            e = np.where(add, ste + vals[:, :, 3], ste + 0.0)
-        dte = wq[:, 0::2] - e
-        a0, a1 = vals[:, :, 0], vals[:, :, 1]
-        force = a0 * dte + a1 * wq[:, 1::2] + self._cd * (a0 * wv[:, 0::2] + a1 * wv[:, 1::2])
-        return dte, force
+            return mesh_outputs(w, vals, first.ste, first.ste_mode == "add", self._cd)
+        ste = np.array([h.ste for h in held])
+        add = np.array([h.ste_mode == "add" for h in held])[:, None]
+        return mesh_outputs(w, vals, ste, add, self._cd)

@@ -168,6 +168,40 @@ class StepperState:
                    h["message"])
 
 
+def mesh_outputs(w, vals, ste, add, cd):
+    """Dynamic transmission error and mesh force from the mesh deflections (the one formula).
+
+        dte = w0 q - e,     force = a0 dte + a1 w1 q + c_d (a0 w0 q' + a1 w1 q')
+
+    Element-wise only, so a stack of points gives the same bits as one point at a time (the
+    run log derives its blocks with it, :mod:`gearbox.logpoints`).
+
+    Parameters
+    ----------
+    w : ndarray (..., 4 n_mesh)
+        [W q; W q'] with W's rows w0, w1 interleaved per mesh [m, m/s].
+    vals : ndarray (..., n_mesh, >= 4)
+        Mesh functions a0, a1, a2, e at the point [N/m, N, N m, m].
+    ste : ndarray (..., n_mesh)
+        Input STE [m].
+    add : bool or ndarray (..., 1) of bool
+        True: e = input + model STE ("add"); False: the input alone ("replace").
+    cd : ndarray (n_mesh,)
+        c_d of each mesh [s].
+    """
+    r = 2 * vals.shape[-2]
+    if add is True:
+        e = ste + vals[..., 3]
+    elif add is False:
+        e = ste + 0.0
+    else:
+        e = np.where(add, ste + vals[..., 3], ste + 0.0)
+    a0, a1 = vals[..., 0], vals[..., 1]
+    dte = w[..., 0:r:2] - e
+    force = a0 * dte + a1 * w[..., 1:r:2] + cd * (a0 * w[..., r::2] + a1 * w[..., r + 1::2])
+    return dte, force
+
+
 # ---------------------------------------------------------------------------------------------
 # the contract
 # ---------------------------------------------------------------------------------------------
@@ -460,9 +494,6 @@ class Stepper:
         raise NotImplementedError
 
     # outputs --------------------------------------------------------------------------------
-    def _effective_ste(self, e_model: np.ndarray, inputs: StepInputs) -> np.ndarray:
-        return inputs.ste + (e_model if inputs.ste_mode == "add" else 0.0)
-
     def outputs(self) -> StepOutputs:
         """Displacements, velocities, dynamic transmission error and mesh force at t."""
         n, x = self._n_dof, self._x
@@ -477,13 +508,10 @@ class Stepper:
             if held[0] is not vals:
                 held = self._end_array = (vals, np.array(vals, dtype=float).reshape(self.n_mesh, -1))
             vals = held[1]
-        e = self._effective_ste(vals[:, 3], self._inputs)
-        r = 2 * self.n_mesh
         w_at = self._w_at                     # [W q; W q'], formed by advance for this x
         w = w_at[1] if w_at[0] is x else self._W2 @ x
-        a0, a1 = vals[:, 0], vals[:, 1]
-        dte = w[0:r:2] - e
-        force = a0 * dte + a1 * w[1:r:2] + self._cd0 * (a0 * w[r::2] + a1 * w[r + 1::2])
+        dte, force = mesh_outputs(w, vals, self._inputs.ste, self._inputs.ste_mode == "add",
+                                  self._cd0)
         dte.flags.writeable = force.flags.writeable = False
         # x is read-only and never changed in place, so its views are safe to hand out
         return StepOutputs(self._t, self._theta, self._inputs.end_speed_hz, x[:n], x[n:],
