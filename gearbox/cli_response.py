@@ -76,6 +76,11 @@ def cmd_speedmap(args) -> int:
         print(f"{model}: {r.speeds_hz.size} speeds {r.speeds_hz[0]:g}-{r.speeds_hz[-1]:g} Hz, "
               f"{len(r.harmonic_sets[0])} harmonic orders; peak r.m.s. of {args.dof} "
               f"{np.nanmax(r.rms):.4g} at {r.speeds_hz[np.nanargmax(r.rms[:, 0])]:.4g} Hz")
+        if r.solver and r.solver.get("iterative_solves"):
+            print(f"  shaft-order stiffness: {r.solver['iterative_solves']} preconditioned "
+                  f"iterative solves to a residual <= {r.solver['tolerance']:g} (largest "
+                  f"{r.solver['max_relative_residual']:.1e}), {r.solver['direct_fallbacks']} LU "
+                  f"fallbacks")
         if r.stability is not None:
             print(f"  parametrically unstable at {unstable.size} speeds"
                   + (f" ({unstable.min():.4g}-{unstable.max():.4g} Hz)" if unstable.size else "")

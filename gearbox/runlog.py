@@ -551,7 +551,7 @@ def log_speed_map(path, result: SpeedMapResult, *, description_text: str,
         raise SpecError(bad)
     solver = {"method": "harmonic_balance", "function": "speed_map", "model": r.model,
               "dofs": list(r.dofs), "harmonic_sets": [list(s) for s in r.harmonic_sets],
-              "stability": r.stability}
+              "stability": r.stability, "linear_solver": r.solver}
     meta = _common_metadata("speed_map", description_label, model_settings, solver, {},
                             metadata)
     fields = (["speed_hz"] + [f"{d}.rms" for d in r.dofs]

@@ -45,6 +45,7 @@ class SpeedMapResult:
     max_multiplier: np.ndarray
     model: str = "LTV"
     stability: dict | None = None
+    solver: dict | None = None
 
     def rms_of(self, dof: str) -> np.ndarray:
         """r.m.s. column of one DOF [m or rad]."""
@@ -63,7 +64,8 @@ class SpeedMapResult:
                 "stable": [None if not np.isfinite(v) else bool(v) for v in self.stable],
                 "max_multiplier": clean(self.max_multiplier),
                 "harmonic_sets": [list(s) for s in self.harmonic_sets],
-                "set_index": self.set_index.astype(int).tolist(), "stability": self.stability}
+                "set_index": self.set_index.astype(int).tolist(), "stability": self.stability,
+                "solver": self.solver}
 
 
 def check_speeds(speeds) -> np.ndarray:
@@ -112,13 +114,20 @@ def compute_speed_map(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
         scanner = FloquetScanner(system, method=stability["method"])
         if scanner.approximation:
             stability["approximation"] = scanner.approximation
+    # shaft-order stiffness couples every harmonic: the map then uses the preconditioned
+    # iterative solve to a stated residual (LU fallback); its statistics go with the result
+    solver = {"tolerance": hb.SPEED_MAP_TOLERANCE, "iterative_solves": 0, "direct_fallbacks": 0,
+              "max_iterations": 0, "max_relative_residual": 0.0}
     for j0 in range(0, speeds.size, chunk):
         js = np.arange(j0, min(speeds.size, j0 + chunk))
         for key in np.unique(index[js]):
             sel = js[index[js] == key]
             H = hb.HarmonicSet.from_orders(sets[int(key)])
             for c, d in enumerate(dofs):
-                rms[sel, c] = hb.speed_map(system, speeds[sel], H, d, model=model)
+                stats = {}
+                rms[sel, c] = hb.speed_map(system, speeds[sel], H, d, model=model,
+                                           statistics=stats)
+                _merge_statistics(solver, stats)
         if scanner is not None:
             for j in js:
                 mmax[j] = scanner.max_multiplier(float(speeds[j]))
@@ -126,7 +135,17 @@ def compute_speed_map(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
         if progress is not None:
             progress(int(js[-1]) + 1, speeds.size)
     return SpeedMapResult(speeds, rms, dofs, tuple(tuple(s) for s in sets), index, stable, mmax,
-                          model, stability if scanner is not None else None)
+                          model, stability if scanner is not None else None, solver)
+
+
+def _merge_statistics(total: dict, stats: dict) -> None:
+    for key in ("iterative_solves", "direct_fallbacks"):
+        total[key] += int(stats.get(key, 0))
+    total["max_iterations"] = max(total["max_iterations"], int(stats.get("max_iterations", 0)))
+    total["max_relative_residual"] = max(total["max_relative_residual"],
+                                         float(stats.get("max_relative_residual", 0.0)))
+    if "preconditioner_gcd" in stats:
+        total["preconditioner_gcd"] = int(stats["preconditioner_gcd"])
 
 
 def paper_harmonic_set(tx: Transmission, mesh_harmonics: int, shaft_harmonics: int,
