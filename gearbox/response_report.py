@@ -77,10 +77,7 @@ def speed_maps(out: Path, text: str, quick: bool) -> tuple[dict, list, dict]:
     written, lines, table = {}, [], {}
     check = np.array(sorted(TABLE_6))
     for case in CASES:
-        # cases III and IV have shaft orders in the stiffness: every harmonic couples to every
-        # other (450 unknowns per speed), so they get fewer, log-spaced points
-        heavy = case in ("III", "IV")
-        n = (80 if heavy else 300) if quick else (400 if heavy else 2000)
+        n = 300 if quick else 2000
         speeds = np.unique(np.concatenate([np.geomspace(1.0, 1800.0, n), check]))
         results = {}
         for model in ("LTI", "LTV"):
