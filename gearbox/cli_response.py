@@ -82,8 +82,9 @@ def cmd_speedmap(args) -> int:
                   f"{r.solver['max_relative_residual']:.1e}), {r.solver['direct_fallbacks']} LU "
                   f"fallbacks")
         if r.stability is not None:
+            ranges = r.unstable_ranges()
             print(f"  parametrically unstable at {unstable.size} speeds"
-                  + (f" ({unstable.min():.4g}-{unstable.max():.4g} Hz)" if unstable.size else "")
+                  + (": " + ", ".join(f"{a:.4g}-{b:.4g} Hz" for a, b in ranges) if ranges else "")
                   + (f"; {r.stability['approximation']}" if r.stability.get("approximation")
                      else ""))
     settings = {"description": label, "model_settings": base.as_dict(),

@@ -92,11 +92,9 @@ def speed_maps(out: Path, text: str, quick: bool) -> tuple[dict, list, dict]:
         written[f"case{case}_png"] = plot_speed_maps(
             results, out / f"speed_map_case{case}.png",
             f"config1, case {case}: r.m.s. of {DOF} (paper Figs. 16-17)")
-        unstable = results["LTV"].unstable_speeds_hz
-        lines.append(f"case {case}: {speeds.size} speeds, parametrically unstable LTV points: "
-                     + (", ".join(f"{s:.3g}" for s in unstable[:12]) + (" ..." if unstable.size > 12
-                                                                        else "")
-                        if unstable.size else "none"))
+        ranges = results["LTV"].unstable_ranges()
+        lines.append(f"case {case}: {speeds.size} speeds; parametrically unstable (LTV, Floquet): "
+                     + (", ".join(f"{a:.4g}-{b:.4g} Hz" for a, b in ranges) if ranges else "none"))
     return written, lines, table
 
 

@@ -55,6 +55,16 @@ class SpeedMapResult:
     def unstable_speeds_hz(self) -> np.ndarray:
         return self.speeds_hz[self.stable == 0.0]
 
+    def unstable_ranges(self) -> list:
+        """[(first, last) speed [Hz]] of each run of consecutive unstable map points."""
+        bad = np.flatnonzero(self.stable == 0.0)
+        if bad.size == 0:
+            return []
+        breaks = np.flatnonzero(np.diff(bad) > 1)
+        starts = np.concatenate([[bad[0]], bad[breaks + 1]])
+        ends = np.concatenate([bad[breaks], [bad[-1]]])
+        return [(float(self.speeds_hz[a]), float(self.speeds_hz[b])) for a, b in zip(starts, ends)]
+
     def as_dict(self) -> dict:
         def clean(a):
             return [None if not np.isfinite(v) else float(v) for v in np.ravel(a)]
