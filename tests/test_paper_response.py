@@ -114,6 +114,8 @@ def test_principal_parametric_instability_flagged(tx, fn):
     centre = 2 * fn[1] / 27
     assert unstable.min() < centre < unstable.max()
     assert unstable.max() - unstable.min() < 3.0
+    (lo, hi), = r.unstable_ranges()              # one contiguous zone
+    assert lo == unstable.min() and hi == unstable.max()
     # with 20 % stiffness variation the damping suppresses it
     weak = speed_map(tx, ModelSettings(case="I", stiffness_variation=0.2), speeds, DOF)
     assert weak.unstable_speeds_hz.size == 0
