@@ -58,33 +58,65 @@ def run(out_dir, show: bool = False, quick: bool = False, fmu=None) -> dict:
     peak = float(window_speed[settled][np.argmax(window_rms[settled])])
     peak_steady = float(window_speed[settled][np.argmax(steady_rms[settled])])
     figure = out / "fmu_runup.png"
-    _plot(window_speed, window_rms, steady_rms, figure, show)
+    waterfall = order_map(t, speed, force)
+    _plot(window_speed, window_rms, steady_rms, waterfall, figure, show)
     print(f"run-up {f0:g} -> {f1:g} Hz in {duration:g} s: mesh-force r.m.s. peak at {peak:.2f} Hz "
           f"(harmonic balance {peak_steady:.2f} Hz)\n  plot: {figure}\n  MCAP log: {log}")
     return {"time": t, "speed": speed, "force": force, "window_speed": window_speed,
             "window_rms": window_rms, "steady_rms": steady_rms, "settled": settled,
             "peak_speed_hz": peak, "steady_peak_speed_hz": peak_steady, "plot": figure,
-            "log": log, "fmu": fmu}
+            "log": log, "fmu": fmu, "order_map": waterfall}
 
 
 def _force_rms(steady, system) -> float:
-    """r.m.s. of the dynamic mesh force of a steady state (sampled over one mesh period set)."""
+    """r.m.s. of the dynamic mesh force of a steady state (sampled over one mesh period set),
+    with the stepper's own formula for the mesh force."""
+    from gearbox.stepper import mesh_outputs
     t, q = steady.time_history(points_per_period=4096)
     _, v = steady.time_history(t, derivative=1)
     mesh, theta = system.meshes[0], 2 * np.pi * steady.speed_hz * t
-    a0, a1 = mesh.a0(theta), mesh.a1(theta)
-    wq, wv = mesh.W @ q, mesh.W @ v
-    force = (a0 * (wq[0] - mesh.ste(theta)) + a1 * wq[1]
-             + mesh.damping * (a0 * wv[0] + a1 * wv[1]))
+    vals = np.stack([mesh.a0(theta), mesh.a1(theta), mesh.a2(theta), mesh.ste(theta)],
+                    axis=-1)[:, None, :]
+    w = np.concatenate([mesh.W @ q, mesh.W @ v]).T                  # (n_t, 4)
+    _, force = mesh_outputs(w, vals, np.zeros((t.size, 1)), True, np.array([mesh.damping]))
     return float(force.std())
 
 
-def _plot(speed, rms, steady, path, show):
+def order_map(t, speed, signal, window_s: float = 0.04, max_order: float = 120.0):
+    """Waterfall of a run-up: amplitude of ``signal`` by order (frequency / speed) and speed.
+
+    Hann windows of ``window_s`` with 50 % overlap; returns (window speeds [Hz], orders,
+    amplitude (n_windows, n_orders)) on a common order grid (linear interpolation per window).
+    """
+    dt = t[1] - t[0]
+    n = int(round(window_s / dt))
+    hop = n // 2
+    w = np.hanning(n)
+    orders = np.linspace(0.0, max_order, 481)
+    speeds, rows = [], []
+    for a in range(1, len(t) - n, hop):
+        x = signal[a:a + n] - signal[a:a + n].mean()
+        spec = 2.0 * np.abs(np.fft.rfft(x * w)) / w.sum()
+        f = np.fft.rfftfreq(n, dt)
+        s = speed[a:a + n].mean()
+        speeds.append(s)
+        rows.append(np.interp(orders * s, f, spec, right=0.0))
+    return np.array(speeds), orders, np.array(rows)
+
+
+def _plot(speed, rms, steady, waterfall, path, show):
     import matplotlib
     if not show:
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 4.2))
+    ws, orders, amp = waterfall
+    level = 20 * np.log10(np.maximum(amp.T, amp.max() * 1e-5))
+    mesh = ax2.pcolormesh(ws, orders, level, shading="nearest", cmap="viridis")
+    fig.colorbar(mesh, ax=ax2, label="mesh force amplitude [dB re 1 N]")
+    ax2.set_xlabel("pinion speed [Hz]")
+    ax2.set_ylabel("order (multiples of the pinion speed)")
+    ax2.set_title("order map (waterfall) of the run-up")
     ax.semilogy(speed, rms, label="FMU run-up (10 ms windows)")
     ax.semilogy(speed, steady, "--", label="harmonic balance, steady state")
     ax.set_xlabel("pinion speed [Hz]")

@@ -217,6 +217,9 @@ def test_example_runup_follows_the_harmonic_balance(fmus, tmp_path):
     held = np.concatenate([r["speed"][:1], r["speed"][:-1]])   # point 0: the initial inputs
     assert np.array_equal(log.topics["/gear/inputs"].column("speed_hz"), held)
     assert r["plot"].is_file()
+    # the order map puts the response at the mesh order, 27 (the pinion's teeth)
+    speeds, orders, amp = r["order_map"]
+    assert abs(orders[np.argmax(amp.mean(axis=0))] - 27.0) <= 1.0
 
 
 def test_example_torque_step_matches_rigid_body_closed_form(fmus, tmp_path):
