@@ -52,6 +52,7 @@ class PointOutputs:
         self._cd = stepper._cd0
         self._verified = False
         self.enabled = True
+        self.ready = False      # verified and enabled: TransientLog.record inlines point()
 
     @classmethod
     def for_stepper(cls, stepper) -> "PointOutputs | None":
@@ -80,6 +81,7 @@ class PointOutputs:
                     or force[0].tobytes() != np.asarray(out.mesh_force).tobytes()):
                 self.enabled = False
                 return None
+            self.ready = True
         return stepper._x.tobytes(), values
 
     def mesh_outputs(self, x, values, held):

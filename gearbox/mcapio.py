@@ -8,6 +8,7 @@ Also holds the naming rules shared by writer and reader (IDL identifiers of fiel
 """
 from __future__ import annotations
 
+import functools
 import os
 import re
 import struct
@@ -76,6 +77,14 @@ def schema_name_for(topic: str) -> str:
     return sanitize_field_names([topic])[0]
 
 
+@functools.lru_cache(maxsize=None)
+def _message_dtype(width: int) -> np.dtype:
+    """numpy record of one Message of ``width`` float64 fields in a CDR payload (packed)."""
+    return np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"),
+                     ("sequence", "<u4"), ("log_time", "<u8"), ("publish_time", "<u8"),
+                     ("cdr", "<u4"), ("values", "<f8", (width,))])
+
+
 def _record_bytes(record) -> bytes:
     builder = RecordBuilder()
     record.write(builder)
@@ -96,8 +105,10 @@ class McapFile:
         if compression == "lz4" and _lz4 is None:
             compression = "none"
         self.compression = compression
-        # Level 1: float signals barely compress, and level 3 costs ~35 % more time.
-        self._zstd = _zstd.ZstdCompressor(level=1) if compression == "zstd" else None
+        # Level -3 (zstd's fast mode): float signals barely compress; on a transient log of
+        # configuration 1 it takes 0.55 x the time of level 1 for an 11 % larger file, and
+        # level 3 takes 1.4 x (benchmarks/bench_logging.py).
+        self._zstd = _zstd.ZstdCompressor(level=-3) if compression == "zstd" else None
         self.chunk_size = int(chunk_size)
         self._file = open(path, "wb", buffering=0)
         self.offset = 0
@@ -115,11 +126,30 @@ class McapFile:
 
     # -- raw output -------------------------------------------------------------------------
     def _write(self, data) -> None:
-        view = memoryview(data)
+        view = memoryview(data).cast("B")
+        self.offset += view.nbytes
         while view.nbytes:
             n = self._file.write(view)
             view = view[n:]
-        self.offset += len(data)
+
+    def _write_parts(self, parts: list) -> None:
+        """Write buffers in order with one system call where the OS has ``writev``."""
+        if not hasattr(os, "writev"):
+            self._write(b"".join(parts))
+            return
+        total = sum(memoryview(p).nbytes for p in parts)
+        n = os.writev(self._file.fileno(), parts)
+        if n == total:
+            self.offset += total
+            return
+        self.offset += n   # a partial write (signal, full disk): write the rest in order
+        for part in parts:
+            view = memoryview(part).cast("B")
+            if n >= view.nbytes:
+                n -= view.nbytes
+                continue
+            self._write(view[n:])
+            n = 0
 
     def fsync(self) -> None:
         os.fsync(self._file.fileno())
@@ -160,7 +190,11 @@ class McapFile:
 
     # -- chunks -----------------------------------------------------------------------------
     def _reset_chunk(self) -> None:
-        self._parts: list = []            # bytes and record arrays (buffers)
+        # The open chunk's uncompressed records are built in place in one buffer kept for the
+        # whole file: a fresh megabyte per chunk (joined parts) costs more in page faults than
+        # the copy itself.
+        if not hasattr(self, "_buffer"):
+            self._buffer = np.empty(2 * self.chunk_size + 4096, np.uint8)
         self._chunk_bytes = 0
         self._index_parts: dict[int, list] = {}  # channel -> [(times, offsets), ...]
         self._chunk_start = MAX_TIME_NS
@@ -177,14 +211,23 @@ class McapFile:
         self.start_time = t0 if self.start_time is None else min(self.start_time, t0)
         self.end_time = max(self.end_time, t1)
 
+    def _take(self, nbytes: int) -> np.ndarray:
+        """The next ``nbytes`` of the open chunk's buffer (grown when needed)."""
+        start, stop = self._chunk_bytes, self._chunk_bytes + nbytes
+        if stop > len(self._buffer):
+            grown = np.empty(max(2 * len(self._buffer), stop), np.uint8)
+            grown[:start] = self._buffer[:start]
+            self._buffer = grown
+        self._chunk_bytes = stop
+        return self._buffer[start:stop]
+
     def add_float_messages(self, channel_id: int, sequence0: int, times: np.ndarray,
                            values: np.ndarray) -> None:
         """Append ``len(times)`` fixed-size CDR float64 messages to the open chunk."""
         n, width = values.shape
-        dtype = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel", "<u2"),
-                          ("sequence", "<u4"), ("log_time", "<u8"), ("publish_time", "<u8"),
-                          ("cdr", "<u4"), ("values", "<f8", (width,))])
-        records = np.empty(n, dtype)
+        dtype = _message_dtype(width)
+        offsets = self._chunk_bytes + dtype.itemsize * np.arange(n, dtype=np.uint64)
+        records = self._take(n * dtype.itemsize).view(dtype)
         records["opcode"] = Opcode.MESSAGE
         records["length"] = dtype.itemsize - 9
         records["channel"] = channel_id
@@ -193,9 +236,6 @@ class McapFile:
         records["publish_time"] = times
         records["cdr"] = 0x100  # bytes 00 01 00 00
         records["values"] = values
-        offsets = self._chunk_bytes + dtype.itemsize * np.arange(n, dtype=np.uint64)
-        self._parts.append(records)      # joined (one copy) when the chunk is written
-        self._chunk_bytes += n * dtype.itemsize
         self._note_messages(channel_id, np.asarray(times, dtype=np.uint64), offsets)
 
     def add_message(self, channel_id: int, sequence: int, time_ns: int, data: bytes) -> None:
@@ -204,8 +244,7 @@ class McapFile:
                              channel_id, sequence & 0xFFFFFFFF, time_ns, time_ns) + data
         self._note_messages(channel_id, np.array([time_ns], np.uint64),
                             np.array([self._chunk_bytes], np.uint64))
-        self._parts.append(record)
-        self._chunk_bytes += len(record)
+        self._take(len(record))[:] = np.frombuffer(record, np.uint8)
 
     @property
     def chunk_full(self) -> bool:
@@ -213,43 +252,48 @@ class McapFile:
 
     def finalize_chunk(self) -> None:
         """Write the open chunk and its message indexes in one write; no-op when empty."""
-        if not self._parts:
+        if not self._chunk_bytes:
             return
-        data = b"".join(self._parts)
+        data = memoryview(self._buffer[:self._chunk_bytes])
         if self.compression == "zstd":
             packed, name = self._zstd.compress(data), "zstd"
         elif self.compression == "lz4":
             packed, name = _lz4.compress(data), "lz4"
         else:
-            packed, name = data, ""
-        chunk = _record_bytes(_rec.Chunk(
-            message_start_time=self._chunk_start, message_end_time=self._chunk_end,
-            uncompressed_size=len(data), uncompressed_crc=zlib.crc32(data), compression=name,
-            data=packed))
-        self._write_chunk(chunk, self._chunk_start, self._chunk_end, name, len(packed),
-                          len(data), self._index_parts)
+            packed, name = data, ""      # written before the buffer is reused
+        # The Chunk record is packed here rather than by mcap.records: its serialiser copies
+        # the compressed payload twice more; the payload is copied once, into the final write.
+        name_bytes = name.encode()
+        head = struct.pack(f"<BQQQQII{len(name_bytes)}sQ", Opcode.CHUNK,
+                           8 + 8 + 8 + 4 + 4 + len(name_bytes) + 8 + len(packed),
+                           self._chunk_start, self._chunk_end, len(data), zlib.crc32(data),
+                           len(name_bytes), name_bytes, len(packed))
+        self._write_chunk([head, packed], self._chunk_start, self._chunk_end, name,
+                          len(packed), len(data), self._index_parts)
         self._reset_chunk()
 
-    def _write_chunk(self, chunk: bytes, start: int, end: int, compression: str,
+    def _write_chunk(self, chunk: list, start: int, end: int, compression: str,
                      compressed_size: int, uncompressed_size: int, index_parts: dict) -> None:
-        """Write a Chunk record, then one Message Index record per channel, in one write."""
+        """Write a Chunk record (``chunk``: its bytes, in parts), then one Message Index record
+        per channel, in one write."""
         chunk_offset = self.offset
-        index_offsets, index_records, position = {}, [], chunk_offset + len(chunk)
+        chunk_length = sum(len(part) for part in chunk)
+        index_offsets, index_records, position = {}, [], chunk_offset + chunk_length
         for channel_id, parts in index_parts.items():
             pairs = np.empty((sum(len(t) for t, _ in parts), 2), "<u8")
             pairs[:, 0] = np.concatenate([t for t, _ in parts])
             pairs[:, 1] = np.concatenate([o for _, o in parts])
-            body = struct.pack("<HI", channel_id, pairs.nbytes) + pairs.tobytes()
-            record = struct.pack("<BQ", Opcode.MESSAGE_INDEX, len(body)) + body
+            head = struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + pairs.nbytes, channel_id,
+                               pairs.nbytes)
             index_offsets[channel_id] = position
-            position += len(record)
-            index_records.append(record)
+            position += len(head) + pairs.nbytes
+            index_records += (head, pairs)
         self._chunk_indexes.append(_rec.ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=len(chunk), message_index_offsets=index_offsets,
-            message_index_length=position - chunk_offset - len(chunk), compression=compression,
+            chunk_length=chunk_length, message_index_offsets=index_offsets,
+            message_index_length=position - chunk_offset - chunk_length, compression=compression,
             compressed_size=compressed_size, uncompressed_size=uncompressed_size))
-        self._write(b"".join([chunk, *index_records]))
+        self._write_parts([*chunk, *index_records])
 
     def add_raw_chunk(self, record: bytes, chunk, index: dict) -> None:
         """Copy a complete Chunk record verbatim (salvage); ``index`` maps channel id to
@@ -262,7 +306,7 @@ class McapFile:
                 t0, t1 = int(times.min()), int(times.max())
                 self.start_time = t0 if self.start_time is None else min(self.start_time, t0)
                 self.end_time = max(self.end_time, t1)
-        self._write_chunk(record, chunk.message_start_time, chunk.message_end_time,
+        self._write_chunk([record], chunk.message_start_time, chunk.message_end_time,
                           chunk.compression, len(chunk.data), chunk.uncompressed_size,
                           {cid: [pair] for cid, pair in index.items()})
 

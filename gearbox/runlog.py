@@ -303,56 +303,70 @@ class TransientLog:
         """
         now = _perf_counter()
         held = stepper.inputs                # the stepper's validated, read-only copy
+        t, theta = stepper.t, stepper.theta
+        points = self._points
+        mesh = exact = None
         if outputs is not None:
             out = outputs
             t, theta, speed_out = out.t, out.theta, out.speed_hz
             state = out.displacement.tobytes() + out.velocity.tobytes()
-            mesh, exact = None, (_kept(out.transmission_error), _kept(out.mesh_force))
-        else:
-            t, theta = stepper.t, stepper.theta
-            point = None if self._points is None else self._points.point(stepper)
-            if point is None:            # the stepper evaluates (or is not a known kind)
-                out = stepper.outputs()
-                state = out.displacement.tobytes() + out.velocity.tobytes()
-                mesh, exact = None, (out.transmission_error, out.mesh_force)
-                speed_out = out.speed_hz
-            else:                        # derived outputs computed per block (bit-identical)
-                (state, mesh), exact = point, None
+            exact = (_kept(out.transmission_error), _kept(out.mesh_force))
+        elif points is not None and points.ready:
+            # the usual case, inlined from PointOutputs.point (verified already)
+            internal = stepper._internal
+            mesh = internal.get("end_values")
+            if mesh is not None and internal.get("end_theta") == theta:
+                state = stepper._x.tobytes()
                 speed_out = held.speed_hz if held.speed_hz_end is None else held.speed_hz_end
+            else:
+                mesh = None
+        elif points is not None:
+            point = points.point(stepper)
+            if point is not None:
+                state, mesh = point
+                speed_out = held.speed_hz if held.speed_hz_end is None else held.speed_hz_end
+        if mesh is None and exact is None:   # the stepper evaluates (or is not a known kind)
+            out = stepper.outputs()
+            state = out.displacement.tobytes() + out.velocity.tobytes()
+            exact = (out.transmission_error, out.mesh_force)
+            speed_out = out.speed_hz
         if self.points and not t > self.t:
             self.recorder.log(max(0, int(round(t * 1e9))), f"time went back from t = {self.t!r}"
                               f" s to {t!r} s (a state was restored); replay stops here",
                               level="warning")
-        if self._dt_ns is None:
-            t_ns = int(round(t * 1e9))
-        else:
+        if self._dt_ns is not None:          # the log time itself is computed per block
             t_ns = self._t0_ns + self.points * self._dt_ns
             if abs(t * 1e9 - t_ns) > 0.5 + 1e-12 * t_ns:
-                t_ns = self._time_ns(t)      # raises
-        if inputs is None or inputs is held:
+                self._time_ns(t)             # raises
+        if inputs is None:
             inputs = held
-            torque, ste = inputs.torque, inputs.ste
-        elif inputs is self._last_inputs[0]:
-            torque, ste = self._last_inputs[1]
-        else:
-            torque = _kept(inputs.torque, self._zero_torque)
-            ste = _kept(inputs.ste, self._zero_ste)
-            if not (torque.flags.writeable or ste.flags.writeable):
-                # kept by reference (None or read-only arrays): the same for the same inputs
-                self._last_inputs = (inputs, (torque, ste))
-        end = inputs.speed_hz_end
-        self._pending.append((
-            t_ns, t, inputs.speed_hz, math.nan if end is None else end, torque, ste,
-            inputs.ste_mode != "add", theta, speed_out, state, mesh, exact, held,
-            stepper.steps, stepper.rhs_evaluations, stepper.rejected_steps,
-            now - self._wall_last if wall_time_s is None else wall_time_s, now - self._wall_start))
-        self._wall_last = now
+        last = self._last_inputs
+        held_row = last[1] if inputs is last[0] else self._input_row(inputs, held)
+        self._pending.append((t, theta, held_row, speed_out, state, mesh, exact, held,
+                              stepper.steps, stepper.rhs_evaluations, stepper.rejected_steps,
+                              now, wall_time_s))
         self.points += 1
         self.t = t
         if len(self._pending) == self.BLOCK_ROWS or now >= self._next_flush:
             self._drain(stepper)
             if now >= self._next_flush:
                 self.flush()
+
+    def _input_row(self, inputs, held) -> tuple:
+        """The ``/gear/inputs`` values of ``inputs`` but the time: (speed, end speed, torque,
+        STE, mode); kept for the next point when it is the same immutable inputs object."""
+        if inputs is held:
+            torque, ste = inputs.torque, inputs.ste
+        else:
+            torque = _kept(inputs.torque, self._zero_torque)
+            ste = _kept(inputs.ste, self._zero_ste)
+        end = inputs.speed_hz_end
+        row = (inputs.speed_hz, math.nan if end is None else end, torque, ste,
+               inputs.ste_mode != "add")
+        if not (torque.flags.writeable or ste.flags.writeable):
+            # kept by reference (None or read-only arrays): the same for the same inputs
+            self._last_inputs = (inputs, row)
+        return row
 
     def _drain(self, stepper=None) -> None:
         """Hand the kept points to the recorder, one block per topic.
@@ -366,43 +380,61 @@ class TransientLog:
         cols = list(zip(*self._pending))
         self._pending = []
         k = len(cols[0])
-
-        def stacked(arrays):             # (k, width); concatenate is the fast path in C
-            return np.concatenate(arrays).reshape(k, -1)
-        times = np.array(cols[0], np.int64)
-        t = np.array(cols[1])
+        t = np.array(cols[0])
+        if self._dt_ns is None:
+            times = np.rint(t * 1e9).astype(np.int64)   # round(t * 1e9), half to even
+        else:                                # t0_ns + k dt_ns of the point counter k
+            times = self._t0_ns + np.arange(self.points - k, self.points,
+                                            dtype=np.int64) * self._dt_ns
         block = np.empty((k, c + 1))
-        block[:, 0], block[:, 1], block[:, 2] = t, cols[2], cols[3]
-        if b > a:
-            block[:, a:b] = stacked(cols[4])
-        if c > b:
-            block[:, b:c] = stacked(cols[5])
-        block[:, c] = cols[6]
+        block[:, 0] = t
+        rows = cols[2]
+        if len(set(map(id, rows))) == 1:     # the same inputs over the whole block
+            first = rows[0]
+            block[:, 1], block[:, 2], block[:, a:b], block[:, b:c], block[:, c] = first
+        else:
+            block[:, 1], block[:, 2], block[:, c] = np.array(
+                [(r[0], r[1], r[4]) for r in rows], dtype=float).T
+            if b > a:
+                block[:, a:b] = np.concatenate([r[2] for r in rows]).reshape(k, -1)
+            if c > b:
+                block[:, b:c] = np.concatenate([r[3] for r in rows]).reshape(k, -1)
         self._inputs.write_many(times, block)
-        x = np.frombuffer(b"".join(cols[9]), np.float64).reshape(k, 2 * n)
+        x = np.frombuffer(b"".join(cols[4]), np.float64).reshape(k, 2 * n)
         block = np.empty((k, 3 + n + 2 * nm))
-        block[:, 0], block[:, 1], block[:, 2] = t, cols[7], cols[8]
+        block[:, 0], block[:, 1], block[:, 2] = t, cols[1], cols[3]
         block[:, 3:3 + n] = x[:, :n]
         if nm:
             dte, force = block[:, 3 + n::2], block[:, 4 + n::2]
-            derived = [i for i, m in enumerate(cols[10]) if m is not None]
+            derived = [i for i, m in enumerate(cols[5]) if m is not None]
             if derived:
                 rows = derived if len(derived) < k else slice(None)
                 dte[rows], force[rows] = self._points.mesh_outputs(
-                    x[rows], [cols[10][i] for i in derived], [cols[12][i] for i in derived])
+                    x[rows], [cols[5][i] for i in derived], [cols[7][i] for i in derived])
                 self.derived_points += len(derived)
-                if stepper is not None and cols[10][-1] is not None:
+                if stepper is not None and cols[5][-1] is not None:
                     self._check_last(stepper, dte[-1], force[-1])
-            for i, pair in enumerate(cols[11]):
-                if pair is not None:
-                    dte[i], force[i] = pair
+            if len(derived) < k:
+                for i, pair in enumerate(cols[6]):
+                    if pair is not None:
+                        dte[i], force[i] = pair
         self._outputs.write_many(times, block)
         block = np.empty((k, 1 + 2 * n))
         block[:, 0], block[:, 1:] = t, x
         self._state.write_many(times, block)
         block = np.empty((k, len(STATS_FIELDS)))
         block[:, 0] = t
-        block[:, 1:] = np.array(cols[13:18]).T
+        block[:, 1:4] = np.array(cols[8:11]).T
+        # wall times from the perf_counter readings: the same float subtractions per point
+        now = np.array(cols[11])
+        interval = block[:, 4]
+        interval[0] = now[0] - self._wall_last
+        np.subtract(now[1:], now[:-1], out=interval[1:])
+        for i, given in enumerate(cols[12]):
+            if given is not None:
+                interval[i] = given
+        np.subtract(now, self._wall_start, out=block[:, 5])
+        self._wall_last = cols[11][-1]
         self._stats.write_many(times, block)
 
     def _check_last(self, stepper, dte, force) -> None:
