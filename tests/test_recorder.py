@@ -345,3 +345,40 @@ def test_exception_in_the_run_is_recorded_as_error(tmp_path):
     log = read_log(path)
     assert log.status == "error" and "ZeroDivisionError" in log.metadata["run_end"]["error"]
     assert np.array_equal(log.topics["/gear/state"].values, [[1.0]])
+
+
+def test_messages_larger_than_a_chunk_and_partial_writes_stay_exact(tmp_path, monkeypatch):
+    """The open chunk's buffer grows for a message far larger than the chunk size, and a write
+    the OS cuts short (``writev`` returning fewer bytes) is completed in order; mcap's own reader
+    and CRC check must agree with what was written."""
+    import os
+
+    real_writev = os.writev
+    short = []
+
+    def short_writev(fd, buffers):                  # at most 100 bytes per call, as a signal
+        data = b"".join(bytes(memoryview(b).cast("B")) for b in buffers)   # or full disk may
+        short.append(len(data))
+        return real_writev(fd, [data[:100]])
+    monkeypatch.setattr(os, "writev", short_writev)
+    path = tmp_path / "big.mcap"
+    rng = np.random.default_rng(3)
+    long_message = "x" * 50_000                    # > 8 x (2 chunk sizes + slack) of the buffer
+    with Recorder(path, kind="test", chunk_size=1024, buffer_rows=8) as rec:
+        state = rec.add_channel(TOPIC_STATE, STATE_FIELDS)
+        times = np.arange(400, dtype=np.int64) * 1000
+        rows = special_rows(rng, 400, len(STATE_FIELDS))
+        state.write_many(times[:150], rows[:150])
+        rec.log(150_000, long_message)
+        for i in range(150, 400):
+            state.write(int(times[i]), rows[i])
+    assert short and max(short) > 100
+    with open(path, "rb") as f:
+        got = [(m.log_time, m.sequence, m.data) for _, c, m in
+               make_reader(f).iter_messages(log_time_order=False) if c.topic == TOPIC_STATE]
+    assert [g[1] for g in got] == list(range(400))
+    assert np.array_equal([g[0] for g in got], times)
+    assert np.array_equal(bits(np.array([np.frombuffer(g[2][4:], "<f8") for g in got])),
+                          bits(rows))
+    assert [e.message for e in read_log(path).events] == [long_message]
+    assert sum(1 for _ in StreamReader(str(path), validate_crcs=True).records) > 0
