@@ -302,17 +302,12 @@ class TransientLog:
             Wall time of the interval [s]; default the time since the previous point.
         """
         now = _perf_counter()
-        held = stepper.inputs                # the stepper's validated, read-only copy
-        t, theta = stepper.t, stepper.theta
         points = self._points
         mesh = exact = None
-        if outputs is not None:
-            out = outputs
-            t, theta, speed_out = out.t, out.theta, out.speed_hz
-            state = out.displacement.tobytes() + out.velocity.tobytes()
-            exact = (_kept(out.transmission_error), _kept(out.mesh_force))
-        elif points is not None and points.ready:
-            # the usual case, inlined from PointOutputs.point (verified already)
+        if outputs is None and points is not None and points.ready:
+            # the usual case, inlined from PointOutputs.point (verified already; it reads
+            # the stepper's attributes behind t, theta and inputs directly too)
+            t, theta, held = stepper._t, stepper._theta, stepper._inputs
             internal = stepper._internal
             mesh = internal.get("end_values")
             if mesh is not None and internal.get("end_theta") == theta:
@@ -320,7 +315,15 @@ class TransientLog:
                 speed_out = held.speed_hz if held.speed_hz_end is None else held.speed_hz_end
             else:
                 mesh = None
-        elif points is not None:
+        else:
+            held = stepper.inputs            # the stepper's validated, read-only copy
+            t, theta = stepper.t, stepper.theta
+        if outputs is not None:
+            out = outputs
+            t, theta, speed_out = out.t, out.theta, out.speed_hz
+            state = out.displacement.tobytes() + out.velocity.tobytes()
+            exact = (_kept(out.transmission_error), _kept(out.mesh_force))
+        elif mesh is None and points is not None and not points.ready:
             point = points.point(stepper)
             if point is not None:
                 state, mesh = point
