@@ -6,7 +6,7 @@ no STE: the cheapest step, so the largest relative overhead) and the paper's Tab
 Each is run alone (``advance`` only), with ``outputs()`` per step, and logged with
 ``runlog.TransientLog`` (``/gear/inputs``, ``/gear/outputs``, ``/gear/state``,
 ``/solver/stats`` per step, as ``gearbox simulate`` does) with each chunk compression (zstd
-level 1, the default; lz4; none), with the file size. Best of 5 interleaved repetitions of
+level -3, the default; lz4; none), with the file size. Best of 5 interleaved repetitions of
 process CPU time; ratios to the run alone. As a second, less load-sensitive figure, a logged
 run times ``advance()`` and ``record()`` apart (the lowest ratio of the 5). Every log is read
 back and checked (log times k * dt_ns, last outputs bit-equal to the unlogged run) before its
