@@ -112,25 +112,18 @@ def _steady_state(run: Run, out: Path) -> list[Path]:
 
 
 def _speed_map(run: Run, out: Path) -> list[Path]:
-    plt = _plt()
+    """The logged map drawn by the same routine as a computed one (:mod:`gearbox.plots`)."""
+    from .plots import plot_speed_maps
+    from .speedmaps import SpeedMapResult
+
     cols = run.columns(TOPIC_SPEED_MAP_POINTS)
-    speeds = cols["speed_hz"]
-    fig, ax = plt.subplots(figsize=(9, 4.5))
-    for d in run.solver.get("dofs", []):
-        ax.semilogy(speeds, cols[f"{d}.rms"], lw=1.0, label=d)
-    unstable = cols["stable"] == 0.0
-    if unstable.any():
-        for d in run.solver.get("dofs", []):
-            ax.semilogy(speeds[unstable], cols[f"{d}.rms"][unstable], "rx", ms=5)
-        ax.plot([], [], "rx", label="unstable (max |mu| > 1)")
-    ax.set_xlabel("reference speed [Hz]")
-    ax.set_ylabel("r.m.s. [m, rad]")
-    ax.legend(fontsize=7)
-    ax.set_title(f"speed map, {run.solver.get('model', 'LTV')} model")
-    fig.tight_layout()
+    dofs = tuple(run.solver.get("dofs", []))
+    model = run.solver.get("model", "LTV")
+    result = SpeedMapResult(cols["speed_hz"], np.column_stack([cols[f"{d}.rms"] for d in dofs]),
+                            dofs, tuple(tuple(h) for h in run.solver.get("harmonic_sets", [])),
+                            cols["harmonic_set"], cols["stable"], cols["max_multiplier"], model)
     path = out / "speed_map.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plot_speed_maps({model: result}, path, f"speed map, {model} model")
     return [path]
 
 
