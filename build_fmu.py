@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from gearbox.cli import print_problems
 from gearbox.errors import GearboxError, SpecError
 from gearbox.fmu_build import DEFAULT_DESCRIPTION, build_fmu, fmu_sha256
 
@@ -24,9 +25,7 @@ def main(argv=None) -> int:
     try:
         fmu = build_fmu(args.dest, args.description)
     except SpecError as err:
-        print(f"build_fmu: invalid description, {len(err.problems)} problem(s):", file=sys.stderr)
-        for problem in err.problems:
-            print(f"  {problem}", file=sys.stderr)
+        print_problems("build_fmu", err)
         return 2
     except GearboxError as err:
         print(f"build_fmu: {err}", file=sys.stderr)

@@ -102,16 +102,20 @@ def _extra_registrars():
     return regs
 
 
+def print_problems(prefix: str, err: SpecError) -> None:
+    """Every problem of a SpecError on stderr, one per line (path, rule, value)."""
+    print(f"{prefix}: invalid input, {len(err.problems)} problem(s):", file=sys.stderr)
+    for p in err.problems:
+        print(f"  {p}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except SpecError as err:
-        print(f"gearbox {args.command}: invalid input, {len(err.problems)} problem(s):",
-              file=sys.stderr)
-        for p in err.problems:
-            print(f"  {p}", file=sys.stderr)
+        print_problems(f"gearbox {args.command}", err)
         return 2
     except SolverError as err:
         print(f"gearbox {args.command}: {err}", file=sys.stderr)
