@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gearbox.cli import print_problems
-from gearbox.errors import GearboxError, SpecError
-from gearbox.fmu_build import DEFAULT_DESCRIPTION, build_fmu, fmu_sha256
+from gearbox.cli.main import print_problems
+from gearbox.core.errors import GearboxError, SpecError
+from gearbox.fmi.build import DEFAULT_DESCRIPTION, build_fmu, fmu_sha256
 
 
 def main(argv=None) -> int:

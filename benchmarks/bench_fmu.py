@@ -37,10 +37,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gearbox import description_io, model  # noqa: E402
-from gearbox.fmu_build import GEARBOX_FMU_SCRIPT, build_fmu, write_build_info  # noqa: E402
-from gearbox.fmu_variables import output_names  # noqa: E402
-from gearbox.stepper import StepInputs, Stepper  # noqa: E402
+from gearbox.io import description_file as description_io  # noqa: E402
+from gearbox.model import settings as model  # noqa: E402
+from gearbox.fmi.build import GEARBOX_FMU_SCRIPT, build_fmu, write_build_info  # noqa: E402
+from gearbox.fmi.variables import output_names  # noqa: E402
+from gearbox.transient.stepper import StepInputs, Stepper  # noqa: E402
 
 SPEED, STEP, DAMPING = 30.0, 1e-4, 1e-4
 OUTPUTS = output_names(("pinion", "gear"), ("mesh",))

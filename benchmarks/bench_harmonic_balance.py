@@ -22,13 +22,13 @@ import numpy as np
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from gearbox import excitation as ex
-from gearbox import harmonic_balance as hb
-from gearbox import shooting as sh
-from gearbox.assembly import build_system, mesh_base_orders
-from gearbox.description_io import load
-from gearbox.excitation_cases import paper_case
-from gearbox.model import mesh_kinematics
+from gearbox.excitation import functions as ex
+from gearbox.solve import harmonic_balance as hb
+from gearbox.solve import shooting as sh
+from gearbox.model.assembly import build_system, mesh_base_orders
+from gearbox.io.description_file import load
+from gearbox.excitation.paper_cases import paper_case
+from gearbox.model.settings import mesh_kinematics
 
 
 def config1(case: str):

@@ -24,12 +24,12 @@ import time
 import numpy as np
 from mcap.reader import make_reader
 
-from gearbox.description_io import embedded_text, parse_text
-from gearbox.logfile import read_log
-from gearbox.model import ModelSettings, build
-from gearbox.recorder import Recorder
-from gearbox.runlog import TransientLog
-from gearbox.stepper import StepInputs, Stepper
+from gearbox.io.description_file import embedded_text, parse_text
+from gearbox.io.log_reader import read_log
+from gearbox.model.settings import ModelSettings, build
+from gearbox.io.recorder import Recorder
+from gearbox.io.runlog import TransientLog
+from gearbox.transient.stepper import StepInputs, Stepper
 
 N_STEPS = 20_000
 DT = 1e-4

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gearbox.assembly import assemble_mass, assemble_stiffness
-from gearbox.modes import modal_analysis
-from gearbox.validation import transmission_from_dict
+from gearbox.model.assembly import assemble_mass, assemble_stiffness
+from gearbox.solve.modes import modal_analysis
+from gearbox.model.validation import transmission_from_dict
 
 
 def chain(n_gears: int) -> dict:

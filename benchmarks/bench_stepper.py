@@ -8,7 +8,7 @@ For each system, 1 s of simulated time at 30 Hz pinion speed with a 1e-4 s commu
 
 - the hand-built 12-DOF pair of tests/stepper_cases.py (configuration 1 with a synthetic
   excitation);
-- configuration 1 from examples/config1.toml built by ``gearbox.model.build`` with the paper's
+- configuration 1 from examples/config1.toml built by ``gearbox.model.settings.build`` with the paper's
   Table 5 cases I (mesh-order excitation only: the harmonic balance over mesh harmonics 0..12
   is exact to ~1e-15) and IV (shaft orders too: the harmonic balance is truncated to the
   paper-style set (n_m, n_s) = (5, 6) and carries its own truncation error, so fast is also
@@ -33,11 +33,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from gearbox import harmonic_balance as hb                      # noqa: E402
-from gearbox import model as gm                                 # noqa: E402
-from gearbox.assembly import mesh_base_orders                   # noqa: E402
-from gearbox.description_io import load                         # noqa: E402
-from gearbox.stepper import StepInputs, Stepper                 # noqa: E402
+from gearbox.solve import harmonic_balance as hb                      # noqa: E402
+from gearbox.model import settings as gm                                 # noqa: E402
+from gearbox.model.assembly import mesh_base_orders                   # noqa: E402
+from gearbox.io.description_file import load                         # noqa: E402
+from gearbox.transient.stepper import StepInputs, Stepper                 # noqa: E402
 from stepper_cases import gear_pair                             # noqa: E402
 
 SPEED, COMM, DURATION = 30.0, 1e-4, 1.0
@@ -113,7 +113,7 @@ def main(argv=None):
         wall_hb = time.perf_counter()
         ss = hb.solve(system, SPEED, harmonics)
         wall_hb = time.perf_counter() - wall_hb
-        report(f"configuration 1 (examples/config1.toml, gearbox.model.build, case {case}), "
+        report(f"configuration 1 (examples/config1.toml, gearbox.model.settings.build, case {case}), "
                f"c_d = {system.meshes[0].damping} s")
         report(f"  harmonic balance ({len(ss.harmonics)} orders): wall {wall_hb:.1f} s, "
                f"truncation error estimate {ss.error_estimate:.1e}, residual {ss.residual_norm:.1e}")

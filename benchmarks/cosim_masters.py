@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gearbox.cosim import build_signal_source_fmu, run_with_fmpy, run_with_second_master
+from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy, run_with_second_master
 
 
 def main(n_steps: int = 20_000) -> str:

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gearbox import paper
-from gearbox.description_io import load
-from gearbox.modes import modal_analysis
-from gearbox.reduced import frequency_map, pair_model
+from gearbox.reports import published as paper
+from gearbox.io.description_file import load
+from gearbox.solve.modes import modal_analysis
+from gearbox.solve.reduced import frequency_map, pair_model
 
 HERE = Path(__file__).resolve().parent
 
@@ -35,7 +35,7 @@ def run(out_dir=None, show: bool = True) -> dict:
         print("3-DOF model of config1 (Fig. 4b): " + ", ".join(f"{f:.1f} Hz" for f in f3))
     out = {"rows": rows, "three_dof_hz": f3}
     if out_dir is not None:
-        from gearbox.plots import plot_fig5
+        from gearbox.plot.results import plot_fig5
         kbar = np.logspace(-2, 2, 200)
         maps = {r: frequency_map(r, kbar) for r in (1.0, 1.25, 5.0)}
         out["fig5"] = plot_fig5(maps, kbar, Path(out_dir) / "fig5.png")

@@ -4,9 +4,9 @@ Built by ``build_fmu.py`` under the unique module name ``gearbox_fmu_slave`` (al
 in a process share ``sys.modules``) into ``dist/Gearbox.fmu``; the FMU's ``resources/`` holds the
 ``gearbox`` package, the build-time transmission description and ``gearbox_fmu.json`` (its label,
 SHA-256, gear and mesh names, which fix the variables). Variable names, units and order come
-from :mod:`gearbox.fmu_variables`; the physics is the library's: the system from
-:func:`gearbox.model.build`, time integration by :class:`gearbox.stepper.Stepper`, the steady
-state by :func:`gearbox.harmonic_balance.solve`. See docs/fmu.md.
+from :mod:`gearbox.fmi.variables`; the physics is the library's: the system from
+:func:`gearbox.model.settings.build`, time integration by :class:`gearbox.transient.stepper.Stepper`, the steady
+state by :func:`gearbox.solve.harmonic_balance.solve`. See docs/fmu.md.
 
 Rules this adapter keeps (ECOSYSTEM.md): no exception ever leaves a setter, ``do_step`` or an
 initialisation call (pythonfmu turns it into fmi2Fatal and a corrupt instance); a problem is
@@ -53,7 +53,7 @@ class Gearbox(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        from gearbox import fmu_variables as fv
+        from gearbox.fmi import variables as fv
 
         self._resources = Path(self.resources)
         self._build = json.loads((self._resources / BUILD_INFO).read_text(encoding="utf-8"))
@@ -168,7 +168,7 @@ class Gearbox(Fmi2Slave):
 
     @staticmethod
     def _describe(exc):
-        from gearbox.errors import SpecError
+        from gearbox.core.errors import SpecError
         if isinstance(exc, SpecError):
             return "; ".join(str(p) for p in exc.problems)
         if type(exc).__module__.startswith("gearbox"):
@@ -176,7 +176,7 @@ class Gearbox(Fmi2Slave):
         return "".join(traceback.format_exception(exc)).strip()
 
     def _problems(self):
-        from gearbox.stepper import Stepper
+        from gearbox.transient.stepper import Stepper
         p, out = self._params, []
         choices = {"model": ("LTV", "LTI"), "mode": ("transient", "steady_state"),
                    "ste_mode": ("add", "replace"), "case": ("", "I", "II", "III", "IV"),
@@ -199,7 +199,7 @@ class Gearbox(Fmi2Slave):
 
     def _load_description(self):
         """(text, label, base_dir) of the ``description`` parameter."""
-        from gearbox.description_io import description_text
+        from gearbox.io.description_file import description_text
         value = self._params["description"]
         if value in ("", self._build["label"]):
             text = (self._resources / self._build["description_file"]).read_text(encoding="utf-8")
@@ -209,10 +209,10 @@ class Gearbox(Fmi2Slave):
         return text, label, base
 
     def _configure(self):
-        from gearbox import model as gm
-        from gearbox.description_io import parse_text, text_hash
-        from gearbox.errors import SpecError
-        from gearbox.stepper import Stepper
+        from gearbox.model import settings as gm
+        from gearbox.io.description_file import parse_text, text_hash
+        from gearbox.core.errors import SpecError
+        from gearbox.transient.stepper import Stepper
 
         problems = self._problems()
         if problems:
@@ -256,7 +256,7 @@ class Gearbox(Fmi2Slave):
 
     def _make_inputs(self):
         import numpy as np
-        from gearbox.stepper import StepInputs
+        from gearbox.transient.stepper import StepInputs
         torque, ste = np.array(self._torque, dtype=float), np.array(self._ste, dtype=float)
         torque.flags.writeable = ste.flags.writeable = False  # states share them
         return StepInputs(float(self._speed), torque, ste, self._params["ste_mode"])
@@ -287,7 +287,7 @@ class Gearbox(Fmi2Slave):
         return False
 
     def _do_step(self, current_time, step_size):
-        from gearbox.errors import SolverError
+        from gearbox.core.errors import SolverError
         if self._config_error:
             return self._discard(f"the instance is not configured: {self._config_error}")
         if not self._initialized or self._stepper is None:
@@ -327,7 +327,7 @@ class Gearbox(Fmi2Slave):
         """Set the stepper's state to the harmonic-balance solution at the held inputs."""
         import numpy as np
         from dataclasses import replace
-        from gearbox.errors import SolverError
+        from gearbox.core.errors import SolverError
         if not self._speed > 0:
             raise SolverError(f"steady_state mode needs a speed > 0 Hz, got {self._speed!r}")
         key = (self._speed, tuple(self._torque), tuple(self._ste))
@@ -350,8 +350,8 @@ class Gearbox(Fmi2Slave):
     def _steady_solution(self):
         """Harmonic balance (eqs. 31-38) at the current speed with the held inputs as constants."""
         from dataclasses import replace
-        from gearbox import harmonic_balance as hb
-        from gearbox.fourier import FourierSeries
+        from gearbox.solve import harmonic_balance as hb
+        from gearbox.core.fourier import FourierSeries
         system, N = self._system, self._system.period_revs
         add = self._params["ste_mode"] == "add"
         meshes = tuple(replace(m, ste=(m.ste + e) if add else FourierSeries.constant(e, N))
@@ -363,8 +363,8 @@ class Gearbox(Fmi2Slave):
 
     def _harmonic_set(self):
         """The paper's set (eq. 38) of every mesh, n_mesh_harmonics and n_shaft_harmonics."""
-        from gearbox import harmonic_balance as hb
-        from gearbox.assembly import mesh_base_orders
+        from gearbox.solve import harmonic_balance as hb
+        from gearbox.model.assembly import mesh_base_orders
         harmonics = None
         for o in mesh_base_orders(self._tx).values():
             h = hb.HarmonicSet.paper(int(self._params["n_mesh_harmonics"]),
@@ -450,9 +450,9 @@ class Gearbox(Fmi2Slave):
 
     # -- logging ------------------------------------------------------------------------------
     def _open_log(self):
-        """Log the run with the library's transient-run layout (gearbox.runlog), so that
+        """Log the run with the library's transient-run layout (gearbox.io.runlog), so that
         ``gearbox replay`` re-drives the same stepper with the logged inputs."""
-        from gearbox.runlog import TransientLog
+        from gearbox.io.runlog import TransientLog
         p = self._params
         metadata = {f"fmu.{k}": v for k, v in p.items()}
         metadata.update({"fmu.instance_name": self.instance_name, "fmu.guid": self._guid(),

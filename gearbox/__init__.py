@@ -6,7 +6,7 @@ LTV forced response by multi-term harmonic balance, verified by shooting and tim
 """
 from importlib.metadata import PackageNotFoundError, version as _version
 
-from .errors import GearboxError, LogError, SolverError, SpecError
+from .core.errors import GearboxError, LogError, SolverError, SpecError
 
 try:
     __version__ = _version("gearbox")

@@ -11,8 +11,8 @@ from math import gcd
 
 import numpy as np
 
-from gearbox.fourier import FourierSeries
-from gearbox.system import LTVSystem, MeshTerm
+from gearbox.core.fourier import FourierSeries
+from gearbox.model.system import LTVSystem, MeshTerm
 
 
 def gear_pair(teeth=(4, 6), contact_variation=0.15, shaft_variation=0.0, ste=1e-6,

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gearbox.fourier import FourierSeries
-from gearbox.system import LTVSystem, MeshTerm
+from gearbox.core.fourier import FourierSeries
+from gearbox.model.system import LTVSystem, MeshTerm
 
 N_PAIR = 34                                  # common period of 27/34 [pinion revs]
 MESH_ORDER = 27 * N_PAIR                     # base order of the mesh frequency

@@ -10,14 +10,14 @@ import math
 import numpy as np
 import pytest
 
-from gearbox.assembly import (assemble_mass, assemble_stiffness, assemble_support, build_system,
+from gearbox.model.assembly import (assemble_mass, assemble_stiffness, assemble_support, build_system,
                               mesh_stiffness_matrix, mesh_w_rows, shaft_closed_form,
                               shaft_fe_condensed, stiffness_coefficients)
-from gearbox.description_io import load
-from gearbox.kinematics import common_period_revs, mesh_geometry, speed_ratios
-from gearbox.modes import modal_analysis
-from gearbox.reduced import pair_model
-from gearbox.validation import transmission_from_dict
+from gearbox.io.description_file import load
+from gearbox.model.kinematics import common_period_revs, mesh_geometry, speed_ratios
+from gearbox.solve.modes import modal_analysis
+from gearbox.solve.reduced import pair_model
+from gearbox.model.validation import transmission_from_dict
 
 from conftest import pair_dict
 
@@ -83,7 +83,7 @@ def test_spur_mesh_scalars():
 
 def _beam_condensation(E, I, a, b, n_el=40):
     """Independent check: a fine Euler-beam mesh of one plane (w, w'), pinned ends, condensed by
-    solving for unit displacements of the gear node (no shared code with gearbox.assembly)."""
+    solving for unit displacements of the gear node (no shared code with gearbox.model.assembly)."""
     L = a + b
     nodes = np.unique(np.concatenate([np.linspace(0, a, n_el + 1), np.linspace(a, L, n_el + 1)]))
     n = 2 * nodes.size

@@ -22,9 +22,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from gearbox.cosim import (CosimulationError, SIGNAL_SOURCE_SCRIPT, build_python_fmu,
+from gearbox.fmi.cosim import (CosimulationError, SIGNAL_SOURCE_SCRIPT, build_python_fmu,
                            build_signal_source_fmu, run_with_fmpy, run_with_second_master)
-from gearbox.errors import SpecError
+from gearbox.core.errors import SpecError
 
 pytestmark = pytest.mark.fmu
 

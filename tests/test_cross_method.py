@@ -4,14 +4,14 @@ integration. References: Vinayak et al. (1995) §5.3 (Figs. 10-13), MODEL.md §5
 import numpy as np
 import pytest
 
-from gearbox import harmonic_balance as hb
-from gearbox.description_io import load
-from gearbox.errors import SolverError
-from gearbox.model import ModelSettings, build
-from gearbox.shooting import minimal_period
-from gearbox.speedmaps import paper_harmonic_set
-from gearbox.stability import FloquetScanner
-from gearbox.stepper import Stepper, StepInputs
+from gearbox.solve import harmonic_balance as hb
+from gearbox.io.description_file import load
+from gearbox.core.errors import SolverError
+from gearbox.model.settings import ModelSettings, build
+from gearbox.solve.shooting import minimal_period
+from gearbox.solve.speed_map import paper_harmonic_set
+from gearbox.solve.stability import FloquetScanner
+from gearbox.transient.stepper import Stepper, StepInputs
 
 DOF = "pinion.y"
 

@@ -6,12 +6,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gearbox import harmonic_balance as hb
-from gearbox.description_io import load
-from gearbox.model import ModelSettings, build
-from gearbox.modes import modal_analysis
-from gearbox.speedmaps import paper_harmonic_set, steady_state
-from gearbox.stepper import Stepper, StepInputs
+from gearbox.solve import harmonic_balance as hb
+from gearbox.io.description_file import load
+from gearbox.model.settings import ModelSettings, build
+from gearbox.solve.modes import modal_analysis
+from gearbox.solve.speed_map import paper_harmonic_set, steady_state
+from gearbox.transient.stepper import Stepper, StepInputs
 
 EXAMPLES = sorted((Path(__file__).parents[1] / "examples").glob("*.toml"))
 

@@ -1,4 +1,4 @@
-"""Tests of the mesh excitation (gearbox.excitation and its helper modules).
+"""Tests of the mesh excitation (gearbox.excitation.functions and its helper modules).
 
 Tiers: analytic (closed-form patterns, exact Fourier round trips), cross-method (closed form
 against brute-force geometry + FFT, exact spur integration against the helical sampling path),
@@ -12,14 +12,16 @@ import numpy as np
 import pytest
 
 from gearbox import SpecError
-from gearbox.excitation import (FourierFunction, FourierTerm, GearErrors, GeometricExcitation,
-                                MeshExcitation, MeshFunctions, MeshKinematics,
-                                contact_length_pattern, excitation_from_dict, mesh_functions,
-                                paper_case, table_excitation, validate_excitation)
-from gearbox.excitation_io import read_excitation_csv
-from gearbox.excitation_patterns import (contact_length_cycle_coefficients,
+from gearbox.excitation.types import (FourierFunction, FourierTerm, GearErrors, GeometricExcitation, MeshExcitation, MeshFunctions, MeshKinematics)
+from gearbox.excitation.patterns import contact_length_pattern
+from gearbox.excitation.schema import excitation_from_dict
+from gearbox.excitation.functions import mesh_functions, validate_excitation
+from gearbox.excitation.paper_cases import paper_case
+from gearbox.excitation.tables import table_excitation
+from gearbox.excitation.csv_tables import read_excitation_csv
+from gearbox.excitation.patterns import (contact_length_cycle_coefficients,
                                          loaded_ste_cycle_coefficients, loaded_ste_pattern)
-from gearbox.fourier import FourierSeries
+from gearbox.core.fourier import FourierSeries
 
 B = 0.01984           # config. 1 face width [m] (MODEL.md §7)
 EPS = 0.0353 / B      # contact ratio that gives the paper's mean contact length 35.3 mm

@@ -3,7 +3,7 @@
 The FMU is built once per session (``build_fmu``) into a temporary folder. Nothing here loads
 it into the test process: fmpy runs in a child process (a crash fails one test, and the FMU
 imports the ``gearbox`` copy it ships instead of the test process's), and the co-simulation
-runners of :mod:`gearbox.cosim` isolate themselves the same way.
+runners of :mod:`gearbox.fmi.cosim` isolate themselves the same way.
 
 - the FMU passes ``fmpy validate`` and declares the capabilities it implements;
 - cross-master: coupled to the signal-source FMU (run-up ramp on ``speed``, sine on
@@ -22,9 +22,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from gearbox.cosim import build_signal_source_fmu, run_with_fmpy, run_with_second_master
-from gearbox.fmu_build import build_fmu
-from gearbox.fmu_variables import output_names
+from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy, run_with_second_master
+from gearbox.fmi.build import build_fmu
+from gearbox.fmi.variables import output_names
 
 pytestmark = pytest.mark.fmu
 
@@ -207,7 +207,7 @@ def _example(name):
 
 
 def test_example_runup_follows_the_harmonic_balance(fmus, tmp_path):
-    from gearbox.logfile import read_log
+    from gearbox.io.log_reader import read_log
     r = _example("fmu_runup").run(tmp_path, quick=True, fmu=fmus["gearbox"])
     assert abs(r["peak_speed_hz"] - r["steady_peak_speed_hz"]) <= 1.0
     ratio = r["window_rms"][r["settled"]] / r["steady_rms"][r["settled"]]

@@ -22,10 +22,14 @@ import math
 import numpy as np
 import pytest
 
-from gearbox import description_io, harmonic_balance as hb, model
-from gearbox.assembly import mesh_base_orders
-from gearbox.fmu_build import GEARBOX_FMU_SCRIPT, write_build_info
-from gearbox.fmu_variables import fmu_variables, output_names
+from gearbox.solve import harmonic_balance as hb
+
+from gearbox.io import description_file as description_io
+
+from gearbox.model import settings as model
+from gearbox.model.assembly import mesh_base_orders
+from gearbox.fmi.build import GEARBOX_FMU_SCRIPT, write_build_info
+from gearbox.fmi.variables import fmu_variables, output_names
 
 SPEED = 30.0
 CASE_I = {"speed": SPEED, "case": "I", "damping": 1e-4}
@@ -307,8 +311,8 @@ def test_steady_state_at_zero_speed_is_discarded(slave_class, resources):
 def test_log_holds_what_replay_needs(slave_class, resources, tmp_path):
     """The FMU logs with the library's transient layout; `gearbox replay` re-drives the same
     stepper with the logged inputs at the logged communication points, bit for bit."""
-    from gearbox.logfile import read_log
-    from gearbox.replay import replay
+    from gearbox.io.log_reader import read_log
+    from gearbox.io.replay import replay
     path = tmp_path / "run.mcap"
     driver = Driver(slave_class, resources, log_path=str(path), **CASE_I)
     steps = [1e-4, 2e-4, 0.5e-4] * 10

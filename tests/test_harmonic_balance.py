@@ -14,8 +14,8 @@ import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from gearbox import SolverError, SpecError
-from gearbox import harmonic_balance as hb
-from gearbox.fourier import FourierSeries
+from gearbox.solve import harmonic_balance as hb
+from gearbox.core.fourier import FourierSeries
 
 from periodic_cases import gear_pair, oscillator
 
@@ -266,7 +266,9 @@ def test_bad_solver_input_raises(pair):
 # ---- iterative reduced solve (shaft-order stiffness) ------------------------------------------
 @pytest.fixture(scope="module")
 def config1_case_iv():
-    from gearbox import description_io, model, speedmaps
+    from gearbox.io import description_file as description_io
+    from gearbox.model import settings as model
+    from gearbox.solve import speed_map as speedmaps
     tx = description_io.load("config1")
     system = model.build(tx, model.ModelSettings(case="IV"))
     return system, speedmaps.paper_harmonic_set(tx, 4, 2, system=system)
@@ -301,7 +303,7 @@ def test_iterative_solve_falls_back_to_lu_when_tolerance_is_unreachable(config1_
 
 
 def test_batched_gmres_solves_independent_systems():
-    from gearbox._krylov import gmres_batched
+    from gearbox.solve.krylov import gmres_batched
     rng = np.random.default_rng(4)
     S, N = 5, 40
     A = np.eye(N) + 0.3 * (rng.standard_normal((S, N, N)) + 1j * rng.standard_normal((S, N, N))) \
@@ -325,7 +327,7 @@ def test_bad_tolerance_raises(pair, tolerance):
 def test_batched_gmres_reports_a_breakdown_as_not_converged():
     """A preconditioner that returns NaN for one system must not pass as converged (the caller
     then solves that speed by LU)."""
-    from gearbox._krylov import gmres_batched
+    from gearbox.solve.krylov import gmres_batched
     rng = np.random.default_rng(5)
     A = np.eye(8) + 0.1 * rng.standard_normal((3, 8, 8))
     b = rng.standard_normal((3, 8)).astype(complex)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from gearbox.description_io import load
-from gearbox.errors import SpecError
-from gearbox.model import ModelSettings, build
+from gearbox.io.description_file import load
+from gearbox.core.errors import SpecError
+from gearbox.model.settings import ModelSettings, build
 
 
 @pytest.fixture(scope="module")

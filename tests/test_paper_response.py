@@ -1,6 +1,6 @@
 """Published tier, forced response: the qualitative claims of Vinayak, Singh & Padmanabhan
 (1995) §5-6 for configuration 1 (MODEL.md §6), with the representative excitation of
-gearbox.excitation_cases (the paper's LDP amplitudes are not published, so only resonance
+gearbox.excitation.paper_cases (the paper's LDP amplitudes are not published, so only resonance
 locations and LTI/LTV relations are checked, not Table 6's amplitudes).
 
 Natural frequencies of the 12-DOF model (Table 2 reading): f_n2 = 655.3 Hz, f_n6 = 1444.7 Hz;
@@ -9,10 +9,10 @@ the pinion has Z = 27 teeth, so a mesh harmonic n f_m meets f_n at a speed f_n /
 import numpy as np
 import pytest
 
-from gearbox.description_io import load
-from gearbox.model import ModelSettings, build
-from gearbox.modes import modal_analysis
-from gearbox.speedmaps import speed_map
+from gearbox.io.description_file import load
+from gearbox.model.settings import ModelSettings, build
+from gearbox.solve.modes import modal_analysis
+from gearbox.solve.speed_map import speed_map
 
 DOF = "pinion.y"
 

@@ -5,10 +5,10 @@ the tables to < 1 %); rigid modes below 1e-3 Hz; rigid-mode counts 1, 4 and 2 (Â
 """
 import pytest
 
-from gearbox import paper
-from gearbox.description_io import load
-from gearbox.modes import modal_analysis
-from gearbox.reduced import pair_model
+from gearbox.reports import published as paper
+from gearbox.io.description_file import load
+from gearbox.solve.modes import modal_analysis
+from gearbox.solve.reduced import pair_model
 
 _RESULTS = {}
 

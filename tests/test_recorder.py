@@ -17,10 +17,11 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
-from gearbox.errors import LogError, SpecError
-from gearbox.logfile import format_info, log_info, read_log, recover
-from gearbox.recorder import (TOPIC_OUTPUTS, TOPIC_SOLVER_STATS, TOPIC_STATE, Recorder,
-                              sanitize_field_names, sha256_hex)
+from gearbox.core.errors import LogError, SpecError
+from gearbox.io.log_salvage import format_info, log_info, recover
+from gearbox.io.log_reader import read_log
+from gearbox.io.recorder import (TOPIC_OUTPUTS, TOPIC_SOLVER_STATS, TOPIC_STATE, Recorder, sha256_hex)
+from gearbox.io.mcap_records import sanitize_field_names
 
 DESCRIPTION = '[[gears]]\nname = "pinion"\nteeth = 49  # comment kept verbatim\n'
 STATE_FIELDS = [f"{g}.{d}" for g in ("pinion", "gear") for d in
@@ -182,7 +183,7 @@ def test_four_threads_lose_nothing(tmp_path):
 CHILD = textwrap.dedent("""
     import sys, time
     import numpy as np
-    from gearbox.recorder import Recorder
+    from gearbox.io.recorder import Recorder
     path, rate = sys.argv[1], float(sys.argv[2])
     rec = Recorder(path, kind="time_integration", description_toml="a = 1\\n",
                    metadata={"rate_hz": rate}, flush_interval_s=0.3)

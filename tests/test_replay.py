@@ -16,16 +16,17 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from gearbox import harmonic_balance as hb
-from gearbox.description_io import embedded_text, parse_text
-from gearbox.log_plots import plot_run
-from gearbox.logfile import log_info
-from gearbox.model import ModelSettings, build
-from gearbox.recorder import TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_STATE, Recorder
-from gearbox.replay import compare_arrays, replay, replay_run
-from gearbox.runlog import (TransientLog, compute_speed_map, load_run, log_speed_map,
-                            log_steady_state, simulate)
-from gearbox.stepper import StepInputs, Stepper
+from gearbox.solve import harmonic_balance as hb
+from gearbox.io.description_file import embedded_text, parse_text
+from gearbox.plot.logs import plot_run
+from gearbox.io.log_salvage import log_info
+from gearbox.model.settings import ModelSettings, build
+from gearbox.io.recorder import TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_STATE, Recorder
+from gearbox.io.replay import compare_arrays, replay, replay_run
+from gearbox.io.runlog import TransientLog, log_speed_map, log_steady_state, simulate
+from gearbox.solve.speed_map import compute_speed_map
+from gearbox.io.run_read import load_run
+from gearbox.transient.stepper import StepInputs, Stepper
 
 TEXT = embedded_text("config1")
 SETTINGS = ModelSettings(case="I")

@@ -12,16 +12,17 @@ import math
 import numpy as np
 import pytest
 
-from gearbox import harmonic_balance as hb
-from gearbox.description_io import embedded_text, parse_text
-from gearbox.errors import LogError, SolverError, SpecError
-from gearbox.model import ModelSettings, build
-from gearbox.recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
+from gearbox.solve import harmonic_balance as hb
+from gearbox.io.description_file import embedded_text, parse_text
+from gearbox.core.errors import LogError, SolverError, SpecError
+from gearbox.model.settings import ModelSettings, build
+from gearbox.io.recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
                               TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS,
                               Recorder)
-from gearbox.runlog import (STATE_ATTACHMENT, TransientLog, compute_speed_map, load_run,
-                            log_speed_map, log_steady_state)
-from gearbox.stepper import StepInputs, Stepper
+from gearbox.io.runlog import STATE_ATTACHMENT, TransientLog, log_speed_map, log_steady_state
+from gearbox.solve.speed_map import compute_speed_map
+from gearbox.io.run_read import load_run
+from gearbox.transient.stepper import StepInputs, Stepper
 
 TEXT = embedded_text("config1")
 SETTINGS = ModelSettings(case="I", damping=2e-5)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from gearbox import SolverError, SpecError
-from gearbox import harmonic_balance as hb
-from gearbox import shooting as sh
-from gearbox.fourier import FourierSeries
+from gearbox.solve import harmonic_balance as hb
+from gearbox.solve import shooting as sh
+from gearbox.core.fourier import FourierSeries
 
 from periodic_cases import gear_pair, oscillator
 
@@ -117,15 +117,15 @@ def test_bad_input_raises(mesh_only_pair):
         sh.periodic_solution(system, 10.0, external_force={99: FourierSeries.constant(0.0, 3)})
 
 
-# ---- paper configuration 1 (examples/config1.toml through gearbox.assembly) -------------------
+# ---- paper configuration 1 (examples/config1.toml through gearbox.model.assembly) -------------------
 @pytest.mark.parametrize("speed_hz", [30.0, 53.5])
 def test_config1_case_I_harmonic_balance_agrees_with_shooting(speed_hz):
     """27/34 pair, Table 5 case I (mesh-order Gamma and STE): minimal period one mesh cycle."""
-    from gearbox import excitation as ex
-    from gearbox.assembly import build_system, mesh_base_orders
-    from gearbox.description_io import load
-    from gearbox.excitation_cases import paper_case
-    from gearbox.model import mesh_kinematics
+    from gearbox.excitation import functions as ex
+    from gearbox.model.assembly import build_system, mesh_base_orders
+    from gearbox.io.description_file import load
+    from gearbox.excitation.paper_cases import paper_case
+    from gearbox.model.settings import mesh_kinematics
 
     tx = load("config1")
     mesh = tx.meshes[0]

@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-from gearbox.errors import SpecError
-from gearbox.validation import transmission_from_dict
+from gearbox.core.errors import SpecError
+from gearbox.model.validation import transmission_from_dict
 
 from conftest import pair_dict
 

@@ -1,4 +1,4 @@
-"""Tests of the time steppers (gearbox.stepper, gearbox.integrators).
+"""Tests of the time steppers (gearbox.transient.stepper, gearbox.transient.integrators).
 
 Tiers (STYLE.md): analytic (closed forms of 1-DOF systems, energy of an undamped LTI step,
 the rigid-mode acceleration), cross-method (the exponential "fast" method against scipy's DOP853
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from scipy import linalg
 
-from gearbox.errors import SolverError, SpecError
-from gearbox.fourier import FourierSeries
-from gearbox.integrators import CoefficientTable, expm, modal_basis
-from gearbox.stepper import StepInputs, Stepper, StepperState
+from gearbox.core.errors import SolverError, SpecError
+from gearbox.core.fourier import FourierSeries
+from gearbox.transient.integrators import CoefficientTable, expm, modal_basis
+from gearbox.transient.stepper import StepInputs, Stepper, StepperState
 
 from stepper_cases import gear_pair, one_dof
 
@@ -74,7 +74,7 @@ def test_coefficient_table_matches_fourier_series():
 
 def test_coefficient_table_with_many_orders_is_exact():
     """Above 200 orders the table evaluates by baby-step giant-step: same values."""
-    from gearbox.system import MeshTerm
+    from gearbox.model.system import MeshTerm
     rng = np.random.default_rng(5)
     k = np.unique(rng.integers(1, 9000, 400))
     f = FourierSeries(np.append(0, k), np.append(1.0, rng.normal(size=k.size) * 1e-2 * (1 + 1j)), 34)
@@ -90,7 +90,8 @@ def test_shifted_evaluation_matches_fourier_series_on_case_iv():
     """The constant-speed path (factors exp(i nu d) of the node offsets kept, harmonics at one
     angle) against FourierSeries evaluated directly, on configuration 1 case IV (~2300 orders,
     baby-step giant-step): no approximation, only rounding of the phases."""
-    from gearbox import description_io, model
+    from gearbox.io import description_file as description_io
+    from gearbox.model import settings as model
     system = model.build(description_io.load("config1"), model.ModelSettings(case="IV"))
     table = CoefficientTable(system.meshes)
     assert table._bsgs is not None
@@ -422,7 +423,7 @@ def test_parametric_instability_raises_and_blocks_until_set_state(method):
 
 def test_lti_system_without_meshes_and_zero_speed():
     """No mesh at all (one free gear): pure rigid rotation under torque, q = tau t^2 / (2 J)."""
-    from gearbox.system import LTVSystem
+    from gearbox.model.system import LTVSystem
     system = LTVSystem(("g.theta_z",), np.array([[2e-3]]), np.zeros((1, 1)), (), 1,
                        np.ones(1), ("g",), "g")
     for method in ALL:

@@ -1,0 +1,1 @@
+"""The gearbox command line."""

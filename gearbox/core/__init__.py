@@ -1,0 +1,1 @@
+"""Foundations every stage uses: the error types and the Fourier-series type."""

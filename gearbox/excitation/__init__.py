@@ -1,0 +1,1 @@
+"""Mesh excitation: contact length, offset and STE of each mesh as functions of the reference angle."""

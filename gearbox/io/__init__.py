@@ -1,0 +1,1 @@
+"""Files: transmission descriptions, MCAP run logs (writing, reading, salvage) and replay."""

@@ -1,0 +1,236 @@
+"""Summarise any gearbox log, finished or not, and salvage the complete chunks of a killed run.
+
+:func:`log_info` (``gearbox log info``) works on finished logs through their summary and on
+unfinished ones by scanning the data section record by record; :func:`recover` (``gearbox log
+recover``) streams an interrupted log, checks every chunk's CRC, and rewrites the complete
+chunks into a finished, indexed file with ``status="recovered"``. The record-level reading
+is :mod:`gearbox.io.log_reader`'s; the writing is :mod:`gearbox.io.mcap_records`'s.
+"""
+from __future__ import annotations
+
+import json
+import os
+import struct
+
+import numpy as np
+from mcap import records as _rec
+from mcap.opcode import Opcode
+
+from ..core.errors import LogError
+from .log_reader import (_check_gearbox, _decompress, _float_width, _footer, _library, _open,
+                      _read_at, _scan, _summary, _walk_chunk)
+from .mcap_records import McapFile
+from .recorder import FIELDS_KEY, RUN_END_METADATA, RUN_METADATA
+
+__all__ = ["log_info", "format_info", "recover"]
+
+
+def _scan_contents(f, path, on_chunk=None) -> dict:
+    """Everything a data-section scan finds; ``on_chunk(found, body, chunk, index)`` is called
+    for each complete chunk that passes its CRC check, with the findings up to that chunk."""
+    found = {"library": "?", "schemas": {}, "channels": {}, "metadata": {}, "attachments": {},
+             "counts": {}, "spans": {}, "chunks": 0, "valid_bytes": 8, "stopped_because": ""}
+    for kind, offset, record, body in _scan(f, path):
+        if kind == "end":
+            found["valid_bytes"], found["stopped_because"] = offset, record
+            break
+        if kind == "header":
+            found["library"] = record.library
+        elif kind in ("schema", "channel"):
+            found[kind + "s"][record.id] = record
+        elif kind == "metadata":
+            found["metadata"][record.name] = dict(record.metadata)
+        elif kind == "attachment":
+            found["attachments"][record.name] = record
+        elif kind == "chunk":
+            try:
+                data = _decompress(record, path, offset)
+            except LogError as exc:
+                found["valid_bytes"], found["stopped_because"] = offset, str(exc)
+                break
+            widths = {cid: w for cid, c in found["channels"].items()
+                      if (w := _float_width(c)) is not None}
+            index = _walk_chunk(data, widths, path)
+            for cid, (times, _) in index.items():
+                found["counts"][cid] = found["counts"].get(cid, 0) + len(times)
+                t0, t1 = found["spans"].get(cid, (times.min(), times.max()))
+                found["spans"][cid] = (min(t0, times.min()), max(t1, times.max()))
+            found["chunks"] += 1
+            if on_chunk is not None:
+                on_chunk(found, body, record, index)
+        found["valid_bytes"] = offset + 9 + len(body)
+    return found
+
+
+def log_info(path) -> dict:
+    """Summarise a log, finished or not.
+
+    Returns
+    -------
+    dict
+        ``path``, ``size_bytes``, ``complete`` (has footer), ``indexed`` (has a summary),
+        ``library``, ``gearbox`` (has run metadata), ``status`` (run-end status or None),
+        ``metadata`` (dict of dicts), ``attachments`` ({name: {media_type, size_bytes}}),
+        ``chunks``, ``topics`` ({topic: {messages, fields, schema, encoding, start_ns,
+        end_ns}}) and, for an unfinished file, ``salvageable_bytes`` and ``stopped_because``.
+    """
+    f, size = _open(path)
+    with f:
+        footer = _footer(f, size)
+        summary = None if footer is None else _summary(f, size, footer, path)
+        info = {"path": os.fspath(path), "size_bytes": size, "complete": footer is not None,
+                "indexed": summary is not None}
+        if summary is not None:
+            metadata = {}
+            for index in summary["metadata"]:
+                record = _read_at(f, index.offset, index.length, _rec.Metadata, path)
+                metadata[record.name] = dict(record.metadata)
+            attachments = {a.name: {"media_type": a.media_type, "size_bytes": a.data_size}
+                           for a in summary["attachments"]}
+            stats = summary["statistics"]
+            counts = dict(stats.channel_message_counts) if stats else {}
+            spans = {}
+            for chunk_index in summary["chunks"]:
+                for cid, index_offset in chunk_index.message_index_offsets.items():
+                    f.seek(index_offset + 11)
+                    (nbytes,) = struct.unpack("<I", f.read(4))
+                    times = np.frombuffer(f.read(nbytes), "<u8")[::2]
+                    if len(times):
+                        t0, t1 = spans.get(cid, (times.min(), times.max()))
+                        spans[cid] = (min(t0, times.min()), max(t1, times.max()))
+            channels, schemas = summary["channels"], summary["schemas"]
+            info.update(library=_library(f, path), chunks=len(summary["chunks"]))
+        else:
+            found = _scan_contents(f, path)
+            metadata, counts, spans = found["metadata"], found["counts"], found["spans"]
+            channels, schemas = found["channels"], found["schemas"]
+            attachments = {n: {"media_type": a.media_type, "size_bytes": len(a.data)}
+                           for n, a in found["attachments"].items()}
+            info.update(library=found["library"], chunks=found["chunks"],
+                        salvageable_bytes=found["valid_bytes"],
+                        stopped_because=found["stopped_because"])
+    topics = {}
+    for cid, channel in sorted(channels.items()):
+        schema = schemas.get(channel.schema_id)
+        fields = json.loads(channel.metadata[FIELDS_KEY]) if FIELDS_KEY in channel.metadata \
+            else None
+        span = spans.get(cid)
+        topics[channel.topic] = {"messages": int(counts.get(cid, 0)), "fields": fields,
+                                 "schema": schema.name if schema else "",
+                                 "encoding": channel.message_encoding,
+                                 "start_ns": None if span is None else int(span[0]),
+                                 "end_ns": None if span is None else int(span[1])}
+    end = metadata.get(RUN_END_METADATA)
+    info.update(gearbox=str(metadata.get(RUN_METADATA, {}).get("format", "")).startswith(
+        "gearbox-mcap/"), status=None if end is None else end.get("status"), metadata=metadata,
+        attachments=attachments, topics=topics)
+    return info
+
+
+def format_info(info: dict) -> str:
+    """Human-readable text of a :func:`log_info` summary (for ``gearbox log info``)."""
+    state = ("finished, indexed" if info["complete"] and info["indexed"] else
+             "finished, not indexed" if info["complete"] else "UNFINISHED (no footer)")
+    lines = [f"{info['path']}  ({info['size_bytes']:,} bytes, {state})",
+             f"  written by: {info['library']}",
+             f"  status: {info['status'] or 'none (no run_end record: the run did not finish)'}"]
+    if not info["gearbox"]:
+        lines.append("  not a gearbox log (no 'run' metadata record)")
+    for name, record in info["metadata"].items():
+        lines.append(f"  metadata {name!r}:")
+        lines.extend(f"    {k} = {v}" for k, v in record.items())
+    for name, a in info["attachments"].items():
+        lines.append(f"  attachment {name!r}: {a['media_type']}, {a['size_bytes']:,} bytes")
+    lines.append(f"  {info['chunks']} chunk(s); topics:")
+    for topic, t in info["topics"].items():
+        span = "" if t["start_ns"] is None else \
+            f", t = {t['start_ns'] * 1e-9:.9g} .. {t['end_ns'] * 1e-9:.9g} s"
+        width = "" if t["fields"] is None else f", {len(t['fields'])} fields"
+        lines.append(f"    {topic}: {t['messages']:,} messages{width}{span} [{t['schema']}]")
+    if not info["complete"]:
+        lines.append(f"  salvageable: {info['salvageable_bytes']:,} bytes "
+                     f"(scan stopped: {info['stopped_because']}); run `gearbox log recover`")
+    return "\n".join(lines)
+
+
+def recover(src, dst) -> dict:
+    """Salvage an interrupted log: rewrite its complete chunks into a finished, indexed file.
+
+    Streams the data section of ``src`` record by record, checks every chunk's CRC, stops at the
+    first incomplete or corrupted record, and writes ``dst`` with the same schemas, channels,
+    metadata and attachments (chunks copied byte for byte, message indexes rebuilt) plus a
+    ``run_end`` record with ``status="recovered"``. ``dst`` appears only when complete.
+
+    Returns
+    -------
+    dict
+        ``chunks``, ``messages``, ``messages_per_topic``, ``end_time_ns`` (last message time,
+        None if none), ``bytes_total``, ``bytes_salvaged``, ``stopped_because``,
+        ``original_status`` (run-end status found in ``src``, usually None).
+    """
+    src, dst = os.fspath(src), os.fspath(dst)
+    if os.path.abspath(src) == os.path.abspath(dst):
+        raise LogError("recover needs a new destination file; it never overwrites the source")
+    f, size = _open(src)
+    partial = dst + ".partial"
+    with f:
+        head = next(_scan(f, src))
+        library = head[2].library if head[0] == "header" else "?"
+        out = McapFile(partial, compression="none", chunk_size=1 << 20,
+                       library=f"{library} (recovered by gearbox)")
+        done = {"schemas": set(), "channels": set(), "metadata": set(), "attachments": set()}
+
+        def copy_records(found):
+            """Write what the scan found so far and has not been written (before its chunk)."""
+            if RUN_METADATA not in found["metadata"]:
+                if library.startswith("gearbox/") and found["stopped_because"] != \
+                        "end of data section":
+                    raise LogError(f"{src}: nothing to salvage, the file ends "
+                                   f"({found['stopped_because']}) before its run metadata")
+                raise LogError(f"{src} is not a gearbox log: no {RUN_METADATA!r} metadata "
+                               f"record precedes its data (written by {library!r})")
+            for sid, s in found["schemas"].items():
+                if sid not in done["schemas"]:
+                    out.register_schema(s.name, s.encoding, s.data, schema_id=sid)
+                    done["schemas"].add(sid)
+            for cid, c in found["channels"].items():
+                if cid not in done["channels"]:
+                    out.register_channel(c.topic, c.message_encoding, c.schema_id,
+                                         dict(c.metadata), channel_id=cid)
+                    done["channels"].add(cid)
+            for name, record in found["metadata"].items():
+                if name not in done["metadata"] and name != RUN_END_METADATA:
+                    if name == RUN_METADATA:
+                        _check_gearbox(record, src, library)
+                    out.add_metadata(name, record)
+                    done["metadata"].add(name)
+            for name, a in found["attachments"].items():
+                if name not in done["attachments"]:
+                    out.add_attachment(name, a.media_type, a.data, a.create_time)
+                    done["attachments"].add(name)
+
+        def on_chunk(found, body, chunk, index):
+            copy_records(found)
+            out.add_raw_chunk(struct.pack("<BQ", Opcode.CHUNK, len(body)) + body, chunk, index)
+
+        try:
+            found = _scan_contents(f, src, on_chunk)
+            copy_records(found)
+            original = found["metadata"].get(RUN_END_METADATA, {}).get("status")
+            end_time = out.end_time if out.message_count else None
+            out.add_metadata(RUN_END_METADATA, {
+                "status": "recovered", "recovered_from": os.path.basename(src),
+                "original_status": original or "", "message_count": str(out.message_count),
+                "end_time_ns": "" if end_time is None else str(end_time),
+                "stopped_because": found["stopped_because"]})
+            counts = {found["channels"][cid].topic: n for cid, n in out.message_counts.items()}
+            out.finish()
+        except BaseException:
+            out.abandon()
+            os.unlink(partial)
+            raise
+    os.replace(partial, dst)
+    return {"chunks": found["chunks"], "messages": sum(counts.values()),
+            "messages_per_topic": counts, "end_time_ns": end_time, "bytes_total": size,
+            "bytes_salvaged": found["valid_bytes"], "stopped_because": found["stopped_because"],
+            "original_status": original}

@@ -1,0 +1,305 @@
+"""Replay a logged run: rebuild the model from the log alone, re-drive it, compare.
+
+A time-integration log (kind ``transient`` or ``fmu``) is replayed by rebuilding the system
+from the attached description and the recorded model settings, re-creating the stepper with
+the recorded method and options, restoring its exact initial state (``stepper_state.bin``) and
+advancing it to each logged end time ``t`` with the logged inputs; every logged output, state
+and solver counter is compared with the replayed one (wall times excepted). Steady-state and
+speed-map logs are recomputed from the recorded harmonic sets and compared. With the same
+gearbox version on the same machine a replay is expected to be bit-identical.
+
+A recovered (salvaged) log is replayed on the part that survived: every topic is compared on
+the points it holds.
+
+Pure library code: reads the log with :mod:`gearbox.io.runlog`, writes nothing but temporary
+copies of attached excitation tables.
+"""
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .description_file import parse_text, text_hash
+from ..core.errors import LogError, SpecError
+from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
+                       TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS)
+from .runlog import STATE_ATTACHMENT, STE_MODES
+from .run_read import Run, load_run
+
+__all__ = ["replay", "replay_run", "ReplayReport", "TopicComparison", "compare_arrays"]
+
+#: counters compared on /solver/stats (wall times differ from run to run)
+STATS_COMPARED = ("t", "steps", "rhs_evaluations", "rejected_steps")
+
+
+@dataclass(frozen=True)
+class TopicComparison:
+    """Largest difference of one topic between the log and the replay.
+
+    ``max_abs`` is in the fields' units; ``max_rel`` is that difference divided by the largest
+    logged |value| of the same field (inf where a field logged as all zeros differs);
+    ``field`` is the field of the largest relative difference.
+    """
+
+    topic: str
+    messages: int
+    max_abs: float
+    max_rel: float
+    field: str
+    bit_identical: bool
+
+
+@dataclass(frozen=True)
+class ReplayReport:
+    """Outcome of :func:`replay`.
+
+    Attributes
+    ----------
+    path, kind, status : str
+        ``status`` of the log (``"recovered"`` for a salvaged prefix).
+    points : int
+        Communication points (time integration), harmonics or speeds compared.
+    topics : tuple of TopicComparison
+    max_abs, max_rel : float
+        Largest differences over every topic.
+    bit_identical : bool
+        Every compared value has the same bits.
+    logged_version, replay_version : str
+    """
+
+    path: str
+    kind: str
+    status: str | None
+    points: int
+    topics: tuple
+    max_abs: float
+    max_rel: float
+    bit_identical: bool
+    logged_version: str
+    replay_version: str
+
+    def within(self, rtol: float) -> bool:
+        """True when the largest relative difference is at most ``rtol``."""
+        return self.bit_identical or self.max_rel <= rtol
+
+    def format(self) -> str:
+        lines = [f"replay of {self.path} ({self.kind} run, status {self.status or 'none'}, "
+                 f"logged by gearbox {self.logged_version}, replayed by "
+                 f"{self.replay_version}): {self.points} point(s)"]
+        for c in self.topics:
+            lines.append(f"  {c.topic:26s} {c.messages:8d} msgs  max |diff| {c.max_abs:.3e}  "
+                         f"max rel {c.max_rel:.3e} ({c.field})"
+                         f"{'  bit-identical' if c.bit_identical else ''}")
+        lines.append(f"  overall: max |diff| {self.max_abs:.3e}, max rel {self.max_rel:.3e}, "
+                     f"bit-identical: {'yes' if self.bit_identical else 'no'}")
+        return "\n".join(lines)
+
+
+def compare_arrays(topic: str, field_names, logged: np.ndarray,
+                   replayed: np.ndarray) -> TopicComparison:
+    """Compare two (n, n_fields) arrays field by field (NaN equals NaN of the same bits)."""
+    logged = np.ascontiguousarray(logged, dtype=np.float64)
+    replayed = np.ascontiguousarray(replayed, dtype=np.float64)
+    same = logged.view(np.uint64) == replayed.view(np.uint64)
+    with np.errstate(invalid="ignore"):
+        diff = np.abs(logged - replayed)
+    both_nan = np.isnan(logged) & np.isnan(replayed)
+    diff = np.where(same | both_nan, 0.0, np.where(np.isnan(diff), np.inf, diff))
+    if diff.size == 0:
+        return TopicComparison(topic, 0, 0.0, 0.0, "", True)
+    scale = np.nanmax(np.where(np.isfinite(logged), np.abs(logged), np.nan), axis=0,
+                      initial=0.0)
+    col_abs = diff.max(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        col_rel = np.where(col_abs == 0, 0.0, col_abs / scale)
+    k = int(np.argmax(col_rel))
+    return TopicComparison(topic, int(logged.shape[0]), float(col_abs.max()), float(col_rel[k]),
+                           str(field_names[k]), bool(same.all()))
+
+
+def _build_system(run: Run, tmp: str):
+    """The system of a run, from its attached description and settings alone."""
+    from ..model.settings import build
+
+    if run.description_sha256 and text_hash(run.description) != run.description_sha256:
+        raise LogError(f"{run.path}: the attached description does not match the SHA-256 "
+                       "recorded for the run; the log was altered after it was written")
+    for name, (_, data) in run.attachments.items():
+        if name in (DESCRIPTION_ATTACHMENT, STATE_ATTACHMENT):
+            continue
+        target = Path(tmp, name).resolve()
+        if Path(tmp).resolve() not in target.parents:
+            raise LogError(f"{run.path}: attachment name {name!r} points outside its folder")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+    try:
+        tx = parse_text(run.description, run.description_label or DESCRIPTION_ATTACHMENT)
+        return build(tx, run.model_settings, base_dir=tmp)
+    except SpecError as err:
+        raise LogError(f"{run.path}: the logged description and settings no longer build a "
+                       "model with this gearbox: " + "; ".join(map(str, err.problems))) from None
+
+
+def _check_names(run: Run, key: str, actual) -> None:
+    logged = run.names(key)
+    if list(actual) != list(logged):
+        raise LogError(f"{run.path}: the rebuilt model has {key} {list(actual)}, the log "
+                       f"{logged}; the description no longer gives the logged model")
+
+
+def _replay_transient(run: Run, system):
+    from ..transient.stepper import StepInputs, Stepper
+
+    solver = run.solver
+    if solver.get("mode", "transient") != "transient":
+        raise LogError(f"{run.path}: a run in {solver['mode']!r} mode is not a time "
+                       "integration; only transient-mode FMU runs can be replayed")
+    if "method" not in solver or "options" not in solver:
+        raise LogError(f"{run.path}: the solver settings lack the method or its options")
+    try:
+        stepper = Stepper.create(system, solver["method"], **solver["options"])
+    except SpecError as err:
+        raise LogError(f"{run.path}: the logged method and options are not accepted by this "
+                       "gearbox: " + "; ".join(map(str, err.problems))) from None
+    if STATE_ATTACHMENT not in run.attachments:
+        raise LogError(f"{run.path}: no {STATE_ATTACHMENT} attachment (initial stepper state)")
+    try:
+        stepper.deserialize(run.attachments[STATE_ATTACHMENT][1])
+    except SpecError as err:
+        raise LogError(f"{run.path}: the initial stepper state does not fit the rebuilt model: "
+                       + "; ".join(map(str, err.problems))) from None
+    for key, actual in (("dof_names", stepper.dof_names), ("gear_names", stepper.gear_names),
+                        ("mesh_names", stepper.mesh_names)):
+        _check_names(run, key, actual)
+    inputs = run.topic(TOPIC_INPUTS)
+    logged = {name: run.topic(name) for name in (TOPIC_OUTPUTS, TOPIC_STATE, TOPIC_SOLVER_STATS)}
+    n = len(inputs)
+    if n == 0:
+        raise LogError(f"{run.path}: no communication points survived in this log")
+    ng, nm, nd = len(stepper.gear_names), len(stepper.mesh_names), len(stepper.dof_names)
+    v = inputs.values
+    t = v[:, 0]
+    if n > 1 and not np.all(np.diff(t) > 0):
+        k = int(np.argmax(np.diff(t) <= 0)) + 1
+        raise LogError(f"{run.path}: time goes back at point {k} (t = {t[k]!r} s after "
+                       f"{t[k - 1]!r} s): the run restored an earlier state; such a log is not "
+                       "one trajectory and cannot be replayed")
+    if t[0] != stepper.t:
+        raise LogError(f"{run.path}: point 0 is at t = {t[0]!r} s but the initial state at "
+                       f"{stepper.t!r} s")
+    out = np.empty((n, 3 + nd + 2 * nm))
+    state = np.empty((n, 1 + 2 * nd))
+    stats = np.empty((n, len(STATS_COMPARED)))
+    for k in range(n):
+        row = v[k]
+        if k:
+            mode = STE_MODES[int(row[3 + ng + nm])]
+            end = None if math.isnan(row[2]) else float(row[2])
+            stepper.advance(float(row[0]), StepInputs(float(row[1]), row[3:3 + ng],
+                                                      row[3 + ng:3 + ng + nm], mode, end))
+        o = stepper.outputs()
+        out[k, :3] = (o.t, o.theta, o.speed_hz)
+        out[k, 3:3 + nd] = o.displacement
+        out[k, 3 + nd::2] = o.transmission_error
+        out[k, 4 + nd::2] = o.mesh_force
+        state[k, 0] = o.t
+        state[k, 1:1 + nd], state[k, 1 + nd:] = o.displacement, o.velocity
+        stats[k] = (o.t, stepper.steps, stepper.rhs_evaluations, stepper.rejected_steps)
+    comparisons = []
+    for name, replayed in ((TOPIC_OUTPUTS, out), (TOPIC_STATE, state)):
+        data = logged[name]
+        m = min(len(data), n)
+        comparisons.append(compare_arrays(name, data.field_names, data.values[:m], replayed[:m]))
+    data = logged[TOPIC_SOLVER_STATS]
+    m = min(len(data), n)
+    cols = [data.field_names.index(f) for f in STATS_COMPARED]
+    comparisons.append(compare_arrays(TOPIC_SOLVER_STATS, STATS_COMPARED,
+                                      data.values[:m][:, cols], stats[:m]))
+    return n, comparisons
+
+
+def _replay_steady_state(run: Run, system):
+    from ..solve import harmonic_balance as hb
+
+    solver = run.solver
+    fn = {"solve": hb.solve, "solve_full": hb.solve_full,
+          "lti_response": hb.lti_response}.get(solver.get("function"))
+    if fn is None or "speed_hz" not in solver or "harmonics" not in solver:
+        raise LogError(f"{run.path}: the steady-state solver settings lack function, speed_hz "
+                       "or harmonics")
+    _check_names(run, "dof_names", system.dof_names)
+    st = fn(system, float(solver["speed_hz"]), hb.HarmonicSet.from_orders(solver["harmonics"]))
+    data = run.topic(TOPIC_STEADY_STATE_HARMONICS)
+    replayed = np.empty((len(st.harmonics), 2 + 2 * st.Q.shape[0]))
+    replayed[:, 0], replayed[:, 1] = st.harmonics, st.frequencies_hz
+    replayed[:, 2::2], replayed[:, 3::2] = st.Q.real.T, st.Q.imag.T
+    if replayed.shape != data.values.shape:
+        raise LogError(f"{run.path}: the recomputed steady state has shape {replayed.shape}, "
+                       f"the log {data.values.shape}")
+    comparisons = [compare_arrays(TOPIC_STEADY_STATE_HARMONICS, data.field_names, data.values,
+                                  replayed)]
+    end = run.run_end
+    if "residual_norm" in end:
+        logged = np.array([[float(end["residual_norm"]), float(end["error_estimate"])]])
+        comparisons.append(compare_arrays("run_end (diagnostics)", ("residual_norm",
+                                          "error_estimate"), logged,
+                                          np.array([[st.residual_norm, st.error_estimate]])))
+    return len(st.harmonics), comparisons
+
+
+def _replay_speed_map(run: Run, system):
+    from ..solve.speed_map import compute_speed_map
+
+    solver = run.solver
+    if not all(k in solver for k in ("dofs", "harmonic_sets", "model")):
+        raise LogError(f"{run.path}: the speed-map solver settings lack dofs, harmonic_sets or "
+                       "model")
+    data = run.topic(TOPIC_SPEED_MAP_POINTS)
+    cols = run.columns(TOPIC_SPEED_MAP_POINTS)
+    speeds = cols["speed_hz"]
+    sets = [tuple(s) for s in solver["harmonic_sets"]]
+    lookup = {float(s): sets[int(i)] for s, i in zip(speeds, cols["harmonic_set"])}
+    harmonics = sets[0] if len(sets) == 1 else (lambda s: lookup[float(s)])
+    stability = solver.get("stability")
+    result = compute_speed_map(system, speeds, harmonics, solver["dofs"], model=solver["model"],
+                               stability=stability)
+    replayed = np.column_stack([result.speeds_hz, result.rms, result.set_index, result.stable,
+                                result.max_multiplier])
+    return len(speeds), [compare_arrays(TOPIC_SPEED_MAP_POINTS, data.field_names, data.values,
+                                        replayed)]
+
+
+def replay_run(run: Run) -> ReplayReport:
+    """Replay a loaded :class:`~gearbox.io.run_read.Run` (see :func:`replay`)."""
+    from .. import __version__
+
+    with tempfile.TemporaryDirectory(prefix="gearbox-replay-") as tmp:
+        system = _build_system(run, tmp)
+        if run.kind in ("transient", "fmu"):
+            points, comparisons = _replay_transient(run, system)
+        elif run.kind == "steady_state":
+            points, comparisons = _replay_steady_state(run, system)
+        else:
+            points, comparisons = _replay_speed_map(run, system)
+    return ReplayReport(run.path, run.kind, run.status, points, tuple(comparisons),
+                        max(c.max_abs for c in comparisons), max(c.max_rel for c in comparisons),
+                        all(c.bit_identical for c in comparisons), run.version, __version__)
+
+
+def replay(path) -> ReplayReport:
+    """Rebuild the model from a log, re-drive (or recompute) it and compare with the log.
+
+    Raises
+    ------
+    LogError
+        A truncated log (salvage it first with ``gearbox log recover``), a foreign MCAP, an
+        altered description, an unknown kind, missing settings, or settings this gearbox
+        cannot rebuild.
+    SolverError
+        The replayed stepper failed where the logged run went on.
+    """
+    return replay_run(load_run(path))

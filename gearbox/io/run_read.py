@@ -1,0 +1,144 @@
+"""Reading a gearbox run log of any kind: settings, description and columnar data.
+
+:func:`load_run` reads a finished log (:func:`gearbox.io.log_reader.read_log`), checks that this
+gearbox can interpret it (kind, model and solver settings, attached description) and returns
+a :class:`Run`; the layout of each kind of log is described in :mod:`gearbox.io.runlog`, which
+writes them (and re-exports :class:`Run` and :func:`load_run`).
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.errors import LogError
+from .log_reader import TopicData, read_log
+from ..model.settings import ModelSettings
+from .recorder import TOPIC_STEADY_STATE_HARMONICS
+
+__all__ = ["KINDS", "Run", "load_run"]
+
+KINDS = ("transient", "steady_state", "speed_map", "fmu")
+
+
+@dataclass(frozen=True)
+class Run:
+    """A logged run: settings, description and columnar data (:func:`load_run`).
+
+    Attributes
+    ----------
+    path, kind, status : str
+        ``status`` from the run-end record (``"recovered"`` for a salvaged log).
+    version : str
+        gearbox version that wrote the log.
+    model_settings : ModelSettings
+    solver : dict
+        Solver settings (method, options, communication step, harmonics, ...).
+    description : str
+        The description text, verbatim (its SHA-256 checked).
+    description_label, description_sha256 : str
+    run_metadata, run_end : dict of str to str
+    topics : dict of str to TopicData
+    events : tuple of LogEvent
+    attachments : dict of str to (media_type, bytes)
+    """
+
+    path: str
+    kind: str
+    status: str | None
+    version: str
+    model_settings: ModelSettings
+    solver: dict
+    description: str
+    description_label: str
+    description_sha256: str
+    run_metadata: dict
+    run_end: dict
+    topics: dict
+    events: tuple = ()
+    attachments: dict = field(default_factory=dict)
+
+    def topic(self, name: str) -> TopicData:
+        """Data of a topic; LogError if the log has none."""
+        try:
+            return self.topics[name]
+        except KeyError:
+            raise LogError(f"{self.path}: no topic {name!r} in this {self.kind} log; topics: "
+                           f"{sorted(self.topics)}") from None
+
+    def columns(self, name: str) -> dict:
+        """``{field: column (n_messages,)}`` of a topic."""
+        data = self.topic(name)
+        return {f: data.values[:, i] for i, f in enumerate(data.field_names)}
+
+    def names(self, key: str) -> list:
+        """A JSON list of the run metadata (``dof_names``, ``gear_names``, ``mesh_names``)."""
+        return self.run_metadata_json(key)
+
+    def run_metadata_json(self, key: str):
+        try:
+            return json.loads(self.run_metadata[key])
+        except KeyError:
+            raise LogError(f"{self.path}: the run metadata has no {key!r}") from None
+        except ValueError:
+            raise LogError(f"{self.path}: run metadata {key!r} is not valid JSON") from None
+
+    def steady_state(self):
+        """The logged :class:`~gearbox.solve.harmonic_balance.SteadyState` (steady-state logs)."""
+        from ..solve.harmonic_sets import SteadyState
+
+        if self.kind != "steady_state":
+            raise LogError(f"{self.path} is a {self.kind} log, not a steady state")
+        data = self.topic(TOPIC_STEADY_STATE_HARMONICS)
+        dofs = tuple(self.names("dof_names"))
+        Q = data.values[:, 2::2].T + 1j * data.values[:, 3::2].T
+        end = self.run_end
+        return SteadyState(data.values[:, 0].astype(np.int64), Q, float(self.solver["speed_hz"]),
+                           int(end.get("period_revs", 1)), dofs,
+                           float(end.get("residual_norm", "nan")),
+                           float(end.get("error_estimate", "nan")), end.get("model", "LTV"))
+
+
+def load_run(path) -> Run:
+    """Read a gearbox run log (any kind) completely.
+
+    Raises
+    ------
+    LogError
+        Not a finished gearbox log (see :func:`gearbox.io.log_reader.read_log`: truncated, foreign,
+        altered description), an unknown kind, or missing or invalid settings.
+    """
+    log = read_log(path)
+    run = log.run
+    kind = run.get("kind")
+    if kind not in KINDS:
+        raise LogError(f"{path}: a log of kind {kind!r}, which this gearbox cannot interpret "
+                       f"(known: {', '.join(KINDS)})")
+    loaded = {}
+    for key in ("model_settings", "solver_settings"):
+        if key not in run:
+            raise LogError(f"{path}: the run metadata has no {key!r}; the log cannot be "
+                           "interpreted (written by another tool or an older gearbox?)")
+        try:
+            loaded[key] = json.loads(run[key])
+        except ValueError:
+            raise LogError(f"{path}: run metadata {key!r} is not valid JSON") from None
+    try:
+        settings = ModelSettings(**loaded["model_settings"])
+    except TypeError as exc:
+        raise LogError(f"{path}: model_settings do not match this gearbox ({exc})") from None
+    problems = settings.problems()
+    if problems:
+        raise LogError(f"{path}: invalid model_settings: " + "; ".join(map(str, problems)))
+    if log.description is None:
+        raise LogError(f"{path}: the log has no attached description; the model cannot be "
+                       "rebuilt")
+    return Run(path=os.fspath(path), kind=kind, status=log.status,
+               version=run.get("gearbox_version", "?"), model_settings=settings,
+               solver=loaded["solver_settings"], description=log.description,
+               description_label=run.get("description_label", ""),
+               description_sha256=run.get("description_sha256", ""), run_metadata=dict(run),
+               run_end=dict(log.metadata.get("run_end", {})), topics=log.topics,
+               events=log.events, attachments=log.attachments)

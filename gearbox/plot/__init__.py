@@ -1,0 +1,1 @@
+"""Drawing results and run logs with matplotlib."""

@@ -1,0 +1,54 @@
+"""The main job on the embedded defaults: the paper's eigen results side by side, and Fig. 5.
+
+Writes into a folder: ``tables.txt`` (Tables 2-4, paper vs ours, % error, mode type),
+``modes_config1.json``, ``tables.png`` and ``fig5.png``; prints where everything went.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import published as paper
+from ..io.description_file import load
+from ..solve.modes import modal_analysis
+from ..solve.reduced import frequency_map, pair_model
+
+FIG5_RATIOS = (1.0, 1.25, 5.0)
+
+
+def tables_text() -> tuple[str, dict]:
+    """Tables 2-4 side by side as text, plus the rows by configuration."""
+    blocks, rows_by = [], {}
+    for name, (title, _) in paper.TABLES.items():
+        result = modal_analysis(load(name))
+        rows = paper.compare(name, result)
+        rows_by[name] = (title, rows)
+        blocks.append(paper.format_rows(f"{name} vs {title} (rigid modes: ours "
+                                        f"{result.rigid_modes}, paper {paper.RIGID_MODES[name]})",
+                                        rows))
+    pm = pair_model(load("config1"))
+    f3 = pm.natural_frequencies_hz()
+    blocks.append("3-DOF pair model of config1 (Fig. 4b): " + ", ".join(f"{f:.1f}" for f in f3)
+                  + " Hz (MODEL.md: " + ", ".join(f"{f:.1f}" for f in paper.THREE_DOF_CONFIG1_HZ)
+                  + f"); f^_n1 = {pm.torsional_estimate_hz:.1f} Hz, Kbar = {pm.k / pm.k_s1:.3f}")
+    return "\n\n".join(blocks), rows_by
+
+
+def run(out: Path, quick: bool = False) -> dict:
+    from ..plot import results as plots
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    text, rows_by = tables_text()
+    (out / "tables.txt").write_text(text + "\n")
+    print(text)
+    (out / "modes_config1.json").write_text(json.dumps(modal_analysis(load("config1")).as_dict(),
+                                                       indent=1))
+    kbar = np.logspace(-2, 2, 60 if quick else 200)
+    maps = {r: frequency_map(r, kbar) for r in FIG5_RATIOS}
+    written = {"tables": out / "tables.txt", "modes": out / "modes_config1.json",
+               "tables_png": plots.plot_modes_table(rows_by, out / "tables.png"),
+               "fig5": plots.plot_fig5(maps, kbar, out / "fig5.png")}
+    print("\nwritten:\n" + "\n".join(f"  {k}: {v}" for k, v in written.items()))
+    return written

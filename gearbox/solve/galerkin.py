@@ -1,0 +1,275 @@
+"""The reduced (Woodbury) Galerkin solve of the harmonic balance, batched over speeds (paper §5).
+
+With the receptance H_k of the mean damped system the Galerkin unknowns reduce to the mesh
+deflections z_k = W Q_k (eq. 35 after the Woodbury identity):
+
+    z_k + W H_k W^T sum_l dS_{k-l} (I + i l w0 D) z_l = W H_k F_k,
+
+one system of size 2 n_mesh c per residue class of c two-sided orders. Pure numerics: no I/O.
+"""
+from __future__ import annotations
+
+from math import gcd
+
+import numpy as np
+
+from ..core.errors import SolverError
+from .krylov import gmres_batched
+from .periodic import Prepared
+
+_MEMORY_ELEMENTS = 4_000_000  # complex elements per batched block matrix chunk (~64 MB)
+ITERATIVE_MIN_SIZE = 96       # classes with fewer reduced unknowns are always solved directly
+
+
+def classes(prep: Prepared, hs: np.ndarray):
+    """Residue classes of the two-sided orders modulo the gcd of the stiffness orders.
+
+    Returns a list of index arrays into ``hs``, one per pair of conjugate classes (the class
+    holding -k of each member is solved by conjugation).
+    """
+    g = prep.order_gcd
+    key = hs % g if g > 0 else hs
+    conj_key = (-hs) % g if g > 0 else -hs
+    done, out = set(), []
+    for kk in np.unique(key):
+        if kk in done:
+            continue
+        ck = int(conj_key[np.nonzero(key == kk)[0][0]])
+        done.update({int(kk), ck})
+        out.append(np.nonzero(key == kk)[0])
+    return out
+
+
+def _toeplitz(prep: Prepared, ks: np.ndarray) -> np.ndarray:
+    """dS_{k-l} blocks (variation only) for one class, shape (c, c, r, r)."""
+    r = prep.rank
+    diff = ks[:, None] - ks[None, :]
+    top = max(prep.S)
+    table = np.zeros((top + 1, r, r), dtype=complex)
+    for k, Sk in prep.S.items():
+        if k > 0:
+            table[k] = Sk
+    d = np.abs(diff)
+    T = table[np.minimum(d, top)] * (d <= top)[..., None, None]
+    return np.where((diff < 0)[..., None, None], np.conj(T), T)
+
+
+def preconditioner_gcd(prep: Prepared) -> int:
+    """Base order g_p whose multiples form the block-diagonal preconditioner of the iterative
+    solve: the gcd over meshes of the order of each mesh's largest stiffness variation (its
+    mesh order, |a0_k| largest, whatever the strength of the shaft-order terms). 0 when the
+    stiffness is constant."""
+    g = 0
+    for i in range(prep.rank // 2):
+        big = {k: abs(Sk[2 * i, 2 * i]) for k, Sk in prep.S.items() if k > 0}
+        if big and max(big.values()) > 0:
+            g = gcd(g, max(big, key=big.get))
+    return g
+
+
+def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np.ndarray):
+    """Mean-system receptance products for harmonics at angular frequencies omega (..., c).
+
+    Returns R = B H B^T (..., c, r, r), P = B H f (..., c, r), Yf = C_out H f (..., c, o),
+    Yg = C_out H B^T (..., c, o, r), with H the elastic modal receptance and f = f_eta
+    (broadcastable to (..., c, n_e)).
+    """
+    B = prep.B
+    if prep.modal is not None:
+        lam, Vtop, Vbot_inv = prep.modal
+        d = 1.0 / (1j * omega[..., None] - lam)                       # (S, c, 2n_e)
+        U, L = B @ Vtop, Vbot_inv @ B.T                               # (r, 2n_e), (2n_e, r)
+        LF = f_eta @ Vbot_inv.T                                       # (c, 2n_e)
+        CV = C_out @ Vtop
+        dLF = d * LF
+        R = (U * d[..., None, :]) @ L
+        P = dLF @ U.T
+        Yf = dLF @ CV.T
+        Yg = (CV * d[..., None, :]) @ L
+        return R, P, Yf, Yg
+    # direct fallback for (nearly) defective damped eigenvectors
+    n_e = prep.n_elastic
+    Z = (np.diag(prep.omega2) - omega[..., None, None] ** 2 * np.eye(n_e)
+         + 1j * omega[..., None, None] * prep.C_modal)
+    rhs = np.concatenate([f_eta[..., None], np.broadcast_to(B.T, f_eta.shape[:-1] + B.T.shape)],
+                         axis=-1)
+    X = np.linalg.solve(Z, np.broadcast_to(rhs, Z.shape[:-2] + rhs.shape[-2:]))
+    return B @ X[..., 1:], (B @ X[..., :1])[..., 0], (C_out @ X[..., :1])[..., 0], C_out @ X[..., 1:]
+
+
+def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndarray,
+                  F_hs: np.ndarray, tolerance: float | None = None,
+                  statistics: dict | None = None) -> np.ndarray:
+    """Elastic response C_out eta_k for every two-sided order, shape (S, o, n_hs).
+
+    F_hs (n_dof, n_hs) are the force coefficients; w0 (S,) base angular frequencies [rad/s].
+    Classes without force have the exact solution 0; classes of equal size are batched.
+
+    ``tolerance`` None: every coupled class by LU (exact to rounding). A float: classes of at
+    least ITERATIVE_MIN_SIZE reduced unknowns that split into sub-classes modulo
+    :func:`preconditioner_gcd` are solved by GMRES preconditioned with those sub-classes' exact
+    blocks, to a relative residual ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds
+    that do not get there are solved by LU. ``statistics`` (a dict) receives the counts.
+    """
+    S, o, r = w0.size, C_out.shape[0], prep.rank
+    out = np.zeros((S, o, hs.size), dtype=complex)
+    f_eta_all = (prep.elastic.T @ F_hs).T                             # (n_hs, n_e)
+    index = {int(k): i for i, k in enumerate(hs)}
+    groups: dict = {}
+    for idx in classes(prep, hs):
+        if np.any(f_eta_all[idx]):
+            groups.setdefault(idx.size, []).append(idx)
+    for c, members in groups.items():
+        idx = np.array(members)                                       # (n_cls, c)
+        ks = hs[idx]
+        N = c * r
+        T0 = np.array([_toeplitz(prep, k) for k in ks])               # (n_cls, c, c, r, r)
+        T1 = T0 * (ks[:, None, :, None, None] * prep.D)
+        coupled = bool(np.any(T0))
+        f_eta = f_eta_all[idx]                                        # (n_cls, c, n_e)
+        per_speed = idx.shape[0] * c * c * r * r * 3
+        if tolerance is not None and coupled and _splits(prep, ks, N):
+            per_speed = idx.shape[0] * N * 70                         # Krylov basis, no G
+        chunk = max(1, _MEMORY_ELEMENTS // max(1, per_speed))
+        for s0 in range(0, S, chunk):
+            w = w0[s0:s0 + chunk]
+            R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out)
+            if coupled and tolerance is not None and _splits(prep, ks, N):
+                z = _iterative(prep, ks, T0, T1, R, P, w, float(tolerance), statistics)
+                g = _apply_T(T0, T1, w, z)
+                vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
+            elif coupled:
+                TE = T0 + 1j * w[:, None, None, None, None, None] * T1   # (s, n, c, c, r, r)
+                # block (k, l) = R_k dS_{k-l} E_l; r = 2 per mesh, so sum explicitly
+                TEm = TE.transpose(0, 1, 2, 4, 3, 5).reshape(w.size, idx.shape[0], c, r, N)
+                G = (R @ TEm).reshape(w.size, idx.shape[0], N, N) + np.eye(N)
+                try:
+                    z = np.linalg.solve(G, P.reshape(w.size, idx.shape[0], N, 1))
+                except np.linalg.LinAlgError as exc:
+                    raise SolverError(f"singular harmonic balance matrix at w0 = {w} rad/s") \
+                        from exc
+                z = z[..., 0].reshape(w.size, idx.shape[0], c, r)
+                g = (TEm.reshape(w.size, idx.shape[0], N, N)
+                     @ z.reshape(w.size, idx.shape[0], N, 1)).reshape(w.size, idx.shape[0], c, r)
+                vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
+            else:
+                vals = Yf
+            for n, cls in enumerate(idx):
+                out[s0:s0 + chunk, :, cls] = vals[:, n].transpose(0, 2, 1)
+                conj_idx = [index[-int(k)] for k in hs[cls]]
+                out[s0:s0 + chunk, :, conj_idx] = np.conj(vals[:, n].transpose(0, 2, 1))
+    return out
+
+
+def _splits(prep: Prepared, ks: np.ndarray, N: int) -> bool:
+    """Whether classes ks (n_cls, c) are large and split into several preconditioner blocks."""
+    gp = preconditioner_gcd(prep)
+    return N >= ITERATIVE_MIN_SIZE and gp > 0 and np.unique(ks[0] % gp).size > 1
+
+
+def _apply_T(T0, T1, w, z):
+    """sum_l dS_{k-l} (I + i l w0 D) z_l for z (s, n, c, r) -> (s, n, c, r)."""
+    s_, n, c, r = z.shape
+    A0 = T0.transpose(0, 1, 3, 2, 4).reshape(n, c * r, c * r)
+    A1 = T1.transpose(0, 1, 3, 2, 4).reshape(n, c * r, c * r)
+    x = z.reshape(s_, n, c * r).transpose(1, 2, 0)                    # (n, N, s)
+    y = (A0 @ x).transpose(2, 0, 1) + 1j * w[:, None, None] * (A1 @ x).transpose(2, 0, 1)
+    return y.reshape(s_, n, c, r)
+
+
+def _iterative(prep, ks, T0, T1, R, P, w, tolerance, statistics):
+    """GMRES on G z = P, G = I + R (T0 + i w T1), one class at a time, speeds batched.
+
+    Preconditioner: the exact G restricted to couplings k - l = 0 mod g_p (block diagonal after
+    sorting the class by k mod g_p; each block inverted per speed). Returns z (s, n, c, r).
+    """
+    s_, n, c, r = P.shape
+    N = c * r
+    gp = preconditioner_gcd(prep)
+    z = np.empty_like(P)
+    for m in range(n):
+        A0 = T0[m].transpose(0, 2, 1, 3).reshape(N, N)
+        A1 = T1[m].transpose(0, 2, 1, 3).reshape(N, N)
+        Rm = R[:, m]                                                  # (s, c, r, r)
+        blocks = []                                                   # (positions, inverse)
+        key = ks[m] % gp
+        for kk in np.unique(key):
+            pos = np.nonzero(key == kk)[0]
+            sub = (pos[:, None] * r + np.arange(r)).ravel()
+            TEb = (A0[np.ix_(sub, sub)][None] + 1j * w[:, None, None] * A1[np.ix_(sub, sub)][None])
+            Gb = np.einsum("skab,skbn->skan", Rm[:, pos], TEb.reshape(s_, pos.size, r, sub.size))
+            Gb = Gb.reshape(s_, sub.size, sub.size) + np.eye(sub.size)
+            with np.errstate(all="ignore"):
+                try:
+                    inv = np.linalg.inv(Gb)
+                except np.linalg.LinAlgError:         # a singular block: LU for every speed
+                    inv = np.full_like(Gb, np.nan)
+            blocks.append((sub, inv))
+
+        lD = (ks[m][:, None] * prep.D[None, :]).ravel()               # T1 = T0 diag(l D)
+        A0T = np.ascontiguousarray(A0.T)
+
+        def operator(x, act):
+            y = (x * (1.0 + 1j * w[act, None] * lD)) @ A0T              # one product for T0, T1
+            return x + (Rm[act] @ y.reshape(-1, c, r, 1)).reshape(-1, N)
+
+        def preconditioner(x, act):
+            y = np.empty_like(x)
+            for sub, inv in blocks:
+                y[:, sub] = (inv[act] @ x[:, sub, None])[..., 0]
+            return y
+
+        b = P[:, m].reshape(s_, N)
+        with np.errstate(all="ignore"):
+            x, rel, its = gmres_batched(operator, preconditioner, b, tolerance=tolerance)
+        bad = np.nonzero(~(rel <= tolerance))[0]                     # NaN included
+        for j in bad:                                                 # LU where GMRES failed
+            G = np.eye(N) + np.einsum("kab,kbn->kan", Rm[j],
+                                      (A0 + 1j * w[j] * A1).reshape(c, r, N)).reshape(N, N)
+            try:
+                x[j] = np.linalg.solve(G, b[j])
+            except np.linalg.LinAlgError as exc:
+                raise SolverError(f"singular harmonic balance matrix at w0 = {w[j]} rad/s") \
+                    from exc
+        if statistics is not None:
+            statistics["iterative_solves"] = statistics.get("iterative_solves", 0) + s_
+            statistics["direct_fallbacks"] = statistics.get("direct_fallbacks", 0) + bad.size
+            statistics["max_iterations"] = max(statistics.get("max_iterations", 0),
+                                               int(its.max(initial=0)))
+            ok = rel[~np.isin(np.arange(rel.size), bad)]
+            statistics["max_relative_residual"] = max(
+                statistics.get("max_relative_residual", 0.0), float(ok.max(initial=0.0)))
+            statistics["tolerance"] = tolerance
+            statistics["preconditioner_gcd"] = gp
+        z[:, m] = x.reshape(s_, c, r)
+    return z
+
+
+def rigid_coordinates(prep: Prepared, hs: np.ndarray, w0: np.ndarray, F_hs: np.ndarray) -> np.ndarray:
+    """Rigid-mode coordinates r_k = -phi_r^T F_k / (k w0)^2, r_0 = 0 (gauge), shape (S, n_r, n_hs)."""
+    fr = prep.rigid.T @ F_hs                                          # (n_r, n_hs)
+    if prep.n_rigid and np.any(hs == 0):
+        f0 = np.abs(fr[:, hs == 0]).max()
+        scale = np.abs(prep.M @ prep.rigid).max() * max(np.abs(F_hs).max(), 1e-300)
+        if f0 > 1e-9 * scale:
+            raise SolverError(f"mean force {f0:.3e} on a rigid (zero-frequency) mode: the train "
+                              "accelerates, no periodic solution exists")
+    kw = np.multiply.outer(w0, hs)                                    # (S, n_hs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = -fr[None] / (kw ** 2)[:, None, :]
+    r[:, :, hs == 0] = 0.0
+    return r
+
+
+def force_matrix(prep: Prepared, orders: np.ndarray) -> np.ndarray:
+    """F_k for the given (two-sided) orders, shape (n_dof, n)."""
+    F = np.zeros((prep.n_dof, orders.size), dtype=complex)
+    for i, k in enumerate(orders):
+        v = prep.force.get(abs(int(k)))
+        if v is not None:
+            F[:, i] = v if k >= 0 else np.conj(v)
+    return F
+
+
+def one_sided(hs: np.ndarray, H: np.ndarray) -> np.ndarray:
+    return np.searchsorted(hs, H)

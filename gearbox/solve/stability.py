@@ -1,0 +1,139 @@
+"""Parametric stability of the LTV system at constant speed: Floquet multipliers (MODEL.md §5).
+
+Over one period P of the stiffness the free response maps x(P) = Phi x(0) (the monodromy
+matrix); the train is parametrically unstable where some |mu| = |eig(Phi)| > 1, and there no
+harmonic-balance steady state describes what it does.
+
+Two ways to get Phi:
+
+- ``"collocation"``: the product of the affine sub-step maps of the exponential collocation
+  integrator (:class:`gearbox.transient.stepper.ExponentialStepper`, order 6). The mean system is
+  integrated exactly and only the rank-2-per-mesh variation is collocated, so the number of
+  sub-steps follows the harmonics of the mesh functions, not the natural frequencies: a mesh
+  cycle of configuration 1 takes about ten sub-steps at any speed. Fast enough to flag every
+  point of a 2000-point speed map.
+- ``"shooting"``: DOP853 on the variational equations (:func:`gearbox.solve.shooting.floquet_multipliers`),
+  the independent reference the collocation product is tested against.
+
+A stiffness with shaft orders has the whole common period as its period (918 mesh cycles for
+27/34), so an exact product costs thousands of sub-steps per speed. Beyond ``max_mesh_cycles``
+mesh cycles per period the collocation scanner therefore takes the multipliers of the
+mesh-periodic part of the stiffness (the orders that are multiples of the mesh order), and says
+so in :attr:`FloquetScanner.approximation`: the shaft-order terms are a small modulation of the
+mesh-order variation that drives the principal instabilities. ``method="shooting"`` is always
+exact over the full period.
+
+Rigid modes have multiplier 1 (the free rotation is neutrally stable); modes that the meshes do
+not touch are undamped and have |mu| = 1 too, so "stable" means |mu| <= 1 + tolerance.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.errors import Problem, SpecError
+from .shooting import floquet_multipliers, minimal_period
+from ..model.system import LTVSystem
+
+METHODS = ("collocation", "shooting")
+
+
+class FloquetScanner:
+    """Floquet multipliers of one system at many speeds, reusing what can be reused."""
+
+    def __init__(self, system: LTVSystem, method: str = "collocation", *, order: int = 6,
+                 max_phase_step: float = 1.0, rtol: float = 1e-10, max_mesh_cycles: int = 64):
+        if method not in METHODS:
+            raise SpecError([Problem("stability.method", "must be one of " + ", ".join(METHODS),
+                                     method)])
+        self.system, self.method, self.rtol = system, method, rtol
+        self.approximation = ""
+        self._stepper = None
+        if method == "collocation":
+            from ..transient.stepper import Stepper
+            scanned = system
+            mesh_part = _mesh_periodic_part(system)
+            if mesh_part is not None:
+                full, part = _stiffness_gcd(system), _stiffness_gcd(mesh_part)
+                if full and part and part // full > max_mesh_cycles:
+                    scanned = mesh_part
+                    self.approximation = ("mesh-periodic part of the stiffness (shaft-order "
+                                          "terms left out of the Floquet scan)")
+            self._scanned = scanned
+            self._stepper = Stepper.create(scanned, "fast", order=order,
+                                           max_phase_step=max_phase_step, max_step=1.0)
+
+    def multipliers(self, speed_hz: float) -> np.ndarray:
+        """All multipliers over the stiffness period at a speed [Hz], by decreasing modulus."""
+        if self.method == "shooting":
+            return floquet_multipliers(self.system, speed_hz, rtol=self.rtol)
+        mu = self._collocation(speed_hz)
+        return mu[np.argsort(-np.abs(mu))]
+
+    def max_multiplier(self, speed_hz: float) -> float:
+        """max |mu| over the stiffness period at a speed [Hz]."""
+        if self.method == "shooting":
+            mu = floquet_multipliers(self.system, speed_hz, rtol=self.rtol)
+            return float(np.abs(mu).max()) if mu.size else 0.0
+        mu = self._collocation(speed_hz)
+        return float(np.abs(mu).max()) if mu.size else 0.0
+
+    def monodromy(self, speed_hz: float) -> np.ndarray:
+        """Phi (2 n_dof x 2 n_dof) in [q, q'] coordinates over the stiffness period."""
+        st = self._stepper
+        f = float(speed_hz)
+        if not (np.isfinite(f) and f > 0):
+            raise SpecError([Problem("speed_hz", "must be finite and > 0 [Hz]", speed_hz)])
+        P = minimal_period(self._scanned, f, include_force=False)
+        n_sub = st.substeps(P, f)
+        h = P / n_sub
+        maps = st._matrices(h)
+        n2 = 2 * self._scanned.n_dof
+        Phi = np.eye(n2)
+        if st.n_mesh == 0:
+            return np.linalg.matrix_power(maps.E, n_sub)
+        a = 2.0 * np.pi * f
+        zeros_ste, zeros_tau = np.zeros(st.n_mesh), np.zeros(st.n_gears)
+        for j0 in range(0, n_sub, st._CHUNK):
+            p = min(n_sub, j0 + st._CHUNK) - j0
+            tau = (np.arange(j0, j0 + p)[:, None] + st.nodes[None, :]) * h
+            vals = st.table.values(a * tau)
+            T, _ = maps.maps(vals, zeros_ste, zeros_tau, "add")
+            for k in range(p):
+                Phi = T[k] @ Phi
+        return Phi
+
+    def _collocation(self, speed_hz: float) -> np.ndarray:
+        return np.linalg.eigvals(self.monodromy(speed_hz))
+
+
+def _stiffness_gcd(system: LTVSystem) -> int:
+    from math import gcd
+    g = 0
+    for m in system.meshes:
+        for s in (m.a0, m.a1, m.a2):
+            for k in s.orders[s.orders > 0]:
+                g = gcd(g, int(k))
+    return g
+
+
+def _mesh_periodic_part(system: LTVSystem):
+    """The system with each mesh's stiffness restricted to multiples of its mesh order, or None
+    when that changes nothing."""
+    from dataclasses import replace
+    from math import gcd
+
+    # the mesh order of a mesh is the gcd of the orders of its largest stiffness harmonics
+    terms, changed = [], False
+    for m in system.meshes:
+        a0 = m.a0
+        pos = a0.orders > 0
+        if not pos.any():
+            terms.append(m)
+            continue
+        k_main = int(a0.orders[pos][np.argmax(np.abs(a0.coefficients[pos]))])
+        keep = lambda s: s.restricted([k for k in s.orders if k % k_main == 0])
+        new = replace(m, a0=keep(m.a0), a1=keep(m.a1), a2=keep(m.a2))
+        changed |= any(len(getattr(new, a).orders) != len(getattr(m, a).orders)
+                       for a in ("a0", "a1", "a2"))
+        terms.append(new)
+    return replace(system, meshes=tuple(terms)) if changed else None

@@ -1,0 +1,1 @@
+"""Time integration of the equations of motion: the stepper contract and its methods."""

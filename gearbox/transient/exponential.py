@@ -1,0 +1,188 @@
+"""The stepper method "fast": exponential Lobatto collocation (see :mod:`gearbox.transient.stepper`).
+
+Registered in :attr:`gearbox.transient.stepper.Stepper.registry` on import; numpy only.
+"""
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+
+import numpy as np
+
+from ..core.errors import SpecError
+from .integrators import CollocationMatrices, ModalModel, SubstepMaps, lobatto_nodes
+from .stepper import Stepper
+
+
+# ---------------------------------------------------------------------------------------------
+# "fast": exponential Lobatto collocation on the low-rank variation
+# ---------------------------------------------------------------------------------------------
+class ExponentialStepper(Stepper):
+    """Fixed-step exponential collocation: exact mean system, collocated low-rank variation.
+
+    Why this method. Configuration 1 has modes up to 7.7 kHz and light mesh damping; explicit
+    Runge-Kutta needs h < ~6e-6 s there, too many Python-level steps for real time. But the
+    stiff part is time-invariant: split the equations of motion (eq. 29) as
+
+        x' = A x + B u(t) + B_t tau,     u_m = -dS_m(theta) (W_m q + c_d W_m q') + S_m [e_m; 0]
+
+    with A the mean system (eq. 30 plus mean mesh damping), dS_m = S_m - mean(S_m) the rank-2
+    variation of mesh m, and tau the held torque. A, and so every mode, is integrated exactly
+    by matrix exponentials; only u, whose size is 2 per mesh, is approximated: by its
+    interpolation polynomial through s Gauss-Lobatto nodes of each sub-step (exponential
+    collocation, Hochbruck & Ostermann, Acta Numerica 19, 2010, §2.3). The stage equations are
+    implicit, which keeps the method stable for a large stiffness variation and heavy mesh
+    damping of the rocking modes (c_d = 1e-4 s gives zeta ~ 1 there), and because the system
+    is linear they are one small dense solve of size (s-1) * 2 n_mesh. Each sub-step is then an
+    affine map x -> T_j x + b_j whose matrices depend only on theta at the nodes, known in
+    advance from the speed input: all sub-steps of an interval are built with batched numpy
+    and the sequential part is one (2n x 2n) matrix-vector product per sub-step. Classical
+    orders 2 (nodes 0, 1), 4 (0, 1/2, 1), 6 (Lobatto 4-point); the order is verified by test.
+    The held torque is integrated exactly (phi_1). Exact for LTI systems at any step.
+
+    Internal step: the interval is split into ``ceil(dt / max_step)`` equal sub-steps, so a
+    fixed communication step gives one cached set of matrices (keyed by h rounded, see
+    :meth:`matrix_key`), and advancing over a grid of whole multiples of ``max_step`` gives the
+    same sub-steps however the grid is cut into communication steps.
+
+    Options
+    -------
+    order : {2, 4, 6}, default 6
+    max_step : float, default 1e-4 s
+        Largest sub-step.
+    max_phase_step : float, default 2.5 rad
+        Largest phase advance per sub-step of the highest harmonic of the mesh functions at the
+        current speed. The error is governed by how fast u varies (mesh harmonics times the
+        response), not by the natural frequencies, which are integrated exactly.
+    max_mesh_deflection : float [m], divergence guard.
+    """
+
+    names = ("fast",)
+    default_options = {"order": 6, "max_step": 1e-4, "max_phase_step": 2.5,
+                       "max_mesh_deflection": 1e-2}
+    _CACHE_SIZE = 16
+    _CHUNK = 256
+    _DIRECT = 2          # up to this many sub-steps per interval: SubstepMaps.step each
+
+    def __init__(self, system, method, t0, theta0, q0, qdot0, options):
+        problems = []
+        if options["order"] not in (2, 4, 6):
+            problems.append(("options.order", "must be 2, 4 or 6", options["order"]))
+        for key in ("max_step", "max_phase_step"):
+            h = options[key]
+            if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
+                problems.append((f"options.{key}", "must be a positive finite number", h))
+        if problems:
+            raise SpecError(problems)
+        super().__init__(system, method, t0, theta0, q0, qdot0, options)
+        self.nodes = lobatto_nodes(options["order"])
+        self.model = ModalModel(system, self.torque_dofs)
+        self._cache = OrderedDict()
+        self._tau_cache = {}
+        self._last_maps = (None, None, None)    # (h, ulp(t_end), SubstepMaps) of the last lookup
+        self._phase_cache = {}      # (2 pi speed, n_sub, h) -> CoefficientTable.phase_factors
+        # highest harmonic of the mesh functions [rad of phase per rad of theta]
+        self._rate = self.table.max_rate()
+
+    def substeps(self, dt: float, speed_hz: float, speed_hz_end: float | None = None,
+                 t_end: float = 0.0) -> int:
+        """Number of equal sub-steps for an interval dt [s] at the given speed(s) [rev/s]:
+        h <= max_step and h * (highest mesh-function harmonic [rad/s]) <= max_phase_step.
+
+        ``t_end`` [s], the time at the end of the interval: dt = t_end - t carries the rounding
+        of both times (a few ulp(t_end)), so an interval meant to be a whole number of sub-steps
+        can come out longer by that much; this slack adds no sub-step (without it, a host
+        stepping 1e-4 s at t > ~0.5 s got two sub-steps on about half of its steps).
+        """
+        f = max(abs(speed_hz), abs(speed_hz if speed_hz_end is None else speed_hz_end))
+        h = self.options["max_step"]
+        if f * self._rate > 0:
+            h = min(h, self.options["max_phase_step"] / (2.0 * math.pi * f * self._rate))
+        slack = 1e-12 * dt + 4.0 * math.ulp(abs(t_end))
+        return max(1, math.ceil((dt - slack) / h))
+
+    @staticmethod
+    def matrix_key(h: float, t_end: float = 0.0) -> float:
+        """The sub-step size the matrices are built for: h rounded to 12 significant digits,
+        fewer when the rounding of times near ``t_end`` [s] (8 ulp) is larger than that, so
+        that a fixed communication step keeps one set of matrices over a long run."""
+        rel = 8.0 * math.ulp(abs(t_end)) / h if h > 0 else 0.0
+        digits = 12 if rel <= 1e-12 else max(6, min(12, int(-math.log10(rel))))
+        return float(f"{h:.{digits}g}")
+
+    def _matrices(self, h: float, t_end: float = 0.0) -> SubstepMaps:
+        last = self._last_maps            # the same h as last step (a fixed communication step)
+        if last[0] == h and last[1] == math.ulp(abs(t_end)):
+            return last[2]
+        key = self.matrix_key(h, t_end)
+        maps = self._cache.get(key)
+        if maps is None:
+            mats = CollocationMatrices(self.model, key, self.nodes)
+            maps = (SubstepMaps(mats, self.model.Cz, self.n_mesh, self.table.means)
+                    if self.n_mesh else mats)
+            self._cache[key] = maps
+            if len(self._cache) > self._CACHE_SIZE:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(key)
+        self._last_maps = (h, math.ulp(abs(t_end)), maps)
+        return maps
+
+    def _node_times(self, n_sub: int, hs: float) -> np.ndarray:
+        """Times of the collocation nodes after the interval start, shape (n_sub, s) [s]."""
+        key = (n_sub, hs)
+        tau = self._tau_cache.get(key)
+        if tau is None:
+            if len(self._tau_cache) > 64:
+                self._tau_cache.clear()
+            tau = self._tau_cache[key] = (np.arange(n_sub)[:, None] + self.nodes[None, :]) * hs
+        return tau
+
+    def _integrate(self, t0, t1, x, theta0, inputs):
+        dt = t1 - t0
+        n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
+        hs = dt / n_sub
+        maps = self._matrices(hs, t1)
+        s = self.nodes.size
+        if self.n_mesh == 0:
+            bt = maps.Ht @ inputs.torque
+            for _ in range(n_sub):
+                x = maps.E @ x + bt
+            return x, n_sub, 0, 0, {"last_step": hs, "end_values": None}
+        theta_mod = theta0 % self.table.period_rad
+        a = 2.0 * math.pi * inputs.speed_hz
+        c = math.pi * (inputs.end_speed_hz - inputs.speed_hz) / dt
+        if n_sub <= self._DIRECT:
+            # the common case (one or two sub-steps per communication step): each sub-step
+            # applied to the state directly, without forming its 2n x 2n matrix
+            # nodes at the sub-step the matrices were built for (maps.h, hs rounded by
+            # matrix_key): hs carries the rounding of the communication times, so keying on it
+            # would recompute the node factors for each of its last-bit variants
+            tau = self._node_times(n_sub, maps.h)
+            if c == 0.0:
+                # constant speed: the nodes' phase offsets a * tau recur every step, so their
+                # factors exp(i nu a tau) are kept and the harmonics are evaluated at one angle
+                key = (a, n_sub, maps.h)
+                factors = self._phase_cache.get(key)
+                if factors is None:
+                    if len(self._phase_cache) >= 8:
+                        self._phase_cache.clear()
+                    factors = self._phase_cache[key] = self.table.phase_factors(a * tau)
+                vals = self.table.values_shifted(theta_mod, factors)
+            else:
+                vals = self.table.values(theta_mod + tau * (a + c * tau))
+            ste, torque, mode = inputs.ste, inputs.torque, inputs.ste_mode
+            for k in range(n_sub):
+                x = maps.step(x, vals[k], ste, torque, mode)
+            return x, n_sub, n_sub * s, 0, {"last_step": hs,
+                                            "end_values": tuple(vals[-1, -1].ravel().tolist())}
+        for j0 in range(0, n_sub, self._CHUNK):
+            p = min(n_sub, j0 + self._CHUNK) - j0
+            tau = (np.arange(j0, j0 + p)[:, None] + self.nodes[None, :]) * hs
+            th = theta_mod + a * tau if c == 0.0 else theta_mod + tau * (a + c * tau)
+            vals = self.table.values(th)
+            T, b = maps.maps(vals, inputs.ste, inputs.torque, inputs.ste_mode)
+            for k in range(p):
+                x = T[k] @ x + b[k]
+        return x, n_sub, n_sub * s, 0, {"last_step": hs,
+                                        "end_values": tuple(vals[-1, -1].ravel().tolist())}

@@ -1,0 +1,522 @@
+"""Time integration of the LTV equations of motion, one communication step at a time.
+
+One stepper contract (like scipy's ``OdeSolver``) serves scripts, the verification runs and the
+FMU adapter. A :class:`Stepper` owns the time t [s], the state q, q' [m, rad, m/s, rad/s] (small
+motions relative to the nominal rotation), the reference-gear angle theta [rad], a status and
+counters; methods are picked by name::
+
+    stepper = Stepper.create(system, method="fast")
+    stepper.advance(1e-4, StepInputs(speed_hz=30.0))
+    out = stepper.outputs()
+
+:meth:`Stepper.advance` integrates the equations of motion (eq. 29)
+
+    M q'' + C(theta) q' + K(theta) q = F_ste(theta) + Q(t),     theta' = 2 pi speed(t)
+
+to a target time with the host inputs held over the interval (torque pulsation, STE input, a
+speed constant or ramped linearly). theta is integrated exactly from the speed input, so
+run-ups work; the coordinates stay relative to that nominal rotation, and the torque that
+accelerates the nominal rotation is taken as supplied by the host (it is not an input). The
+train's free rotation (null space of the mean stiffness) is integrated as it is: a torque
+pulsation with a non-zero mean accelerates it.
+
+Methods
+-------
+``"fast"``  :class:`ExponentialStepper` (:mod:`gearbox.transient.exponential`), exponential Lobatto
+collocation (fixed internal step).
+``"rk45"``, ``"dop853"``  :class:`ScipyRKStepper` (:mod:`gearbox.transient.scipy_rk`), scipy's adaptive
+Runge-Kutta driven segment by segment (the paper's verification method, eq. 39).
+
+This module imports numpy only; scipy is imported when a scipy method is created.
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.errors import SolverError, SpecError
+from .integrators import CoefficientTable, mesh_rows
+
+
+# ---------------------------------------------------------------------------------------------
+# data passed in and out
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StepInputs:
+    """Host inputs, held over one :meth:`Stepper.advance` interval.
+
+    Attributes
+    ----------
+    speed_hz : float
+        Reference-gear speed at the start of the interval [rev/s].
+    torque : ndarray (n_gears,), optional
+        Torque pulsation on each gear about its shaft axis z, the generalized force on the gear's
+        ``theta_z`` DOF [N m]; gear order of ``system.gear_names``. Default zeros.
+    ste : ndarray (n_mesh,), optional
+        Input STE along each mesh's line of action [m]; positive compresses. Default zeros.
+    ste_mode : {"add", "replace"}
+        ``"add"``: e = e_model(theta) + ste; ``"replace"``: e = ste.
+    speed_hz_end : float, optional
+        Speed at the end of the interval [rev/s]; the speed is then a linear ramp.
+    """
+
+    speed_hz: float
+    torque: np.ndarray | None = None
+    ste: np.ndarray | None = None
+    ste_mode: str = "add"
+    speed_hz_end: float | None = None
+
+    @property
+    def end_speed_hz(self) -> float:
+        return self.speed_hz if self.speed_hz_end is None else self.speed_hz_end
+
+
+@dataclass(frozen=True)
+class StepOutputs:
+    """Response at the stepper's current time.
+
+    Attributes
+    ----------
+    t : float  [s];  theta : float  [rad];  speed_hz : float  [rev/s]
+    displacement, velocity : ndarray (n_dof,)
+        q and q' in ``dof_names`` order [m, rad, m/s, rad/s].
+    transmission_error : ndarray (n_mesh,)
+        Dynamic transmission error w0 q - e at the contact-line centre [m].
+    mesh_force : ndarray (n_mesh,)
+        Dynamic mesh force a0 (w0 q - e) + a1 w1 q + c_d (a0 w0 q' + a1 w1 q') [N].
+    """
+
+    t: float
+    theta: float
+    speed_hz: float
+    displacement: np.ndarray
+    velocity: np.ndarray
+    transmission_error: np.ndarray
+    mesh_force: np.ndarray
+
+
+def _frozen(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True)
+class StepperState:
+    """Deep, immutable copy of everything a stepper's future depends on (FMI state handling).
+
+    ``internal`` holds method-specific scalars (e.g. the step size proposed for the next step).
+    """
+
+    method: str
+    t: float
+    theta: float
+    q: np.ndarray
+    qdot: np.ndarray
+    status: str
+    steps: int
+    rhs_evaluations: int
+    rejected_steps: int
+    inputs: StepInputs
+    internal: tuple = ()
+    message: str = ""
+
+    _MAGIC = b"GEARBOX-STEPPER\x00"
+    _VERSION = 1
+
+    def to_bytes(self) -> bytes:
+        """Self-describing binary form: magic, JSON header, raw float64 arrays (exact)."""
+        inp = self.inputs
+        header = {"version": self._VERSION, "method": self.method, "t": self.t,
+                  "theta": self.theta, "status": self.status, "steps": self.steps,
+                  "rhs_evaluations": self.rhs_evaluations, "rejected_steps": self.rejected_steps,
+                  "internal": [list(kv) for kv in self.internal], "message": self.message,
+                  "speed_hz": inp.speed_hz, "speed_hz_end": inp.speed_hz_end,
+                  "ste_mode": inp.ste_mode, "n_dof": int(self.q.size),
+                  "n_torque": int(inp.torque.size), "n_ste": int(inp.ste.size)}
+        text = json.dumps(header).encode("utf-8")
+        arrays = np.concatenate([self.q, self.qdot, inp.torque, inp.ste]).astype("<f8")
+        return self._MAGIC + struct.pack("<I", len(text)) + text + arrays.tobytes()
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> "StepperState":
+        data = bytes(data)
+        m = len(cls._MAGIC)
+        if data[:m] != cls._MAGIC or len(data) < m + 4:
+            raise SpecError([("state", "must be bytes made by Stepper.serialize()",
+                             data[:m])])
+        (length,) = struct.unpack("<I", data[m:m + 4])
+        try:
+            h = json.loads(data[m + 4:m + 4 + length].decode("utf-8"))
+            arr = np.frombuffer(data[m + 4 + length:], dtype="<f8").astype(float)
+            n, g, k = h["n_dof"], h["n_torque"], h["n_ste"]
+            if h["version"] != cls._VERSION or arr.size != 2 * n + g + k:
+                raise ValueError
+        except (ValueError, KeyError, UnicodeDecodeError):
+            raise SpecError([("state", "corrupt or incompatible serialized stepper state",
+                             f"{len(data)} bytes")]) from None
+        inputs = StepInputs(h["speed_hz"], _frozen(arr[2 * n:2 * n + g]),
+                            _frozen(arr[2 * n + g:]), h["ste_mode"], h["speed_hz_end"])
+        return cls(h["method"], h["t"], h["theta"], _frozen(arr[:n]), _frozen(arr[n:2 * n]),
+                   h["status"], h["steps"], h["rhs_evaluations"], h["rejected_steps"], inputs,
+                   tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in h["internal"]),
+                   h["message"])
+
+
+def mesh_outputs(w, vals, ste, add, cd):
+    """Dynamic transmission error and mesh force from the mesh deflections (the one formula).
+
+        dte = w0 q - e,     force = a0 dte + a1 w1 q + c_d (a0 w0 q' + a1 w1 q')
+
+    Element-wise only, so a stack of points gives the same bits as one point at a time (the
+    run log derives its blocks with it, :mod:`gearbox.io.log_points`).
+
+    Parameters
+    ----------
+    w : ndarray (..., 4 n_mesh)
+        [W q; W q'] with W's rows w0, w1 interleaved per mesh [m, m/s].
+    vals : ndarray (..., n_mesh, >= 4)
+        Mesh functions a0, a1, a2, e at the point [N/m, N, N m, m].
+    ste : ndarray (..., n_mesh)
+        Input STE [m].
+    add : bool or ndarray (..., 1) of bool
+        True: e = input + model STE ("add"); False: the input alone ("replace").
+    cd : ndarray (n_mesh,)
+        c_d of each mesh [s].
+    """
+    r = 2 * vals.shape[-2]
+    if add is True:
+        e = ste + vals[..., 3]
+    elif add is False:
+        e = ste + 0.0
+    else:
+        e = np.where(add, ste + vals[..., 3], ste + 0.0)
+    a0, a1 = vals[..., 0], vals[..., 1]
+    dte = w[..., 0:r:2] - e
+    force = a0 * dte + a1 * w[..., 1:r:2] + cd * (a0 * w[..., r::2] + a1 * w[..., r + 1::2])
+    return dte, force
+
+
+# ---------------------------------------------------------------------------------------------
+# the contract
+# ---------------------------------------------------------------------------------------------
+class Stepper:
+    """Base of every time integrator: state, inputs, checks, state handling.
+
+    Use :meth:`create`; subclasses implement ``_integrate`` (one communication interval) and
+    may keep method-internal scalars in ``self._internal``.
+
+    Attributes
+    ----------
+    t : float [s];  theta : float [rad];  q, qdot : ndarray (n_dof,) (read-only copies)
+    status : {"ready", "failed"}
+    steps, rhs_evaluations, rejected_steps : int
+        Internal steps taken, evaluations of the mesh functions (right-hand sides or collocation
+        nodes), and rejected trial steps (adaptive methods), since creation or the last
+        :meth:`reset`.
+    """
+
+    registry: dict = {}
+    name = ""
+    #: method options and their defaults; ``max_mesh_deflection`` [m] is the divergence guard
+    default_options = {"max_mesh_deflection": 1e-2}
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        for alias in getattr(cls, "names", ()):
+            Stepper.registry[alias] = cls
+
+    @classmethod
+    def create(cls, system, method: str = "fast", *, t0: float = 0.0, theta0: float = 0.0,
+               q0=None, qdot0=None, **options) -> "Stepper":
+        """Stepper of ``method`` for ``system`` (an :class:`~gearbox.model.system.LTVSystem`).
+
+        Parameters
+        ----------
+        method : str
+            A key of :attr:`registry`: ``"fast"``, ``"rk45"``, ``"dop853"``.
+        t0 : float  [s];  theta0 : float  [rad]
+        q0, qdot0 : array (n_dof,), optional
+            Initial state (default at rest) [m, rad, m/s, rad/s].
+        **options
+            Method options, see each class's ``default_options``.
+        """
+        if method not in cls.registry:
+            raise SpecError([("method", f"must be one of {sorted(cls.registry)}", method)])
+        klass = cls.registry[method]
+        unknown = sorted(set(options) - set(klass.default_options))
+        if unknown:
+            raise SpecError([(f"options.{k}", f"unknown option of method {method!r}; known: "
+                              f"{sorted(klass.default_options)}", options[k]) for k in unknown])
+        return klass(system, method, t0, theta0, q0, qdot0, {**klass.default_options, **options})
+
+    def __init__(self, system, method, t0, theta0, q0, qdot0, options):
+        self.system = system
+        self.method = method
+        self.options = options
+        n = system.n_dof
+        self.gear_names = tuple(system.gear_names)
+        self.mesh_names = tuple(m.name for m in system.meshes)
+        self.dof_names = tuple(system.dof_names)
+        problems = []
+        torque_dofs = []
+        for i, g in enumerate(self.gear_names):
+            name = f"{g}.theta_z"
+            if name in self.dof_names:
+                torque_dofs.append(self.dof_names.index(name))
+            else:
+                problems.append((f"system.gear_names[{i}]", "gear has no theta_z DOF for its "
+                                 "torque input", g))
+        for key in ("t0", "theta0"):
+            v = {"t0": t0, "theta0": theta0}[key]
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                problems.append((key, "must be a finite number", v))
+        x0 = []
+        for key, v in (("q0", q0), ("qdot0", qdot0)):
+            a = np.zeros(n) if v is None else np.asarray(v, dtype=float)
+            if a.shape != (n,) or not np.all(np.isfinite(a)):
+                problems.append((key, f"must be a finite array of shape ({n},)", v))
+            x0.append(a)
+        d = options.get("max_mesh_deflection")
+        if not (isinstance(d, (int, float)) and d > 0):
+            problems.append(("options.max_mesh_deflection", "must be a positive number [m]", d))
+        if problems:
+            raise SpecError(problems)
+        self.torque_dofs = np.array(torque_dofs, dtype=np.int64)
+        self.n_gears, self.n_mesh = len(self.gear_names), len(self.mesh_names)
+        self.table = CoefficientTable(system.meshes)
+        self._W, self._cd = mesh_rows(system)
+        # [W q; W q'] in one product for the outputs
+        n, r = system.n_dof, self._W.shape[0]
+        self._n_dof = n
+        self._W2 = np.zeros((2 * r, 2 * n))
+        self._W2[:r, :n] = self._W2[r:, n:] = self._W
+        self._cd0 = self._cd[0::2].copy()
+        self._end_array = (None, None)    # (end_values tuple, the same as an array)
+        self._w_at = (None, None)         # (state x, W2 @ x)
+        self._internal = {}
+        self._checked = (None, None)      # (raw inputs, their checked copy), see _check
+        zero_inputs = StepInputs(0.0, _frozen(np.zeros(self.n_gears)),
+                                 _frozen(np.zeros(self.n_mesh)))
+        self._initial = StepperState(method, float(t0), float(theta0), _frozen(x0[0]),
+                                     _frozen(x0[1]), "ready", 0, 0, 0, zero_inputs)
+        self.set_state(self._initial)
+
+    # public state ---------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self._t
+
+    @property
+    def theta(self) -> float:
+        return self._theta
+
+    @property
+    def q(self) -> np.ndarray:
+        return _frozen(self._x[:self.system.n_dof])
+
+    @property
+    def qdot(self) -> np.ndarray:
+        return _frozen(self._x[self.system.n_dof:])
+
+    @property
+    def status(self) -> str:
+        return self._status
+
+    @property
+    def inputs(self) -> StepInputs:
+        """Inputs held over the last interval (zeros before the first advance)."""
+        return self._inputs
+
+    def get_state(self) -> StepperState:
+        n = self.system.n_dof
+        return StepperState(self.method, self._t, self._theta, _frozen(self._x[:n]),
+                            _frozen(self._x[n:]), self._status, self.steps,
+                            self.rhs_evaluations, self.rejected_steps, self._inputs,
+                            tuple(sorted(self._internal.items())), self._message)
+
+    def set_state(self, state: StepperState) -> None:
+        """Restore a state of this method and system; clears a failure."""
+        n = self.system.n_dof
+        if not isinstance(state, StepperState):
+            raise SpecError([("state", "must be a StepperState", type(state).__name__)])
+        problems = []
+        if state.method != self.method:
+            problems.append(("state.method", f"must be {self.method!r}", state.method))
+        if np.shape(state.q) != (n,) or np.shape(state.qdot) != (n,):
+            problems.append(("state.q", f"q and qdot must have shape ({n},)",
+                             (np.shape(state.q), np.shape(state.qdot))))
+        for key in ("t", "theta"):
+            v = getattr(state, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                problems.append((f"state.{key}", "must be a finite number", v))
+        inputs = self._normalized(state.inputs, problems, "state.inputs")
+        if problems:
+            raise SpecError(problems)
+        self._t, self._theta = float(state.t), float(state.theta)
+        self._x = np.concatenate([state.q, state.qdot]).astype(float)
+        self._x.flags.writeable = False   # never changed in place: outputs share views of it
+        self.steps, self.rhs_evaluations = state.steps, state.rhs_evaluations
+        self.rejected_steps = state.rejected_steps
+        self._inputs = inputs
+        self._internal = dict(state.internal)
+        self._status, self._message = "ready", ""
+
+    def serialize(self) -> bytes:
+        return self.get_state().to_bytes()
+
+    def deserialize(self, data: bytes) -> StepperState:
+        """Restore the state from :meth:`serialize` bytes; returns it."""
+        state = StepperState.from_bytes(data)
+        self.set_state(state)
+        return state
+
+    def reset(self) -> None:
+        """Back to the initial state of :meth:`create` (counters zero, status ready)."""
+        self.set_state(self._initial)
+
+    # stepping -------------------------------------------------------------------------------
+    def _check(self, t_target, inputs) -> StepInputs:
+        problems = []
+        try:
+            t_target = float(t_target)
+            ok = math.isfinite(t_target)
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            problems.append(("t_target", "must be a finite number [s]", t_target))
+        elif not t_target > self._t:
+            problems.append(("t_target", f"must be greater than the current time t = "
+                             f"{self._t!r} s (step {t_target - self._t!r} s)", t_target))
+        if not problems and inputs is self._checked[0]:
+            # the same frozen inputs as last time (an FMU holding its inputs): already checked;
+            # only safe because the check cached them only when their arrays are read-only
+            return self._checked[1]
+        raw = inputs
+        inputs = self._normalized(inputs, problems, "inputs")
+        if problems:
+            raise SpecError(problems)
+        if all(a is None or (isinstance(a, np.ndarray) and not a.flags.writeable)
+               for a in (raw.torque, raw.ste)):
+            self._checked = (raw, inputs)
+        return inputs
+
+    def _normalized(self, inputs, problems: list, path: str) -> StepInputs | None:
+        """Checked copy of ``inputs`` with read-only float arrays of the right lengths;
+        appends (path, rule, value) findings to ``problems``."""
+        if not isinstance(inputs, StepInputs):
+            problems.append((path, "must be a StepInputs", type(inputs).__name__))
+            return None
+        for key in ("speed_hz", "speed_hz_end"):
+            v = getattr(inputs, key)
+            if v is None and key == "speed_hz_end":
+                continue
+            if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v)):
+                problems.append((f"{path}.{key}", "must be a finite number [rev/s]", v))
+        arrays = {}
+        for key, n in (("torque", self.n_gears), ("ste", self.n_mesh)):
+            v = getattr(inputs, key)
+            a = np.zeros(n) if v is None else np.array(v, dtype=float).reshape(-1)
+            if a.shape != (n,):
+                names = self.gear_names if key == "torque" else self.mesh_names
+                problems.append((f"{path}.{key}", f"must have length {n} "
+                                 f"({'gears' if key == 'torque' else 'meshes'}: "
+                                 f"{', '.join(names)})", v))
+            elif not np.isfinite(a).all():
+                problems.append((f"{path}.{key}", "must be finite", v))
+            a.flags.writeable = False
+            arrays[key] = a
+        if inputs.ste_mode not in ("add", "replace"):
+            problems.append((f"{path}.ste_mode", "must be 'add' or 'replace'", inputs.ste_mode))
+        return StepInputs(float(inputs.speed_hz), arrays["torque"], arrays["ste"],
+                          inputs.ste_mode,
+                          None if inputs.speed_hz_end is None else float(inputs.speed_hz_end))
+
+    def advance(self, t_target: float, inputs: StepInputs) -> None:
+        """Integrate from t to ``t_target`` [s] with ``inputs`` held over the interval.
+
+        Raises
+        ------
+        SpecError
+            ``t_target <= t``, non-finite values, wrong input lengths; the state is unchanged.
+        SolverError
+            The solution diverged (parametric instability, excitation beyond the linear model)
+            or the method failed; the state stays at t and the stepper refuses to step until
+            :meth:`reset` or :meth:`set_state`.
+        """
+        if self._status != "ready":
+            raise SolverError(f"stepper is in state {self._status!r} ({self._message}); call "
+                              f"reset() or set_state() before advancing")
+        inputs = self._check(t_target, inputs)
+        t_target = float(t_target)
+        dt = t_target - self._t
+        try:
+            x, steps, nrhs, nrej, internal = self._integrate(self._t, t_target, self._x,
+                                                             self._theta, inputs)
+        except SolverError as err:
+            self._fail(str(err))
+        if not math.isfinite(x.sum()):
+            self._fail(f"state became non-finite between t = {self._t!r} s and {t_target!r} s")
+        if self.n_mesh:
+            # [W q; W q'] once: the divergence guard here, the outputs at this point later
+            w = self._W2 @ x
+            self._w_at = (x, w)
+            defl = np.abs(w[0:2 * self.n_mesh:2])
+            if defl.max() > self.options["max_mesh_deflection"]:
+                k = int(np.argmax(defl))
+                self._fail(f"solution diverged: mesh {self.mesh_names[k]!r} deflection "
+                           f"|w0 q| = {defl[k]:.3e} m exceeds max_mesh_deflection = "
+                           f"{self.options['max_mesh_deflection']:.3e} m at t = {t_target!r} s "
+                           f"(parametric instability or an excitation beyond the linear model)")
+        # theta: exact integral of the linear speed ramp (trapezoid rule is exact for it)
+        self._theta = self._theta + math.pi * dt * (inputs.speed_hz + inputs.end_speed_hz)
+        x.flags.writeable = False
+        self._t, self._x, self._inputs = t_target, x, inputs
+        internal["end_theta"] = self._theta if internal.get("end_values") is not None else None
+        self.steps += steps
+        self.rhs_evaluations += nrhs
+        self.rejected_steps += nrej
+        self._internal.update(internal)
+
+    def _fail(self, message: str):
+        self._status, self._message = "failed", message
+        raise SolverError(f"{self.method}: {message}; the stepper refuses further steps until "
+                          f"reset() or set_state()")
+
+    def _integrate(self, t0, t1, x, theta0, inputs):
+        """Return (x(t1), steps, rhs evaluations, rejected steps, internal dict); no side
+        effects on the public state."""
+        raise NotImplementedError
+
+    # outputs --------------------------------------------------------------------------------
+    def outputs(self) -> StepOutputs:
+        """Displacements, velocities, dynamic transmission error and mesh force at t."""
+        n, x = self._n_dof, self._x
+        # mesh functions at t: those the method evaluated at the end of its last interval
+        # (part of the state, so outputs after set_state are bit-identical), else evaluated
+        internal = self._internal
+        vals = internal.get("end_values")
+        if vals is None or internal.get("end_theta") != self._theta:
+            vals = self.table.values(self._theta)
+        else:
+            held = self._end_array           # the tuple's array form, converted once
+            if held[0] is not vals:
+                held = self._end_array = (vals, np.array(vals, dtype=float).reshape(self.n_mesh, -1))
+            vals = held[1]
+        w_at = self._w_at                     # [W q; W q'], formed by advance for this x
+        w = w_at[1] if w_at[0] is x else self._W2 @ x
+        dte, force = mesh_outputs(w, vals, self._inputs.ste, self._inputs.ste_mode == "add",
+                                  self._cd0)
+        dte.flags.writeable = force.flags.writeable = False
+        # x is read-only and never changed in place, so its views are safe to hand out
+        return StepOutputs(self._t, self._theta, self._inputs.end_speed_hz, x[:n], x[n:],
+                           dte, force)
+
+
+# the methods register themselves in Stepper.registry when their modules are imported
+from .exponential import ExponentialStepper  # noqa: E402,F401
+from .scipy_rk import ScipyRKStepper  # noqa: E402,F401
