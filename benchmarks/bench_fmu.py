@@ -42,6 +42,7 @@ from gearbox.model import settings as model  # noqa: E402
 from gearbox.fmi.build import GEARBOX_FMU_SCRIPT, build_fmu, write_build_info  # noqa: E402
 from gearbox.fmi.variables import output_names  # noqa: E402
 from gearbox.transient.stepper import StepInputs, Stepper  # noqa: E402
+from gearbox.transient.methods import create_stepper
 
 SPEED, STEP, DAMPING = 30.0, 1e-4, 1e-4
 OUTPUTS = output_names(("pinion", "gear"), ("mesh",))
@@ -78,7 +79,7 @@ CHILD = textwrap.dedent('''
 def bench_stepper(case, n, warmup, repeats):
     system = model.build(description_io.load("config1"),
                          model.ModelSettings(model="LTV", damping=DAMPING, case=case))
-    stepper = Stepper.create(system, "fast")
+    stepper = create_stepper(system, "fast")
     inputs = StepInputs(SPEED)
     walls, k = [], 0
     for run in range(repeats + 1):

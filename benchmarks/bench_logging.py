@@ -29,7 +29,8 @@ from gearbox.io.log_reader import read_log
 from gearbox.model.settings import ModelSettings, build
 from gearbox.io.recorder import Recorder
 from gearbox.io.runlog import TransientLog
-from gearbox.transient.stepper import StepInputs, Stepper
+from gearbox.transient.stepper import StepInputs
+from gearbox.transient.methods import create_stepper
 
 N_STEPS = 20_000
 DT = 1e-4
@@ -46,7 +47,7 @@ REPEATS = 5
 def split_run(system, settings, path):
     """A logged run (zstd) timing advance() and record() apart (perf_counter around each call);
     returns (advance seconds, record seconds + the log's close)."""
-    stepper = Stepper.create(system, "fast")
+    stepper = create_stepper(system, "fast")
     inputs = StepInputs(SPEED_HZ)
     clock = time.perf_counter
     t_advance = t_record = 0.0
@@ -66,7 +67,7 @@ def split_run(system, settings, path):
 
 def transient(system, settings, mode, path):
     """One run of N_STEPS; returns (process CPU seconds, final outputs, log size)."""
-    stepper = Stepper.create(system, "fast")
+    stepper = create_stepper(system, "fast")
     inputs = StepInputs(SPEED_HZ)
     t = time.process_time()
     if mode.startswith("logged"):

@@ -38,6 +38,7 @@ from gearbox.model import settings as gm                                 # noqa:
 from gearbox.model.assembly import mesh_base_orders                   # noqa: E402
 from gearbox.io.description_file import load                         # noqa: E402
 from gearbox.transient.stepper import StepInputs, Stepper                 # noqa: E402
+from gearbox.transient.methods import create_stepper
 from stepper_cases import gear_pair                             # noqa: E402
 
 SPEED, COMM, DURATION = 30.0, 1e-4, 1.0
@@ -45,7 +46,7 @@ SPEED, COMM, DURATION = 30.0, 1e-4, 1.0
 
 def simulate(system, method, duration, **options):
     """Wall time of advance+outputs over the run, and the sampled DTE and displacements."""
-    st = Stepper.create(system, method, **options)
+    st = create_stepper(system, method, **options)
     n = int(round(duration / COMM))
     inp = StepInputs(SPEED)
     dte = np.empty((n, len(system.meshes)))

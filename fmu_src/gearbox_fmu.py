@@ -176,11 +176,11 @@ class Gearbox(Fmi2Slave):
         return "".join(traceback.format_exception(exc)).strip()
 
     def _problems(self):
-        from gearbox.transient.stepper import Stepper
+        from gearbox.transient.methods import METHODS
         p, out = self._params, []
         choices = {"model": ("LTV", "LTI"), "mode": ("transient", "steady_state"),
                    "ste_mode": ("add", "replace"), "case": ("", "I", "II", "III", "IV"),
-                   "method": tuple(sorted(Stepper.registry))}
+                   "method": tuple(sorted(METHODS))}
         for key, allowed in choices.items():
             if p[key] not in allowed:
                 out.append(f"parameter {key}: must be one of {list(allowed)}, got {p[key]!r}")
@@ -212,7 +212,7 @@ class Gearbox(Fmi2Slave):
         from gearbox.model import settings as gm
         from gearbox.io.description_file import parse_text, text_hash
         from gearbox.core.errors import SpecError
-        from gearbox.transient.stepper import Stepper
+        from gearbox.transient.methods import create_stepper
 
         problems = self._problems()
         if problems:
@@ -235,7 +235,7 @@ class Gearbox(Fmi2Slave):
         options = {"max_step": float(p["max_step"])}
         if p["method"] != "fast":
             options["rtol"] = float(p["rtol"])
-        self._stepper = Stepper.create(self._system, p["method"], t0=self._start_time, **options)
+        self._stepper = create_stepper(self._system, p["method"], t0=self._start_time, **options)
         self._steady_cache = {}
         self._harmonics = self._harmonic_set() if p["mode"] == "steady_state" else None
         self._config_error = ""

@@ -11,7 +11,8 @@ from gearbox.model.settings import ModelSettings, build
 from gearbox.solve.shooting import minimal_period
 from gearbox.solve.speed_map import paper_harmonic_set
 from gearbox.solve.stability import FloquetScanner
-from gearbox.transient.stepper import Stepper, StepInputs
+from gearbox.transient.stepper import StepInputs
+from gearbox.transient.methods import create_stepper
 
 DOF = "pinion.y"
 
@@ -29,7 +30,7 @@ def start_on(st):
 
 def follow(system, st, method, times, **opts):
     q0, v0 = start_on(st)
-    stepper = Stepper.create(system, method, q0=q0, qdot0=v0, **opts)
+    stepper = create_stepper(system, method, q0=q0, qdot0=v0, **opts)
     out = []
     for t in times:
         stepper.advance(t, StepInputs(st.speed_hz))
@@ -84,7 +85,7 @@ def test_collocation_floquet_equals_shooting(tx, speed):
 
 def growth(system, speed, duration):
     """r.m.s. of the mesh deflection in the last tenth over the first tenth (after 1/10)."""
-    stepper = Stepper.create(system, "fast", q0=np.full(system.n_dof, 1e-9))
+    stepper = create_stepper(system, "fast", q0=np.full(system.n_dof, 1e-9))
     n = 200
     W = system.meshes[0].W[0]
     x = []

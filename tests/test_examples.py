@@ -11,7 +11,8 @@ from gearbox.io.description_file import load
 from gearbox.model.settings import ModelSettings, build
 from gearbox.solve.modes import modal_analysis
 from gearbox.solve.speed_map import paper_harmonic_set, steady_state
-from gearbox.transient.stepper import Stepper, StepInputs
+from gearbox.transient.stepper import StepInputs
+from gearbox.transient.methods import create_stepper
 
 EXAMPLES = sorted((Path(__file__).parents[1] / "examples").glob("*.toml"))
 
@@ -33,7 +34,7 @@ def test_helical_example_steady_state_against_time_integration():
     assert set(hb.excitation_orders(system)) <= set(st.harmonics)
     _, q0 = st.time_history(np.array([0.0]))
     _, v0 = st.time_history(np.array([0.0]), derivative=1)
-    stepper = Stepper.create(system, "fast", q0=q0[:, 0], qdot0=v0[:, 0])
+    stepper = create_stepper(system, "fast", q0=q0[:, 0], qdot0=v0[:, 0])
     times = np.linspace(st.period / 300, st.period / 10, 30)
     i = system.dof_index("pinion.z")                     # helical: the mesh drives it axially
     x = []

@@ -26,7 +26,8 @@ from gearbox.io.replay import compare_arrays, replay, replay_run
 from gearbox.io.runlog import TransientLog, log_speed_map, log_steady_state, simulate
 from gearbox.solve.speed_map import compute_speed_map
 from gearbox.io.run_read import load_run
-from gearbox.transient.stepper import StepInputs, Stepper
+from gearbox.transient.stepper import StepInputs
+from gearbox.transient.methods import create_stepper
 
 TEXT = embedded_text("config1")
 SETTINGS = ModelSettings(case="I")
@@ -71,7 +72,7 @@ def test_library_run_replays_bit_identically(tmp_path, method, n):
 @pytest.mark.parametrize("method", ["fast", "rk45"])
 def test_fmu_style_run_with_varying_inputs_replays_bit_identically(tmp_path, system, method):
     # variable host steps, speed ramps, torques, STE in both modes, a non-zero start time
-    stepper = Stepper.create(system, method, t0=0.25, theta0=1.0, q0=np.full(12, 1e-8))
+    stepper = create_stepper(system, method, t0=0.25, theta0=1.0, q0=np.full(12, 1e-8))
     steps = [1e-4, 2.5e-4, 0.7e-4, 1e-4, 3.3e-5, 1.2e-4] * 3
     t = 0.25
     with TransientLog(tmp_path / "f.mcap", stepper=stepper, description_text=TEXT,

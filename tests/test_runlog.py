@@ -23,6 +23,7 @@ from gearbox.io.runlog import STATE_ATTACHMENT, TransientLog, log_speed_map, log
 from gearbox.solve.speed_map import compute_speed_map
 from gearbox.io.run_read import load_run
 from gearbox.transient.stepper import StepInputs, Stepper
+from gearbox.transient.methods import create_stepper
 
 TEXT = embedded_text("config1")
 SETTINGS = ModelSettings(case="I", damping=2e-5)
@@ -48,7 +49,7 @@ def varied_inputs(k, n_gears, n_mesh):
 
 def run_logged(path, system, method, n, dt=DT, step_times=None, **kw):
     """Log a run; return what the stepper reported at each point (the reference)."""
-    stepper = Stepper.create(system, method)
+    stepper = create_stepper(system, method)
     initial = stepper.serialize()
     expected = {"inputs": [], "outputs": [stepper.outputs()],
                 "stats": [(0, 0, 0)]}
@@ -134,7 +135,7 @@ def test_variable_steps_log_times_from_the_recorded_end_time(tmp_path, system):
 
 
 def test_fixed_step_log_refuses_points_off_the_grid(tmp_path, system):
-    stepper = Stepper.create(system, "fast")
+    stepper = create_stepper(system, "fast")
     with pytest.raises(SpecError, match="communication_step_s"):
         TransientLog(tmp_path / "x.mcap", stepper=stepper, description_text=TEXT,
                      model_settings=SETTINGS, communication_step_s=1e-10 / 3)
@@ -146,7 +147,7 @@ def test_fixed_step_log_refuses_points_off_the_grid(tmp_path, system):
 
 
 def test_solver_failure_is_the_run_end_status(tmp_path, system):
-    stepper = Stepper.create(system, "fast", max_mesh_deflection=1e-9)
+    stepper = create_stepper(system, "fast", max_mesh_deflection=1e-9)
     with pytest.raises(SolverError):
         with TransientLog(tmp_path / "d.mcap", stepper=stepper, description_text=TEXT,
                           model_settings=SETTINGS, communication_step_s=DT) as log:
@@ -253,7 +254,7 @@ def restore_run(path, system, n, restore_at=None, tamper=None, tamper_step=1):
     the state of step restore_at // 2 is restored (time goes back) and the run continues.
     ``tamper(log)`` is called before point ``tamper_step`` is recorded. Returns (log,
     expected outputs per point)."""
-    stepper = Stepper.create(system, "fast")
+    stepper = create_stepper(system, "fast")
     expected = [stepper.outputs()]
     saved = {}
     with TransientLog(path, stepper=stepper, description_text=TEXT, model_settings=SETTINGS,
@@ -298,11 +299,21 @@ def test_outputs_derived_per_block_are_the_steppers_bit_for_bit(tmp_path, system
     assert not any("differ from Stepper.outputs" in m for m in messages)
 
 
+def off_in_last_bits(points):
+    """Make a deriver's mesh force differ from the stepper's in the last bits."""
+    exact = points.mesh_outputs
+
+    def tampered(x, values, held):
+        dte, force = exact(x, values, held)
+        return dte, force * (1 + 2.0 ** -40)
+    points.mesh_outputs = tampered
+
+
 def test_a_derivation_that_differs_from_the_stepper_is_not_used(tmp_path, system):
     # a deriver whose damping row is off in the last bit: the check on the first derived
     # point finds it, and every point is logged from Stepper.outputs()
     def tamper_first(log):
-        log._points._cd = log._points._cd * (1 + 2.0 ** -40)
+        off_in_last_bits(log._points)
     path = tmp_path / "first.mcap"
     log, expected = restore_run(path, system, 300, tamper=tamper_first)
     assert log.derived_points == 0
@@ -312,7 +323,7 @@ def test_a_derivation_that_differs_from_the_stepper_is_not_used(tmp_path, system
     # found only at the end of a block (after a successful first check): a warning in the
     # log, and every point after that block is exact again
     def tamper_later(log):
-        log._points._cd = log._points._cd * (1 + 2.0 ** -40)
+        off_in_last_bits(log._points)
     path = tmp_path / "later.mcap"
     log, expected = restore_run(path, system, 600, tamper=tamper_later, tamper_step=2)
     run = load_run(path)
@@ -327,7 +338,7 @@ def test_a_derivation_that_differs_from_the_stepper_is_not_used(tmp_path, system
 
 
 def test_outputs_passed_by_the_caller_are_logged_as_given(tmp_path, system):
-    stepper = Stepper.create(system, "fast")
+    stepper = create_stepper(system, "fast")
     given = []
     with TransientLog(tmp_path / "given.mcap", stepper=stepper, description_text=TEXT,
                       model_settings=SETTINGS, communication_step_s=DT) as log:
@@ -348,7 +359,7 @@ def test_outputs_passed_by_the_caller_are_logged_as_given(tmp_path, system):
 def test_derived_outputs_of_a_two_mesh_train_are_the_steppers_bit_for_bit(tmp_path):
     text = embedded_text("config3")
     system = build(parse_text(text), ModelSettings())
-    stepper = Stepper.create(system, "fast")
+    stepper = create_stepper(system, "fast")
     ng, nm = stepper.n_gears, stepper.n_mesh
     assert nm == 2
     expected = [stepper.outputs()]

@@ -17,7 +17,8 @@ from scipy import linalg
 from gearbox.core.errors import SolverError, SpecError
 from gearbox.core.fourier import FourierSeries
 from gearbox.transient.integrators import CoefficientTable, expm, modal_basis
-from gearbox.transient.stepper import StepInputs, Stepper, StepperState
+from gearbox.transient.stepper import StepInputs, StepperState
+from gearbox.transient.methods import create_stepper
 
 from stepper_cases import gear_pair, one_dof
 
@@ -125,7 +126,7 @@ def test_undamped_free_vibration_phase_and_amplitude(method):
     m, k = 2.0, 8e5
     w = math.sqrt(k / m)
     q0, v0 = 1e-6, 3e-4
-    st = Stepper.create(one_dof(mass=m, k_mesh=k), method, q0=[q0], qdot0=[v0], **TIGHT[method])
+    st = create_stepper(one_dof(mass=m, k_mesh=k), method, q0=[q0], qdot0=[v0], **TIGHT[method])
     times = np.arange(1, 201) * 1e-3                    # 20 periods
     q = run(st, times, StepInputs(10.0))[:, 0]
     exact = q0 * np.cos(w * times) + v0 / w * np.sin(w * times)
@@ -140,7 +141,7 @@ def test_energy_conservation_of_undamped_lti_step_response(method):
     """Torque step on both gears of the undamped LTI pair: E = T + V - tau . q is constant,
     although the free rotation accelerates (mean torque != 0)."""
     system = gear_pair(damping=0.0, variation=0.0, ste_amplitude=0.0)
-    st = Stepper.create(system, method, **TIGHT[method])
+    st = create_stepper(system, method, **TIGHT[method])
     tau = np.array([0.5, -0.2])
     iz = [system.dof_index("pinion.theta_z"), system.dof_index("gear.theta_z")]
     K = system.mean_stiffness()
@@ -158,7 +159,7 @@ def test_energy_conservation_of_undamped_lti_step_response(method):
 def test_forced_damped_steady_state_matches_receptance(method):
     m, k, cd = 1.0, 1e6, 1e-4                           # f_n = 159 Hz, zeta = 0.05
     E, order, speed = 2e-6, 5, 30.0                     # STE at 5 per rev: 150 Hz
-    st = Stepper.create(one_dof(mass=m, k_mesh=k, damping=cd, ste_terms=[(order, E, 0.4)]),
+    st = create_stepper(one_dof(mass=m, k_mesh=k, damping=cd, ste_terms=[(order, E, 0.4)]),
                         method, **TIGHT[method])
     run(st, np.arange(1, 451) * 1e-3, StepInputs(speed))   # transients decay as e^-22
     times = 0.45 + np.arange(1, 201) * 2.5e-4
@@ -182,7 +183,7 @@ def test_rigid_rotation_accelerates_under_mean_torque(method):
     tau = np.array([0.4, 0.1])
     F = np.zeros(12)
     F[[system.dof_index("pinion.theta_z"), system.dof_index("gear.theta_z")]] = tau
-    st = Stepper.create(system, method, **TIGHT[method])
+    st = create_stepper(system, method, **TIGHT[method])
     run(st, np.arange(1, 101) * 1e-4, StepInputs(30.0, torque=tau))
     eta0 = phi0 @ system.M @ st.q
     assert eta0 == pytest.approx(0.5 * (phi0 @ F) * 0.01 ** 2, rel=1e-9)
@@ -198,18 +199,18 @@ PAIR_Q0 = np.array([0, 2e-7, 0, 1e-6, 0, 1e-5, 0, -1e-7, 0, -2e-6, 0, 0])
 @pytest.fixture(scope="module")
 def pair_reference():
     system = gear_pair()
-    st = Stepper.create(system, "dop853", q0=PAIR_Q0, **TIGHT["dop853"])
+    st = create_stepper(system, "dop853", q0=PAIR_Q0, **TIGHT["dop853"])
     return system, run(st, PAIR_TIMES, StepInputs(30.0, torque=np.array([0.02, 0.0])))
 
 
 def test_fast_agrees_with_dop853_on_ltv_pair(pair_reference):
     system, ref = pair_reference
-    st = Stepper.create(system, "fast", q0=PAIR_Q0)
+    st = create_stepper(system, "fast", q0=PAIR_Q0)
     q = run(st, PAIR_TIMES, StepInputs(30.0, torque=np.array([0.02, 0.0])))
     assert st.steps == PAIR_TIMES.size                  # one sub-step per 1e-4 s at 30 Hz
     # measured 4.4e-6 (default order 6, h = 1e-4 s, transient included); FMU target 1e-3
     assert rel_rms(elastic(system, q), elastic(system, ref)) <= 2e-5
-    rk = Stepper.create(system, "rk45", q0=PAIR_Q0, rtol=1e-9)
+    rk = create_stepper(system, "rk45", q0=PAIR_Q0, rtol=1e-9)
     q = run(rk, PAIR_TIMES, StepInputs(30.0, torque=np.array([0.02, 0.0])))
     assert rel_rms(elastic(system, q), elastic(system, ref)) <= 5e-8     # measured 6e-9
 
@@ -219,7 +220,7 @@ def test_fast_method_order_of_convergence(pair_reference, order):
     system, ref = pair_reference
     errors = []
     for h in (1e-4, 5e-5, 2.5e-5):
-        st = Stepper.create(system, "fast", q0=PAIR_Q0, order=order, max_step=h,
+        st = create_stepper(system, "fast", q0=PAIR_Q0, order=order, max_step=h,
                             max_phase_step=1e9)
         q = run(st, PAIR_TIMES, StepInputs(30.0, torque=np.array([0.02, 0.0])))
         errors.append(rel_rms(elastic(system, q), elastic(system, ref)))
@@ -235,8 +236,8 @@ def test_speed_ramp_run_up_agrees_across_methods(method):
     grid = np.arange(0, 101) * 2e-4
     speed = lambda t: 10.0 + 30.0 * t / grid[-1]
     inputs = [StepInputs(speed(a), speed_hz_end=speed(b)) for a, b in zip(grid[:-1], grid[1:])]
-    ref = run(Stepper.create(system, "dop853", **TIGHT["dop853"]), grid[1:], inputs)
-    st = Stepper.create(system, method, **({"rtol": 1e-9} if method == "rk45" else {}))
+    ref = run(create_stepper(system, "dop853", **TIGHT["dop853"]), grid[1:], inputs)
+    st = create_stepper(system, method, **({"rtol": 1e-9} if method == "rk45" else {}))
     tol = {"fast": 2e-5, "rk45": 2e-8}[method]          # measured 4.0e-6 and 1.9e-9
     assert rel_rms(elastic(system, run(st, grid[1:], inputs)), elastic(system, ref)) <= tol
     # theta = 2 pi * integral of the speed: 2 pi (10 t + 15 t^2 / T) at T
@@ -252,10 +253,10 @@ def test_fast_irregular_grid_aligned_to_internal_step_equals_one_long_advance():
     system = gear_pair()
     opts = {"max_step": 2.5e-5, "max_phase_step": 1e9}
     inp = StepInputs(30.0, torque=np.array([0.01, 0.0]))
-    long = Stepper.create(system, "fast", q0=PAIR_Q0, **opts)
+    long = create_stepper(system, "fast", q0=PAIR_Q0, **opts)
     long.advance(0.01, inp)
     cuts = np.cumsum(np.tile([1, 4, 2, 7, 3, 3], 20)) * 2.5e-5
-    irregular = Stepper.create(system, "fast", q0=PAIR_Q0, **opts)
+    irregular = create_stepper(system, "fast", q0=PAIR_Q0, **opts)
     run(irregular, np.append(cuts[cuts < 0.01 - 1e-12], 0.01), inp)
     assert irregular.steps == long.steps == 400
     assert np.abs(irregular.q - long.q).max() <= 1e-10 * np.abs(long.q).max()
@@ -268,11 +269,11 @@ def test_irregular_communication_steps_agree_with_one_long_advance(method):
     system = gear_pair()
     inp = StepInputs(30.0, torque=np.array([0.01, 0.0]))
     opts = {"rtol": 1e-9} if method == "rk45" else {}
-    long = Stepper.create(system, method, q0=PAIR_Q0, **opts)
+    long = create_stepper(system, method, q0=PAIR_Q0, **opts)
     long.advance(0.01, inp)
     rng = np.random.default_rng(7)
     cuts = np.cumsum(rng.uniform(1e-5, 3e-4, 200))
-    irregular = Stepper.create(system, method, q0=PAIR_Q0, **opts)
+    irregular = create_stepper(system, method, q0=PAIR_Q0, **opts)
     run(irregular, np.append(cuts[cuts < 0.01 - 1e-6], 0.01), inp)
     assert np.abs(irregular.q - long.q).max() <= 1e-5 * np.abs(long.q).max()
     assert irregular.t == long.t == 0.01
@@ -290,7 +291,7 @@ def _outputs_vector(st):
 @pytest.mark.parametrize("method", ALL)
 def test_save_step_restore_step_is_bit_identical(method):
     system = gear_pair()
-    st = Stepper.create(system, method, q0=PAIR_Q0)
+    st = create_stepper(system, method, q0=PAIR_Q0)
     run(st, np.arange(1, 11) * 1e-4, StepInputs(30.0))
     saved, blob = st.get_state(), st.serialize()
     rng = np.random.default_rng(3)
@@ -310,7 +311,7 @@ def test_save_step_restore_step_is_bit_identical(method):
     st.set_state(saved)
     assert np.array_equal(_outputs_vector(st), _outputs_vector(st))
     second = replay(st)
-    fresh = Stepper.create(system, method)
+    fresh = create_stepper(system, method)
     restored = fresh.deserialize(blob)
     assert restored.t == saved.t and np.array_equal(restored.q, saved.q)
     third = replay(fresh)
@@ -320,7 +321,7 @@ def test_save_step_restore_step_is_bit_identical(method):
 
 
 def test_state_is_a_deep_frozen_copy():
-    st = Stepper.create(gear_pair(), "fast", q0=PAIR_Q0)
+    st = create_stepper(gear_pair(), "fast", q0=PAIR_Q0)
     st.advance(1e-4, StepInputs(30.0))
     s = st.get_state()
     with pytest.raises(ValueError):
@@ -329,7 +330,7 @@ def test_state_is_a_deep_frozen_copy():
     assert s.t == 1e-4 and not np.array_equal(s.q, st.q)
     assert dict(s.internal)["last_step"] == pytest.approx(1e-4)
     with pytest.raises(SpecError, match="state.method"):
-        Stepper.create(gear_pair(), "rk45").set_state(s)
+        create_stepper(gear_pair(), "rk45").set_state(s)
     with pytest.raises(SpecError, match="serialize"):
         st.deserialize(b"not a state")
     with pytest.raises(SpecError, match="corrupt"):
@@ -357,7 +358,7 @@ BAD = [
 @pytest.mark.parametrize("case,t_target,inputs,message", BAD, ids=[b[0] for b in BAD])
 def test_bad_step_raises_spec_error_and_leaves_state_unchanged(method, case, t_target, inputs,
                                                                 message):
-    st = Stepper.create(gear_pair(), method, q0=PAIR_Q0)
+    st = create_stepper(gear_pair(), method, q0=PAIR_Q0)
     st.advance(1e-4, StepInputs(30.0))
     before = st.serialize()
     with pytest.raises(SpecError, match=message):
@@ -368,13 +369,13 @@ def test_bad_step_raises_spec_error_and_leaves_state_unchanged(method, case, t_t
 
 def test_create_checks_method_and_options():
     with pytest.raises(SpecError, match="method: must be one of"):
-        Stepper.create(gear_pair(), "euler")
+        create_stepper(gear_pair(), "euler")
     with pytest.raises(SpecError, match="options.rtol: unknown option"):
-        Stepper.create(gear_pair(), "fast", rtol=1e-6)
+        create_stepper(gear_pair(), "fast", rtol=1e-6)
     with pytest.raises(SpecError, match="options.order: must be 2, 4 or 6"):
-        Stepper.create(gear_pair(), "fast", order=3)
+        create_stepper(gear_pair(), "fast", order=3)
     with pytest.raises(SpecError, match="q0: must be a finite array of shape"):
-        Stepper.create(gear_pair(), "fast", q0=np.zeros(5))
+        create_stepper(gear_pair(), "fast", q0=np.zeros(5))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -383,7 +384,7 @@ def test_create_checks_method_and_options():
 @pytest.mark.parametrize("mode", ["add", "replace"])
 def test_outputs_match_system_formulas(mode):
     system = gear_pair(damping=1e-4)
-    st = Stepper.create(system, "fast", q0=PAIR_Q0)
+    st = create_stepper(system, "fast", q0=PAIR_Q0)
     st.advance(3e-4, StepInputs(30.0, ste=np.array([2e-7]), ste_mode=mode))
     o, m = st.outputs(), system.meshes[0]
     e = 2e-7 + (m.ste(st.theta) if mode == "add" else 0.0)
@@ -406,7 +407,7 @@ def test_parametric_instability_raises_and_blocks_until_set_state(method):
     k, eps = 1e6, 0.4
     system = one_dof(mass=1.0, k_mesh=k, a0_terms=[(2, eps * k, 0.0)])
     speed = math.sqrt(k) / (2 * np.pi)                  # stiffness at 2 per rev = 2 w_n
-    st = Stepper.create(system, method, q0=[1e-6])
+    st = create_stepper(system, method, q0=[1e-6])
     initial = st.get_state()
     with pytest.raises(SolverError, match="diverged.*max_mesh_deflection"):
         for t in np.arange(1, 1001) * 1e-3:
@@ -427,7 +428,7 @@ def test_lti_system_without_meshes_and_zero_speed():
     system = LTVSystem(("g.theta_z",), np.array([[2e-3]]), np.zeros((1, 1)), (), 1,
                        np.ones(1), ("g",), "g")
     for method in ALL:
-        st = Stepper.create(system, method)
+        st = create_stepper(system, method)
         run(st, [0.01, 0.02], StepInputs(0.0, torque=np.array([1e-3])))
         assert st.q[0] == pytest.approx(1e-3 * 0.02 ** 2 / (2 * 2e-3), rel=1e-9)
         assert st.outputs().mesh_force.shape == (0,)
@@ -437,7 +438,7 @@ def test_set_state_from_a_replaced_state_recomputes_outputs():
     """Adapters set q, theta or inputs through dataclasses.replace: outputs follow them."""
     from dataclasses import replace
     system = gear_pair()
-    st = Stepper.create(system, "fast", q0=PAIR_Q0)
+    st = create_stepper(system, "fast", q0=PAIR_Q0)
     st.advance(1e-4, StepInputs(30.0))
     st.set_state(replace(st.get_state(), theta=1.234, inputs=StepInputs(30.0)))
     m = system.meshes[0]

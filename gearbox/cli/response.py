@@ -176,11 +176,12 @@ def _verify(system, st, dof, args):
     """Time integration started on the harmonic-balance state, over whole minimal periods of
     the response, ``args.points`` samples each (so its spectrum has exact bins)."""
     from ..solve.shooting import minimal_period
-    from ..transient.stepper import Stepper, StepInputs
+    from ..transient.stepper import StepInputs
+    from ..transient.methods import create_stepper
     _, q0 = st.time_history(np.array([0.0]))
     _, v0 = st.time_history(np.array([0.0]), derivative=1)
     opts = {"rtol": 1e-9} if args.verify != "fast" else {}
-    stp = Stepper.create(system, args.verify, q0=q0[:, 0], qdot0=v0[:, 0], **opts)
+    stp = create_stepper(system, args.verify, q0=q0[:, 0], qdot0=v0[:, 0], **opts)
     period = minimal_period(system, args.speed)
     # enough samples that the spectrum of the integration does not alias: above twice the
     # highest harmonic of the response within one minimal period

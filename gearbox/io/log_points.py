@@ -10,15 +10,11 @@ input alone in ``"replace"`` mode; a0, a1, e the mesh functions at theta). Calli
 ``outputs()`` once per point costs about a quarter of a fast step, almost all of it numpy
 overhead on arrays of a few elements. A log does not need the values at once, so it keeps the
 point's raw ingredients instead: the state q, q' (copied as bytes), the mesh-function values
-the exponential method evaluated at the end of its interval (an immutable tuple the stepper
-already holds, and the one ``outputs()`` uses) and the held inputs (read-only), and derives
-dte and force for a whole block with the same numpy operations in the same order:
-
-- [W q; W q'] is computed per point by the same BLAS matrix-vector product as the stepper's
-  (``np.matmul`` of its block matrix ``_W2`` with a stack of (2n, 1) columns calls gemv once
-  per point, as ``_W2 @ x`` does; a matrix-matrix product would round differently);
-- dte and force come from :func:`gearbox.transient.stepper.mesh_outputs`, the function
-  ``outputs()`` itself calls: element-wise IEEE operations, exact whatever the array shape.
+the exponential method evaluated at the end of its interval and the held inputs — together
+the stepper's immutable :class:`~gearbox.transient.stepper.StepPoint` — and derives dte and
+force for a whole block with :meth:`Stepper.outputs_of
+<gearbox.transient.stepper.Stepper.outputs_of>`, the same numpy operations in the same order
+as ``outputs()``.
 
 The result is bit-identical to ``outputs()``; :class:`PointOutputs` checks this on the first
 point it derives, and the log checks the last point of every block; on a difference (the
@@ -27,15 +23,14 @@ Points whose mesh functions the stepper would evaluate itself (before the first 
 Runge-Kutta methods, a theta that changed since) are not derived: their outputs come from
 ``outputs()``.
 
-This module reads the stepper's internal arrays (``_x``, ``_internal``, ``_W2``, ``_cd0``);
-the formula itself is shared (``tests/test_runlog.py`` compares the two paths bit for bit on
+The formula itself is shared (``tests/test_runlog.py`` compares the two paths bit for bit on
 long runs). It is used only for steppers whose class does not override :meth:`Stepper.outputs`.
 """
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
+
+from ..transient.stepper import Stepper
 
 __all__ = ["PointOutputs"]
 
@@ -46,55 +41,46 @@ class PointOutputs:
     Use :meth:`for_stepper`; None means this stepper's outputs cannot be derived.
     """
 
-    def __init__(self, stepper):
-        n = stepper.system.n_dof
-        self.n_dof, self.n_mesh = n, stepper.n_mesh
-        # [W q; W q'] is one product of the stepper's block matrix, as in Stepper.outputs
-        self._W2 = stepper._W2
-        self._cd = stepper._cd0
+    def __init__(self, stepper: Stepper):
+        self.n_dof, self.n_mesh = stepper.system.n_dof, stepper.n_mesh
+        self._stepper = stepper
         self._verified = False
         self.enabled = True
         self.ready = False      # verified and enabled: TransientLog.record inlines point()
 
     @classmethod
     def for_stepper(cls, stepper) -> "PointOutputs | None":
-        from ..transient.stepper import Stepper
-
-        if type(stepper).outputs is not Stepper.outputs or not stepper.n_mesh:
-            return None
-        if not all(hasattr(stepper, a) for a in ("_x", "_internal", "_W2", "_cd0", "_theta",
-                                                 "_t", "_inputs")):
+        if (not isinstance(stepper, Stepper) or type(stepper).outputs is not Stepper.outputs
+                or type(stepper).outputs_of is not Stepper.outputs_of or not stepper.n_mesh):
             return None
         return cls(stepper)
 
     def point(self, stepper):
         """``(state, values)`` at the stepper's point: q and q' as raw float64 bytes (a copy)
-        and the mesh-function values ``outputs()`` would use (a tuple of 6 n_mesh floats); None
-        when ``outputs()`` would evaluate the mesh functions itself."""
-        internal = stepper._internal
-        values = internal.get("end_values")
-        if values is None or internal.get("end_theta") != stepper._theta or not self.enabled:
+        and the mesh-function values ``outputs()`` would use (a tuple of floats); None when
+        ``outputs()`` would evaluate the mesh functions itself."""
+        p = stepper.point
+        if p.mesh_values is None or not self.enabled:
             return None
         if not self._verified:
             self._verified = True
-            dte, force = self.mesh_outputs(np.array(stepper._x)[None, :], [values],
-                                           [stepper.inputs])
+            dte, force = self.mesh_outputs(np.array(p.x)[None, :], [p.mesh_values], [p.inputs])
             out = stepper.outputs()
             if (dte[0].tobytes() != np.asarray(out.transmission_error).tobytes()
                     or force[0].tobytes() != np.asarray(out.mesh_force).tobytes()):
                 self.enabled = False
                 return None
             self.ready = True
-        return stepper._x.tobytes(), values
+        return p.x.tobytes(), p.mesh_values
 
     def mesh_outputs(self, x, values, held):
-        """dte and force of k points, as :meth:`Stepper.outputs` computes them.
+        """dte and force of k points (:meth:`Stepper.outputs_of`).
 
         Parameters
         ----------
         x : ndarray (k, 2 n_dof)
             [q, q'] of each point [m, rad, m/s, rad/s].
-        values : list of k tuples of 6 n_mesh floats
+        values : list of k tuples
             The mesh functions at each point (:meth:`point`).
         held : list of k StepInputs
             The stepper's held inputs at each point (its STE input and mode).
@@ -104,16 +90,4 @@ class PointOutputs:
         dte, force : ndarray (k, n_mesh)
             [m], [N].
         """
-        from ..transient.stepper import mesh_outputs
-
-        k = len(values)
-        # the same floats; fromiter reads the tuples ~1.3 x faster than np.array
-        vals = np.fromiter(itertools.chain.from_iterable(values), float).reshape(
-            k, self.n_mesh, -1)
-        w = np.matmul(self._W2, x[:, :, None])[:, :, 0]       # one gemv per point, as W2 @ x
-        first = held[0]
-        if all(h is first for h in held):
-            return mesh_outputs(w, vals, first.ste, first.ste_mode == "add", self._cd)
-        ste = np.array([h.ste for h in held])
-        add = np.array([h.ste_mode == "add" for h in held])[:, None]
-        return mesh_outputs(w, vals, ste, add, self._cd)
+        return self._stepper.outputs_of(x, values, held)

@@ -152,7 +152,8 @@ def _check_names(run: Run, key: str, actual) -> None:
 
 
 def _replay_transient(run: Run, system):
-    from ..transient.stepper import StepInputs, Stepper
+    from ..transient.stepper import StepInputs
+    from ..transient.methods import create_stepper
 
     solver = run.solver
     if solver.get("mode", "transient") != "transient":
@@ -161,7 +162,7 @@ def _replay_transient(run: Run, system):
     if "method" not in solver or "options" not in solver:
         raise LogError(f"{run.path}: the solver settings lack the method or its options")
     try:
-        stepper = Stepper.create(system, solver["method"], **solver["options"])
+        stepper = create_stepper(system, solver["method"], **solver["options"])
     except SpecError as err:
         raise LogError(f"{run.path}: the logged method and options are not accepted by this "
                        "gearbox: " + "; ".join(map(str, err.problems))) from None

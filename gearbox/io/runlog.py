@@ -305,16 +305,11 @@ class TransientLog:
         points = self._points
         mesh = exact = None
         if outputs is None and points is not None and points.ready:
-            # the usual case, inlined from PointOutputs.point (verified already; it reads
-            # the stepper's attributes behind t, theta and inputs directly too)
-            t, theta, held = stepper._t, stepper._theta, stepper._inputs
-            internal = stepper._internal
-            mesh = internal.get("end_values")
-            if mesh is not None and internal.get("end_theta") == theta:
-                state = stepper._x.tobytes()
+            # the usual case, inlined from PointOutputs.point (verified already)
+            t, theta, x, held, mesh = stepper.point
+            if mesh is not None:
+                state = x.tobytes()
                 speed_out = held.speed_hz if held.speed_hz_end is None else held.speed_hz_end
-            else:
-                mesh = None
         else:
             held = stepper.inputs            # the stepper's validated, read-only copy
             t, theta = stepper.t, stepper.theta
@@ -507,6 +502,7 @@ def simulate(path, description_text: str, *, speed_hz: float, duration_s: float,
     from .description_file import parse_text
     from ..model.settings import build
     from ..transient.stepper import StepInputs, Stepper
+    from ..transient.methods import create_stepper
 
     settings = model_settings or ModelSettings()
     problems = []
@@ -522,7 +518,7 @@ def simulate(path, description_text: str, *, speed_hz: float, duration_s: float,
         raise SpecError(problems)
     system = build(parse_text(description_text, description_label or "<text>"), settings,
                    base_dir=base_dir)
-    stepper = Stepper.create(system, method, **dict(options or {}))
+    stepper = create_stepper(system, method, **dict(options or {}))
     inputs = StepInputs(float(speed_hz))
     wall = time.perf_counter()
     with TransientLog(path, stepper=stepper, description_text=description_text,

@@ -32,7 +32,8 @@ def response_at_30hz(out: Path, text: str, quick: bool) -> dict:
     """Figs. 10-13: HB with (2, 2) and (4, 3) against time integration over one period."""
     from ..plot.results import plot_response
     from ..io.runlog import log_steady_state
-    from ..transient.stepper import Stepper, StepInputs
+    from ..transient.stepper import StepInputs
+    from ..transient.methods import create_stepper
 
     tx = parse_text(text)
     settings = ModelSettings(case="II", damping=1e-4)
@@ -44,7 +45,7 @@ def response_at_30hz(out: Path, text: str, quick: bool) -> dict:
     # samples over the period: well above twice the highest harmonic (no aliasing)
     n = max(2000 if quick else 8000, 4 * int(ref.harmonics.max()))
     times = np.arange(1, n + 1) * ref.period / n
-    stepper = Stepper.create(system, "fast", q0=q0[:, 0], qdot0=v0[:, 0])
+    stepper = create_stepper(system, "fast", q0=q0[:, 0], qdot0=v0[:, 0])
     i = system.dof_index(DOF)
     x = [q0[i, 0]]
     for t in times[:-1]:

@@ -7,7 +7,7 @@ harmonic-balance steady state describes what it does.
 Two ways to get Phi:
 
 - ``"collocation"``: the product of the affine sub-step maps of the exponential collocation
-  integrator (:class:`gearbox.transient.stepper.ExponentialStepper`, order 6). The mean system is
+  integrator (:class:`gearbox.transient.exponential.ExponentialStepper`, order 6). The mean system is
   integrated exactly and only the rank-2-per-mesh variation is collocated, so the number of
   sub-steps follows the harmonics of the mesh functions, not the natural frequencies: a mesh
   cycle of configuration 1 takes about ten sub-steps at any speed. Fast enough to flag every
@@ -31,8 +31,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.errors import Problem, SpecError
-from .shooting import floquet_multipliers, minimal_period
 from ..model.system import LTVSystem
+from ..transient.methods import create_stepper
+from .shooting import floquet_multipliers, minimal_period
 
 METHODS = ("collocation", "shooting")
 
@@ -49,7 +50,6 @@ class FloquetScanner:
         self.approximation = ""
         self._stepper = None
         if method == "collocation":
-            from ..transient.stepper import Stepper
             scanned = system
             mesh_part = _mesh_periodic_part(system)
             if mesh_part is not None:
@@ -59,7 +59,7 @@ class FloquetScanner:
                     self.approximation = ("mesh-periodic part of the stiffness (shaft-order "
                                           "terms left out of the Floquet scan)")
             self._scanned = scanned
-            self._stepper = Stepper.create(scanned, "fast", order=order,
+            self._stepper = create_stepper(scanned, "fast", order=order,
                                            max_phase_step=max_phase_step, max_step=1.0)
 
     def multipliers(self, speed_hz: float) -> np.ndarray:
@@ -79,28 +79,11 @@ class FloquetScanner:
 
     def monodromy(self, speed_hz: float) -> np.ndarray:
         """Phi (2 n_dof x 2 n_dof) in [q, q'] coordinates over the stiffness period."""
-        st = self._stepper
         f = float(speed_hz)
         if not (np.isfinite(f) and f > 0):
             raise SpecError([Problem("speed_hz", "must be finite and > 0 [Hz]", speed_hz)])
         P = minimal_period(self._scanned, f, include_force=False)
-        n_sub = st.substeps(P, f)
-        h = P / n_sub
-        maps = st._matrices(h)
-        n2 = 2 * self._scanned.n_dof
-        Phi = np.eye(n2)
-        if st.n_mesh == 0:
-            return np.linalg.matrix_power(maps.E, n_sub)
-        a = 2.0 * np.pi * f
-        zeros_ste, zeros_tau = np.zeros(st.n_mesh), np.zeros(st.n_gears)
-        for j0 in range(0, n_sub, st._CHUNK):
-            p = min(n_sub, j0 + st._CHUNK) - j0
-            tau = (np.arange(j0, j0 + p)[:, None] + st.nodes[None, :]) * h
-            vals = st.table.values(a * tau)
-            T, _ = maps.maps(vals, zeros_ste, zeros_tau, "add")
-            for k in range(p):
-                Phi = T[k] @ Phi
-        return Phi
+        return self._stepper.transition_matrix(P, f)
 
     def _collocation(self, speed_hz: float) -> np.ndarray:
         return np.linalg.eigvals(self.monodromy(speed_hz))

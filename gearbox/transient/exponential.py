@@ -1,6 +1,6 @@
 """The stepper method "fast": exponential Lobatto collocation (see :mod:`gearbox.transient.stepper`).
 
-Registered in :attr:`gearbox.transient.stepper.Stepper.registry` on import; numpy only.
+Listed in :data:`gearbox.transient.methods.METHODS`; numpy only.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.errors import SpecError
 from .integrators import CollocationMatrices, ModalModel, SubstepMaps, lobatto_nodes
-from .stepper import Stepper
+from .stepper import Stepper, StepReport
 
 
 # ---------------------------------------------------------------------------------------------
@@ -57,7 +57,6 @@ class ExponentialStepper(Stepper):
     max_mesh_deflection : float [m], divergence guard.
     """
 
-    names = ("fast",)
     default_options = {"order": 6, "max_step": 1e-4, "max_phase_step": 2.5,
                        "max_mesh_deflection": 1e-2}
     _CACHE_SIZE = 16
@@ -138,7 +137,36 @@ class ExponentialStepper(Stepper):
             tau = self._tau_cache[key] = (np.arange(n_sub)[:, None] + self.nodes[None, :]) * hs
         return tau
 
-    def _integrate(self, t0, t1, x, theta0, inputs):
+    def transition_matrix(self, duration: float, speed_hz: float) -> np.ndarray:
+        """State-transition matrix of the homogeneous equations over ``duration`` [s] at a
+        constant speed [rev/s], from theta = 0: x(duration) = Phi x(0) without STE and torque.
+
+        The sub-steps are those :meth:`advance` would take (:meth:`substeps`), so over a period
+        of the mesh functions Phi is the monodromy matrix of this discretisation (the Floquet
+        scan of :mod:`gearbox.solve.stability`).
+
+        Returns
+        -------
+        ndarray (2 n_dof, 2 n_dof)
+            In [q, q'] coordinates.
+        """
+        n_sub = self.substeps(duration, speed_hz)
+        h = duration / n_sub
+        maps = self._matrices(h)
+        if self.n_mesh == 0:
+            return np.linalg.matrix_power(maps.E, n_sub)
+        Phi = np.eye(2 * self._n_dof)
+        a = 2.0 * np.pi * speed_hz
+        zeros_ste, zeros_tau = np.zeros(self.n_mesh), np.zeros(self.n_gears)
+        for j0 in range(0, n_sub, self._CHUNK):
+            p = min(n_sub, j0 + self._CHUNK) - j0
+            tau = (np.arange(j0, j0 + p)[:, None] + self.nodes[None, :]) * h
+            T, _ = maps.maps(self.table.values(a * tau), zeros_ste, zeros_tau, "add")
+            for k in range(p):
+                Phi = T[k] @ Phi
+        return Phi
+
+    def _step_impl(self, t0, t1, x, theta0, inputs) -> StepReport:
         dt = t1 - t0
         n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
         hs = dt / n_sub
@@ -148,7 +176,7 @@ class ExponentialStepper(Stepper):
             bt = maps.Ht @ inputs.torque
             for _ in range(n_sub):
                 x = maps.E @ x + bt
-            return x, n_sub, 0, 0, {"last_step": hs, "end_values": None}
+            return StepReport(x, n_sub, 0, last_step=hs)
         theta_mod = theta0 % self.table.period_rad
         a = 2.0 * math.pi * inputs.speed_hz
         c = math.pi * (inputs.end_speed_hz - inputs.speed_hz) / dt
@@ -174,8 +202,8 @@ class ExponentialStepper(Stepper):
             ste, torque, mode = inputs.ste, inputs.torque, inputs.ste_mode
             for k in range(n_sub):
                 x = maps.step(x, vals[k], ste, torque, mode)
-            return x, n_sub, n_sub * s, 0, {"last_step": hs,
-                                            "end_values": tuple(vals[-1, -1].ravel().tolist())}
+            return StepReport(x, n_sub, n_sub * s, last_step=hs,
+                              mesh_values=tuple(vals[-1, -1].ravel().tolist()))
         for j0 in range(0, n_sub, self._CHUNK):
             p = min(n_sub, j0 + self._CHUNK) - j0
             tau = (np.arange(j0, j0 + p)[:, None] + self.nodes[None, :]) * hs
@@ -184,5 +212,5 @@ class ExponentialStepper(Stepper):
             T, b = maps.maps(vals, inputs.ste, inputs.torque, inputs.ste_mode)
             for k in range(p):
                 x = T[k] @ x + b[k]
-        return x, n_sub, n_sub * s, 0, {"last_step": hs,
-                                        "end_values": tuple(vals[-1, -1].ravel().tolist())}
+        return StepReport(x, n_sub, n_sub * s, last_step=hs,
+                          mesh_values=tuple(vals[-1, -1].ravel().tolist()))

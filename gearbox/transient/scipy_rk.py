@@ -1,5 +1,6 @@
 """The stepper methods "rk45" and "dop853": scipy's adaptive Runge-Kutta (see
-:mod:`gearbox.transient.stepper`). Registered on import; scipy is imported only when one is created.
+:mod:`gearbox.transient.stepper`). Listed in :data:`gearbox.transient.methods.METHODS`; scipy
+is imported only when one is created.
 """
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 
 from ..core.errors import SolverError, SpecError
 from .integrators import ltv_rhs
-from .stepper import Stepper
+from .stepper import Stepper, StepReport
 
 
 # ---------------------------------------------------------------------------------------------
@@ -32,7 +33,6 @@ class ScipyRKStepper(Stepper):
     max_mesh_deflection : float [m], divergence guard.
     """
 
-    names = ("rk45", "dop853")
     default_options = {"rtol": 1e-8, "atol": None, "max_step": math.inf,
                        "max_mesh_deflection": 1e-2}
 
@@ -59,10 +59,10 @@ class ScipyRKStepper(Stepper):
         else:
             self._atol = options["atol"]
 
-    def _integrate(self, t0, t1, x, theta0, inputs):
+    def _step_impl(self, t0, t1, x, theta0, inputs) -> StepReport:
         rhs = ltv_rhs(self._W, self._cd, self._Ks, self._Minv, self.table, self.torque_dofs,
                       t0, t1, theta0, inputs)
-        h = self._internal.get("next_step")
+        h = self.next_step
         first = None if h is None else min(h, t1 - t0)
         solver = self._solver_class(rhs, t0, x, t1, rtol=self.options["rtol"], atol=self._atol,
                                     max_step=self.options["max_step"], first_step=first)
@@ -73,5 +73,5 @@ class ScipyRKStepper(Stepper):
             if solver.status == "failed":
                 raise SolverError(f"{self.method} failed at t = {solver.t!r} s: {message}")
         attempts = (solver.nfev - nfev0) // solver.n_stages
-        return (solver.y.copy(), steps, solver.nfev, attempts - steps,
-                {"next_step": float(solver.h_abs)})
+        return StepReport(solver.y.copy(), steps, solver.nfev, attempts - steps,
+                          next_step=float(solver.h_abs))

@@ -3,9 +3,9 @@
 One stepper contract (like scipy's ``OdeSolver``) serves scripts, the verification runs and the
 FMU adapter. A :class:`Stepper` owns the time t [s], the state q, q' [m, rad, m/s, rad/s] (small
 motions relative to the nominal rotation), the reference-gear angle theta [rad], a status and
-counters; methods are picked by name::
+counters; methods are picked by name from :data:`gearbox.transient.methods.METHODS`::
 
-    stepper = Stepper.create(system, method="fast")
+    stepper = create_stepper(system, method="fast")
     stepper.advance(1e-4, StepInputs(speed_hz=30.0))
     out = stepper.outputs()
 
@@ -20,21 +20,30 @@ accelerates the nominal rotation is taken as supplied by the host (it is not an 
 train's free rotation (null space of the mean stiffness) is integrated as it is: a torque
 pulsation with a non-zero mean accelerates it.
 
-Methods
--------
-``"fast"``  :class:`ExponentialStepper` (:mod:`gearbox.transient.exponential`), exponential Lobatto
+The contract, as scipy's ``OdeSolver`` has it: this base class owns the state machine
+(``"ready"``/``"failed"``), the input checks, the counters and the divergence guard; a method
+implements one :meth:`Stepper._step_impl` that integrates one communication interval and
+returns a :class:`StepReport`. The state at the current time is one immutable
+:class:`StepPoint` (:attr:`Stepper.point`), which run logs read as it is, and
+:meth:`Stepper.outputs_of` gives the outputs of many logged points at once.
+
+Methods (:mod:`gearbox.transient.methods`)
+-------------------------------------------
+``"fast"``  :class:`~gearbox.transient.exponential.ExponentialStepper`, exponential Lobatto
 collocation (fixed internal step).
-``"rk45"``, ``"dop853"``  :class:`ScipyRKStepper` (:mod:`gearbox.transient.scipy_rk`), scipy's adaptive
-Runge-Kutta driven segment by segment (the paper's verification method, eq. 39).
+``"rk45"``, ``"dop853"``  :class:`~gearbox.transient.scipy_rk.ScipyRKStepper`, scipy's
+adaptive Runge-Kutta driven segment by segment (the paper's verification method, eq. 39).
 
 This module imports numpy only; scipy is imported when a scipy method is created.
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import struct
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -97,6 +106,58 @@ class StepOutputs:
     velocity: np.ndarray
     transmission_error: np.ndarray
     mesh_force: np.ndarray
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """What a method's :meth:`Stepper._step_impl` returns for one communication interval.
+
+    Attributes
+    ----------
+    x : ndarray (2 n_dof,)
+        [q; q'] at the end of the interval [m, rad, m/s, rad/s].
+    steps, rhs_evaluations, rejected_steps : int
+        Internal steps, evaluations of the mesh functions, rejected trial steps.
+    mesh_values : tuple of float, optional
+        The mesh functions a0, a1, a2, e (and the method's extra columns) of every mesh at the
+        end of the interval, as the method evaluated them, flattened mesh by mesh; None when
+        the method did not evaluate them there. :meth:`Stepper.outputs` then uses these values,
+        so that outputs after a state restore are bit-identical.
+    last_step : float, optional
+        The internal step size used [s].
+    next_step : float, optional
+        The step size the method proposes for the next interval [s] (adaptive methods).
+    """
+
+    x: np.ndarray
+    steps: int
+    rhs_evaluations: int
+    rejected_steps: int = 0
+    mesh_values: tuple | None = None
+    last_step: float | None = None
+    next_step: float | None = None
+
+
+class StepPoint(NamedTuple):
+    """The stepper at its current time: immutable, replaced (never changed) by each step.
+
+    Attributes
+    ----------
+    t : float  [s];  theta : float  [rad]
+    x : ndarray (2 n_dof,)
+        [q; q'], read-only [m, rad, m/s, rad/s].
+    inputs : StepInputs
+        Inputs held over the interval that ended at t (checked, read-only arrays).
+    mesh_values : tuple of float or None
+        The mesh functions at theta as the method evaluated them (see :class:`StepReport`);
+        None when :meth:`Stepper.outputs` evaluates them itself.
+    """
+
+    t: float
+    theta: float
+    x: np.ndarray
+    inputs: "StepInputs"
+    mesh_values: tuple | None
 
 
 def _frozen(a) -> np.ndarray:
@@ -205,54 +266,28 @@ def mesh_outputs(w, vals, ste, add, cd):
 # the contract
 # ---------------------------------------------------------------------------------------------
 class Stepper:
-    """Base of every time integrator: state, inputs, checks, state handling.
+    """Base of every time integrator: state, inputs, checks, counters, state handling.
 
-    Use :meth:`create`; subclasses implement ``_integrate`` (one communication interval) and
-    may keep method-internal scalars in ``self._internal``.
+    Create one with :func:`gearbox.transient.methods.create_stepper`. A method subclasses this
+    class, sets :attr:`default_options`, checks its own options in ``__init__`` and implements
+    :meth:`_step_impl`; everything else is here.
 
     Attributes
     ----------
-    t : float [s];  theta : float [rad];  q, qdot : ndarray (n_dof,) (read-only copies)
+    t : float [s];  theta : float [rad];  q, qdot : ndarray (n_dof,) (read-only)
+    point : StepPoint
+        The whole state at t, immutable (t, theta, [q; q'], held inputs, mesh values).
     status : {"ready", "failed"}
     steps, rhs_evaluations, rejected_steps : int
         Internal steps taken, evaluations of the mesh functions (right-hand sides or collocation
         nodes), and rejected trial steps (adaptive methods), since creation or the last
         :meth:`reset`.
+    last_step, next_step : float or None
+        The method's last internal step size and the one it proposes next [s].
     """
 
-    registry: dict = {}
-    name = ""
     #: method options and their defaults; ``max_mesh_deflection`` [m] is the divergence guard
     default_options = {"max_mesh_deflection": 1e-2}
-
-    def __init_subclass__(cls, **kw):
-        super().__init_subclass__(**kw)
-        for alias in getattr(cls, "names", ()):
-            Stepper.registry[alias] = cls
-
-    @classmethod
-    def create(cls, system, method: str = "fast", *, t0: float = 0.0, theta0: float = 0.0,
-               q0=None, qdot0=None, **options) -> "Stepper":
-        """Stepper of ``method`` for ``system`` (an :class:`~gearbox.model.system.LTVSystem`).
-
-        Parameters
-        ----------
-        method : str
-            A key of :attr:`registry`: ``"fast"``, ``"rk45"``, ``"dop853"``.
-        t0 : float  [s];  theta0 : float  [rad]
-        q0, qdot0 : array (n_dof,), optional
-            Initial state (default at rest) [m, rad, m/s, rad/s].
-        **options
-            Method options, see each class's ``default_options``.
-        """
-        if method not in cls.registry:
-            raise SpecError([("method", f"must be one of {sorted(cls.registry)}", method)])
-        klass = cls.registry[method]
-        unknown = sorted(set(options) - set(klass.default_options))
-        if unknown:
-            raise SpecError([(f"options.{k}", f"unknown option of method {method!r}; known: "
-                              f"{sorted(klass.default_options)}", options[k]) for k in unknown])
-        return klass(system, method, t0, theta0, q0, qdot0, {**klass.default_options, **options})
 
     def __init__(self, system, method, t0, theta0, q0, qdot0, options):
         self.system = system
@@ -295,10 +330,10 @@ class Stepper:
         self._n_dof = n
         self._W2 = np.zeros((2 * r, 2 * n))
         self._W2[:r, :n] = self._W2[r:, n:] = self._W
+        self._W2.flags.writeable = False
         self._cd0 = self._cd[0::2].copy()
-        self._end_array = (None, None)    # (end_values tuple, the same as an array)
+        self._end_array = (None, None)    # (mesh_values tuple, the same as an array)
         self._w_at = (None, None)         # (state x, W2 @ x)
-        self._internal = {}
         self._checked = (None, None)      # (raw inputs, their checked copy), see _check
         zero_inputs = StepInputs(0.0, _frozen(np.zeros(self.n_gears)),
                                  _frozen(np.zeros(self.n_mesh)))
@@ -309,19 +344,19 @@ class Stepper:
     # public state ---------------------------------------------------------------------------
     @property
     def t(self) -> float:
-        return self._t
+        return self.point.t
 
     @property
     def theta(self) -> float:
-        return self._theta
+        return self.point.theta
 
     @property
     def q(self) -> np.ndarray:
-        return _frozen(self._x[:self.system.n_dof])
+        return self.point.x[:self._n_dof]
 
     @property
     def qdot(self) -> np.ndarray:
-        return _frozen(self._x[self.system.n_dof:])
+        return self.point.x[self._n_dof:]
 
     @property
     def status(self) -> str:
@@ -330,18 +365,22 @@ class Stepper:
     @property
     def inputs(self) -> StepInputs:
         """Inputs held over the last interval (zeros before the first advance)."""
-        return self._inputs
+        return self.point.inputs
 
     def get_state(self) -> StepperState:
-        n = self.system.n_dof
-        return StepperState(self.method, self._t, self._theta, _frozen(self._x[:n]),
-                            _frozen(self._x[n:]), self._status, self.steps,
-                            self.rhs_evaluations, self.rejected_steps, self._inputs,
-                            tuple(sorted(self._internal.items())), self._message)
+        n, p = self._n_dof, self.point
+        internal = {"last_step": self.last_step, "next_step": self.next_step}
+        if p.mesh_values is not None:
+            internal.update(end_values=p.mesh_values, end_theta=p.theta)
+        internal = {k: v for k, v in internal.items() if v is not None}
+        return StepperState(self.method, p.t, p.theta, _frozen(p.x[:n]), _frozen(p.x[n:]),
+                            self._status, self.steps, self.rhs_evaluations,
+                            self.rejected_steps, p.inputs, tuple(sorted(internal.items())),
+                            self._message)
 
     def set_state(self, state: StepperState) -> None:
         """Restore a state of this method and system; clears a failure."""
-        n = self.system.n_dof
+        n = self._n_dof
         if not isinstance(state, StepperState):
             raise SpecError([("state", "must be a StepperState", type(state).__name__)])
         problems = []
@@ -354,16 +393,31 @@ class Stepper:
             v = getattr(state, key)
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 problems.append((f"state.{key}", "must be a finite number", v))
+        internal = dict(state.internal)
+        values = internal.get("end_values")
+        if values is not None and (not isinstance(values, tuple)
+                                   or len(values) % max(self.n_mesh, 1)
+                                   or not all(isinstance(v, float) and math.isfinite(v)
+                                              for v in values)):
+            problems.append(("state.internal.end_values", "must be a tuple of finite floats, "
+                             "a whole number per mesh", values))
+        for key in ("last_step", "next_step"):
+            v = internal.get(key)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                problems.append((f"state.internal.{key}", "must be a positive finite number [s]",
+                                 v))
         inputs = self._normalized(state.inputs, problems, "state.inputs")
         if problems:
             raise SpecError(problems)
-        self._t, self._theta = float(state.t), float(state.theta)
-        self._x = np.concatenate([state.q, state.qdot]).astype(float)
-        self._x.flags.writeable = False   # never changed in place: outputs share views of it
+        x = np.concatenate([state.q, state.qdot]).astype(float)
+        x.flags.writeable = False   # never changed in place: outputs share views of it
+        theta = float(state.theta)
+        if internal.get("end_theta") != theta:
+            values = None           # evaluated at another angle: outputs() evaluates
+        self.point = StepPoint(float(state.t), theta, x, inputs, values)
         self.steps, self.rhs_evaluations = state.steps, state.rhs_evaluations
         self.rejected_steps = state.rejected_steps
-        self._inputs = inputs
-        self._internal = dict(state.internal)
+        self.last_step, self.next_step = internal.get("last_step"), internal.get("next_step")
         self._status, self._message = "ready", ""
 
     def serialize(self) -> bytes:
@@ -376,12 +430,14 @@ class Stepper:
         return state
 
     def reset(self) -> None:
-        """Back to the initial state of :meth:`create` (counters zero, status ready)."""
+        """Back to the initial state of :func:`~gearbox.transient.methods.create_stepper`
+        (counters zero, status ready)."""
         self.set_state(self._initial)
 
     # stepping -------------------------------------------------------------------------------
     def _check(self, t_target, inputs) -> StepInputs:
         problems = []
+        t = self.point.t
         try:
             t_target = float(t_target)
             ok = math.isfinite(t_target)
@@ -389,9 +445,9 @@ class Stepper:
             ok = False
         if not ok:
             problems.append(("t_target", "must be a finite number [s]", t_target))
-        elif not t_target > self._t:
+        elif not t_target > t:
             problems.append(("t_target", f"must be greater than the current time t = "
-                             f"{self._t!r} s (step {t_target - self._t!r} s)", t_target))
+                             f"{t!r} s (step {t_target - t!r} s)", t_target))
         if not problems and inputs is self._checked[0]:
             # the same frozen inputs as last time (an FMU holding its inputs): already checked;
             # only safe because the check cached them only when their arrays are read-only
@@ -453,14 +509,15 @@ class Stepper:
                               f"reset() or set_state() before advancing")
         inputs = self._check(t_target, inputs)
         t_target = float(t_target)
-        dt = t_target - self._t
+        p = self.point
+        dt = t_target - p.t
         try:
-            x, steps, nrhs, nrej, internal = self._integrate(self._t, t_target, self._x,
-                                                             self._theta, inputs)
+            report = self._step_impl(p.t, t_target, p.x, p.theta, inputs)
         except SolverError as err:
             self._fail(str(err))
+        x = report.x
         if not math.isfinite(x.sum()):
-            self._fail(f"state became non-finite between t = {self._t!r} s and {t_target!r} s")
+            self._fail(f"state became non-finite between t = {p.t!r} s and {t_target!r} s")
         if self.n_mesh:
             # [W q; W q'] once: the divergence guard here, the outputs at this point later
             w = self._W2 @ x
@@ -472,36 +529,40 @@ class Stepper:
                            f"|w0 q| = {defl[k]:.3e} m exceeds max_mesh_deflection = "
                            f"{self.options['max_mesh_deflection']:.3e} m at t = {t_target!r} s "
                            f"(parametric instability or an excitation beyond the linear model)")
-        # theta: exact integral of the linear speed ramp (trapezoid rule is exact for it)
-        self._theta = self._theta + math.pi * dt * (inputs.speed_hz + inputs.end_speed_hz)
         x.flags.writeable = False
-        self._t, self._x, self._inputs = t_target, x, inputs
-        internal["end_theta"] = self._theta if internal.get("end_values") is not None else None
-        self.steps += steps
-        self.rhs_evaluations += nrhs
-        self.rejected_steps += nrej
-        self._internal.update(internal)
+        # theta: exact integral of the linear speed ramp (trapezoid rule is exact for it)
+        theta = p.theta + math.pi * dt * (inputs.speed_hz + inputs.end_speed_hz)
+        self.point = StepPoint(t_target, theta, x, inputs, report.mesh_values)
+        self.steps += report.steps
+        self.rhs_evaluations += report.rhs_evaluations
+        self.rejected_steps += report.rejected_steps
+        if report.last_step is not None:
+            self.last_step = report.last_step
+        if report.next_step is not None:
+            self.next_step = report.next_step
 
     def _fail(self, message: str):
         self._status, self._message = "failed", message
         raise SolverError(f"{self.method}: {message}; the stepper refuses further steps until "
                           f"reset() or set_state()")
 
-    def _integrate(self, t0, t1, x, theta0, inputs):
-        """Return (x(t1), steps, rhs evaluations, rejected steps, internal dict); no side
-        effects on the public state."""
+    def _step_impl(self, t0: float, t1: float, x: np.ndarray, theta0: float,
+                   inputs: StepInputs) -> StepReport:
+        """Integrate one communication interval [t0, t1] [s] from the state x at the angle
+        theta0 [rad] with the checked ``inputs`` held; no side effects on the public state
+        (caches of the method's own are fine). Raise SolverError when the method fails."""
         raise NotImplementedError
 
     # outputs --------------------------------------------------------------------------------
     def outputs(self) -> StepOutputs:
         """Displacements, velocities, dynamic transmission error and mesh force at t."""
-        n, x = self._n_dof, self._x
+        n, p = self._n_dof, self.point
+        x = p.x
         # mesh functions at t: those the method evaluated at the end of its last interval
         # (part of the state, so outputs after set_state are bit-identical), else evaluated
-        internal = self._internal
-        vals = internal.get("end_values")
-        if vals is None or internal.get("end_theta") != self._theta:
-            vals = self.table.values(self._theta)
+        vals = p.mesh_values
+        if vals is None:
+            vals = self.table.values(p.theta)
         else:
             held = self._end_array           # the tuple's array form, converted once
             if held[0] is not vals:
@@ -509,14 +570,38 @@ class Stepper:
             vals = held[1]
         w_at = self._w_at                     # [W q; W q'], formed by advance for this x
         w = w_at[1] if w_at[0] is x else self._W2 @ x
-        dte, force = mesh_outputs(w, vals, self._inputs.ste, self._inputs.ste_mode == "add",
-                                  self._cd0)
+        dte, force = mesh_outputs(w, vals, p.inputs.ste, p.inputs.ste_mode == "add", self._cd0)
         dte.flags.writeable = force.flags.writeable = False
         # x is read-only and never changed in place, so its views are safe to hand out
-        return StepOutputs(self._t, self._theta, self._inputs.end_speed_hz, x[:n], x[n:],
-                           dte, force)
+        return StepOutputs(p.t, p.theta, p.inputs.end_speed_hz, x[:n], x[n:], dte, force)
 
+    def outputs_of(self, x: np.ndarray, mesh_values, held) -> tuple[np.ndarray, np.ndarray]:
+        """Dynamic transmission error and mesh force of many points, bit for bit as
+        :meth:`outputs` computes them at each (the run log derives its blocks with it).
 
-# the methods register themselves in Stepper.registry when their modules are imported
-from .exponential import ExponentialStepper  # noqa: E402,F401
-from .scipy_rk import ScipyRKStepper  # noqa: E402,F401
+        Parameters
+        ----------
+        x : ndarray (k, 2 n_dof)
+            [q, q'] of each point [m, rad, m/s, rad/s].
+        mesh_values : sequence of k tuples
+            :attr:`StepPoint.mesh_values` of each point (none may be None).
+        held : sequence of k StepInputs
+            :attr:`StepPoint.inputs` of each point (its STE input and mode).
+
+        Returns
+        -------
+        dte, force : ndarray (k, n_mesh)
+            [m], [N].
+        """
+        k = len(mesh_values)
+        # the same floats; fromiter reads the tuples ~1.3 x faster than np.array
+        vals = np.fromiter(itertools.chain.from_iterable(mesh_values), float).reshape(
+            k, self.n_mesh, -1)
+        # one gemv per point, as W2 @ x in outputs(): a matrix-matrix product rounds otherwise
+        w = np.matmul(self._W2, x[:, :, None])[:, :, 0]
+        first = held[0]
+        if all(h is first for h in held):
+            return mesh_outputs(w, vals, first.ste, first.ste_mode == "add", self._cd0)
+        ste = np.array([h.ste for h in held])
+        add = np.array([h.ste_mode == "add" for h in held])[:, None]
+        return mesh_outputs(w, vals, ste, add, self._cd0)
