@@ -16,7 +16,8 @@ from scipy import linalg
 
 from gearbox.core.errors import SolverError, SpecError
 from gearbox.core.fourier import FourierSeries
-from gearbox.transient.integrators import CoefficientTable, expm, modal_basis
+from gearbox.model.modal import modal_split
+from gearbox.transient.integrators import CoefficientTable, expm
 from gearbox.transient.stepper import StepInputs, StepperState
 from gearbox.transient.methods import create_stepper
 
@@ -43,7 +44,8 @@ def rel_rms(a, ref):
 def elastic(system, q):
     """q without its free-rotation part (which every method integrates exactly and which
     would dominate a norm): the deformation the mesh and shafts see."""
-    lam, Phi = modal_basis(system.M, system.mean_stiffness())
+    split = modal_split(system.M, system.mean_stiffness())
+    lam, Phi = split.omega2, split.shapes
     rigid = Phi[:, lam == 0]
     return q - (q @ system.M @ rigid) @ rigid.T
 
@@ -111,7 +113,8 @@ def test_shifted_evaluation_matches_fourier_series_on_case_iv():
 
 def test_modal_basis_of_pair_reproduces_table_2():
     """The hand-built pair is configuration 1; its modes must be Table 2's within ~1 %."""
-    lam, Phi = modal_basis(gear_pair().M, gear_pair().mean_stiffness())
+    split = modal_split(gear_pair().M, gear_pair().mean_stiffness())
+    lam, Phi = split.omega2, split.shapes
     f = np.sqrt(lam) / (2 * np.pi)
     table2 = [0, 656, 1072, 1127, 1350, 1445, 2252, 2268, 3367, 3392, 6150, 7745]
     assert f[0] == 0.0
@@ -178,7 +181,8 @@ def test_rigid_rotation_accelerates_under_mean_torque(method):
     """The free rotation is orthogonal to every mesh (W phi0 = 0): eta0'' = phi0^T F exactly,
     on the full LTV pair."""
     system = gear_pair()
-    lam, Phi = modal_basis(system.M, system.mean_stiffness())
+    split = modal_split(system.M, system.mean_stiffness())
+    lam, Phi = split.omega2, split.shapes
     phi0 = Phi[:, 0]
     tau = np.array([0.4, 0.1])
     F = np.zeros(12)

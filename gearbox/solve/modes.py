@@ -2,7 +2,8 @@
 
 (K - omega^2 M) phi = 0 with the mean stiffness K = K_m,o + K_sb. Rigid modes (free rotation of
 each torsionally independent train, unsupported axial motion) come out as exact zeros: they are
-the null space of K, found by a rank test relative to the largest eigenvalue. Each mode is
+the null space of K, found by :func:`gearbox.model.modal.modal_split` (the split every analysis
+uses); an indefinite K is an error, never a rigid mode. Each mode is
 classified by its kinetic-energy shares (torsion, bending along / normal to the line of action,
 rocking, axial) and by the strain-energy share of each mesh and of the shafts.
 """
@@ -11,15 +12,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import linalg
 
 from ..model.assembly import (assemble_mass, assemble_mesh, assemble_support, dof_names, gear_dofs,
                        mesh_mean_S, mesh_w_rows)
 from ..model.kinematics import mesh_geometry
+from ..model.modal import modal_split
 from ..model.description import Transmission
 
 KINDS = ("torsion", "bending_along_loa", "bending_normal_loa", "rocking", "axial")
-RIGID_TOL = 1e-9   # eigenvalue / largest eigenvalue below which a mode is rigid
 
 
 @dataclass(frozen=True)
@@ -67,25 +67,6 @@ class ModalResult:
                 "dof_names": list(self.dof_names), "modes": [m.as_dict() for m in self.modes]}
 
 
-def eigen(M: np.ndarray, K: np.ndarray):
-    """Generalized symmetric eigenproblem. Returns (omega^2 clipped, Phi mass-normalised, n_rigid)."""
-    # reduce to a standard problem with M = L L^T; numpy's eigh on the reduced matrix is an
-    # order of magnitude faster here than LAPACK's generalized driver for a 1200-DOF chain
-    if np.count_nonzero(M - np.diag(np.diagonal(M))) == 0:
-        inv_l = 1.0 / np.sqrt(np.diagonal(M))
-        lam, v = np.linalg.eigh(inv_l[:, None] * K * inv_l[None, :])
-        phi = inv_l[:, None] * v
-    else:
-        L = linalg.cholesky(M, lower=True)
-        A = linalg.solve_triangular(L, linalg.solve_triangular(L, K, lower=True).T, lower=True)
-        lam, v = np.linalg.eigh(0.5 * (A + A.T))
-        phi = linalg.solve_triangular(L.T, v, lower=False)
-    scale = max(abs(lam).max(), 1e-300)
-    rigid = lam < RIGID_TOL * scale
-    lam = np.where(rigid, 0.0, lam)
-    return lam, phi, int(rigid.sum())
-
-
 def _loa_directions(tx: Transmission) -> dict[str, np.ndarray]:
     """In-plane line-of-action direction of each gear: that of its first mesh (the paper's
     'along the line of action'); gears without a mesh use X."""
@@ -104,7 +85,8 @@ def modal_analysis(tx: Transmission) -> ModalResult:
     # per mesh only W (2 x n) and S (2 x 2): its strain energy is (W v)^T S (W v)
     Ws = {m.name: (mesh_w_rows(tx, m), mesh_mean_S(m)) for m in tx.meshes}
     K = Ksb + assemble_mesh(tx)
-    lam, phi, n_rigid = eigen(M, 0.5 * (K + K.T))
+    split = modal_split(M, K, dof_names(tx))
+    lam, phi, n_rigid = split.omega2, split.shapes, split.n_rigid
     loa = _loa_directions(tx)
     mdiag = np.diag(M)
     energies = {}

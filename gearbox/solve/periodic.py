@@ -10,16 +10,15 @@ from dataclasses import dataclass
 from math import gcd
 
 import numpy as np
-import scipy.linalg
 
 from ..core.errors import Problem, SolverError, SpecError
 from ..core.fourier import FourierSeries
+from ..model.modal import modal_split
 from ..model.system import LTVSystem
 
 # Coefficients below this fraction of a function's largest one are numerical noise (FFT fits);
 # they are dropped so that the exact harmonic structure (e.g. mesh order only) is recognised.
 NEGLIGIBLE = 1e-13
-RIGID_TOL = 1e-8          # eigenvalue / largest eigenvalue below which a mode is rigid
 CONDITION_LIMIT = 1e8     # complex modal eigenvectors worse than this: use direct solves
 
 
@@ -164,8 +163,9 @@ class Prepared:
         return self.W.shape[0]
 
 
-def modal_split(system: LTVSystem):
-    """(rigid basis, elastic basis, omega^2) of the mean undamped system (eq. 30).
+def rigid_elastic(system: LTVSystem):
+    """(rigid basis, elastic basis, omega^2) of the mean undamped system (eq. 30), by the one
+    :func:`gearbox.model.modal.modal_split`, checked for what the periodic solvers need.
 
     Raises
     ------
@@ -175,28 +175,14 @@ def modal_split(system: LTVSystem):
         Mean stiffness indefinite, or a zero-frequency mode not shared by every W_m (it would be
         excited parametrically and cannot be removed exactly).
     """
-    M = np.asarray(system.M, dtype=float)
-    K = system.mean_stiffness()
-    try:
-        np.linalg.cholesky(M)
-        if not np.allclose(M, M.T, rtol=1e-12, atol=0):
-            raise np.linalg.LinAlgError
-    except np.linalg.LinAlgError:
-        raise SpecError([Problem("system.M", "must be symmetric positive definite",
-                                 f"shape {M.shape}")]) from None
-    w2, V = scipy.linalg.eigh(0.5 * (K + K.T), M)
-    top = max(float(np.abs(w2).max()), np.finfo(float).tiny)
-    if np.any(w2 < -RIGID_TOL * top):
-        raise SolverError(f"mean stiffness is not positive semi-definite (eigenvalue "
-                          f"{w2.min():.3e})")
-    is_rigid = w2 < RIGID_TOL * top
-    rigid, elastic = V[:, is_rigid], V[:, ~is_rigid]
+    split = modal_split(system.M, system.mean_stiffness(), system.dof_names)
+    rigid, elastic = split.rigid, split.elastic
     for m in system.meshes:
         leak = np.linalg.norm(m.W @ rigid) if rigid.size else 0.0
         if leak > 1e-7 * np.linalg.norm(m.W) * max(np.linalg.norm(rigid), 1e-300):
             raise SolverError(f"mesh {m.name!r}: a zero-frequency mode of the mean stiffness "
                               f"deflects the mesh (|W phi| = {leak:.3e}); it is not a rigid mode")
-    return rigid, elastic, w2[~is_rigid]
+    return rigid, elastic, split.elastic_omega2
 
 
 def prepare(system: LTVSystem, external_force=None) -> Prepared:
@@ -214,7 +200,7 @@ def prepare(system: LTVSystem, external_force=None) -> Prepared:
     if problems:
         raise SpecError(problems)
     force = external_force_coefficients(system, external_force)
-    rigid, elastic, omega2 = modal_split(system)
+    rigid, elastic, omega2 = rigid_elastic(system)
     nm = len(system.meshes)
     W = (np.concatenate([np.asarray(m.W, dtype=float) for m in system.meshes])
          if nm else np.zeros((0, system.n_dof)))

@@ -1,7 +1,7 @@
 """Exact periodic solution and Floquet multipliers of the LTV equations by shooting (paper §5).
 
 Harmonic balance cannot see parametric instability; the monodromy matrix can. In elastic modal
-coordinates eta (rigid coordinates removed exactly, see :func:`gearbox.solve.periodic.modal_split`)
+coordinates eta (rigid coordinates removed exactly, see :func:`gearbox.solve.periodic.rigid_elastic`)
 with the velocity scaled per mode, x = [eta, eta'/omega_j], the equations are x' = A(t) x + b(t).
 One integration over a period P of the fundamental matrix (x(0) = I) and of a particular solution
 (x(0) = 0) gives the monodromy Phi = X(P) and x_p = x(P); the periodic state is

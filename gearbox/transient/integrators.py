@@ -9,7 +9,7 @@ This module holds what the methods share or precompute:
 
 - :class:`CoefficientTable`: every mesh's a0, a1, a2 and e(theta) evaluated at many angles with
   one vectorized call (the hot loop must not pay ``FourierSeries.__call__`` per value);
-- :func:`modal_basis` and :func:`expm`: the mean-system modal basis and a scaling-and-squaring
+- :func:`expm` (the mean-system modal basis is :func:`gearbox.model.modal.modal_split`): a scaling-and-squaring
   matrix exponential, both numpy only, so that the fast method runs inside an FMU without scipy
   (scipy crashed some non-Python FMU hosts at exit, see ECOSYSTEM.md);
 - :class:`CollocationMatrices`: the exponential-collocation matrices of one sub-step size h.
@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from ..core.errors import SolverError
+from ..model.modal import modal_split
 
 
 # ---------------------------------------------------------------------------------------------
@@ -220,31 +221,6 @@ def expm(X: np.ndarray) -> np.ndarray:
     return E
 
 
-def modal_basis(M: np.ndarray, K: np.ndarray, rel_zero: float = 1e-9):
-    """Mass-normalized modes of the mean system (eq. 30): Phi^T M Phi = I, Phi^T K Phi = diag(lam).
-
-    Eigenvalues below ``rel_zero * max(lam)`` in magnitude are the rigid modes and set to 0.
-
-    Returns
-    -------
-    lam : ndarray (n,)  [rad^2/s^2]
-    Phi : ndarray (n, n)
-    """
-    try:
-        L = np.linalg.cholesky(M)
-    except np.linalg.LinAlgError:
-        raise SolverError("mass matrix is not positive definite") from None
-    Li = np.linalg.inv(L)
-    Kt = Li @ K @ Li.T
-    lam, V = np.linalg.eigh(0.5 * (Kt + Kt.T))
-    scale = max(float(np.abs(lam).max()), 1e-300)
-    if lam.min() < -rel_zero * scale:
-        raise SolverError(f"mean stiffness matrix is not positive semi-definite: smallest "
-                          f"eigenvalue {lam.min():.3e} rad^2/s^2 against largest {scale:.3e}")
-    lam = np.where(np.abs(lam) < rel_zero * scale, 0.0, lam)
-    return lam, Li.T @ V
-
-
 def lobatto_nodes(order: int) -> np.ndarray:
     """Gauss-Lobatto nodes on [0, 1] whose collocation has classical order ``order`` (2, 4, 6)."""
     if order == 2:
@@ -343,7 +319,8 @@ class ModalModel:
     def __init__(self, system, torque_dofs: np.ndarray):
         n = system.n_dof
         M = np.asarray(system.M, dtype=float)
-        lam, Phi = modal_basis(M, system.mean_stiffness())
+        split = modal_split(M, system.mean_stiffness(), system.dof_names)
+        lam, Phi = split.omega2, split.shapes
         omega = np.sqrt(lam)
         positive = omega[omega > 0]
         omega_ref = float(positive.min()) if positive.size else 1.0
