@@ -75,11 +75,11 @@ def main():
         system, o = config1(case)
         for ns in (2, 4):
             H = hb.HarmonicSet.paper(4, ns, o["mesh"], (o["shaft_i"], o["shaft_j"]))
-            rms = hb.speed_map(system, speeds, H, "pinion.y")
+            rms = hb.response_rms(system, speeds, H, "pinion.y")
             assert np.all(np.isfinite(rms)) and rms.max() > 0
             check = hb.solve(system, speeds[777], H).rms("pinion.y")
             assert abs(rms[777] - check) < 1e-10 * check
-            best = min(_timed(lambda: hb.speed_map(system, speeds, H, "pinion.y"))
+            best = min(_timed(lambda: hb.response_rms(system, speeds, H, "pinion.y"))
                        for _ in range(3))
             out(f"case {case:3s} n_m=4 n_s={ns}: |H|={len(H):4d}  2000-point LTV map "
                 f"{best:.3f} s  ({1e3 * best / 2000:.3f} ms/speed)")
@@ -87,11 +87,11 @@ def main():
         system, o = config1(case)
         H = hb.HarmonicSet.paper(4, 2, o["mesh"], (o["shaft_i"], o["shaft_j"]))
         few = speeds[::20]
-        exact = hb.speed_map(system, few, H, "pinion.y", tolerance=None)
-        t_lu = _timed(lambda: hb.speed_map(system, few, H, "pinion.y", tolerance=None))
+        exact = hb.response_rms(system, few, H, "pinion.y", tolerance=None)
+        t_lu = _timed(lambda: hb.response_rms(system, few, H, "pinion.y", tolerance=None))
         stats = {}
-        t_it = _timed(lambda: hb.speed_map(system, speeds, H, "pinion.y", statistics=stats))
-        fast = hb.speed_map(system, speeds, H, "pinion.y")[::20]
+        t_it = _timed(lambda: hb.response_rms(system, speeds, H, "pinion.y", statistics=stats))
+        fast = hb.response_rms(system, speeds, H, "pinion.y")[::20]
         err = float(np.max(np.abs(fast - exact) / exact))
         assert err < 1e-10 and stats["direct_fallbacks"] == 0
         lu_2000 = 2000 * t_lu / few.size

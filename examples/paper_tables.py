@@ -38,7 +38,8 @@ def run(out_dir=None, show: bool = True) -> dict:
         from gearbox.plot.results import plot_fig5
         kbar = np.logspace(-2, 2, 200)
         maps = {r: frequency_map(r, kbar) for r in (1.0, 1.25, 5.0)}
-        out["fig5"] = plot_fig5(maps, kbar, Path(out_dir) / "fig5.png")
+        out["fig5"] = Path(out_dir) / "fig5.png"
+        plot_fig5(maps, kbar, out["fig5"])
         if show:
             print(f"written {out['fig5']}")
     return out

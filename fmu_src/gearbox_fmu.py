@@ -362,22 +362,13 @@ class Gearbox(Fmi2Slave):
         return hb.solve(system, self._speed, self._harmonics, external_force=force or None)
 
     def _harmonic_set(self):
-        """The paper's set (eq. 38) of every mesh, n_mesh_harmonics and n_shaft_harmonics."""
-        from gearbox.solve import harmonic_balance as hb
-        from gearbox.model.assembly import mesh_base_orders
-        harmonics = None
-        for o in mesh_base_orders(self._tx).values():
-            h = hb.HarmonicSet.paper(int(self._params["n_mesh_harmonics"]),
-                                     int(self._params["n_shaft_harmonics"]), o["mesh"],
-                                     (o["shaft_i"], o["shaft_j"]))
-            harmonics = h if harmonics is None else harmonics | h
-        missing = sorted(set(hb.excitation_orders(self._system).tolist())
-                         - set(harmonics.orders.tolist()))
-        if missing:
-            self.log(f"steady_state: {len(missing)} excitation orders lie outside the harmonic "
-                     f"set (first: {missing[:8]}); raise n_mesh_harmonics/n_shaft_harmonics",
-                     Fmi2Status.warning)
-        return harmonics
+        """The paper's set (eq. 38) of every mesh with n_mesh_harmonics and n_shaft_harmonics,
+        plus every order the excitation contains: the rule of the library and the CLI
+        (:func:`gearbox.solve.harmonic_sets.paper_harmonic_set`)."""
+        from gearbox.solve.harmonic_sets import paper_harmonic_set
+        return paper_harmonic_set(self._tx, int(self._params["n_mesh_harmonics"]),
+                                  int(self._params["n_shaft_harmonics"]), system=self._system,
+                                  include_excitation=True)
 
     def _update_outputs(self):
         # order of fmu_variables.output_names: theta, q, q', then (dte, force) of each mesh

@@ -9,7 +9,7 @@ from gearbox.io.description_file import load
 from gearbox.core.errors import SolverError
 from gearbox.model.settings import ModelSettings, build
 from gearbox.solve.shooting import minimal_period
-from gearbox.solve.speed_map import paper_harmonic_set
+from gearbox.solve.harmonic_sets import paper_harmonic_set
 from gearbox.solve.stability import FloquetScanner
 from gearbox.transient.stepper import StepInputs
 from gearbox.transient.methods import create_stepper

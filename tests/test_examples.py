@@ -10,7 +10,8 @@ from gearbox.solve import harmonic_balance as hb
 from gearbox.io.description_file import load
 from gearbox.model.settings import ModelSettings, build
 from gearbox.solve.modes import modal_analysis
-from gearbox.solve.speed_map import paper_harmonic_set, steady_state
+from gearbox.solve.harmonic_sets import paper_harmonic_set
+from gearbox.solve.speed_map import steady_state
 from gearbox.transient.stepper import StepInputs
 from gearbox.transient.methods import create_stepper
 

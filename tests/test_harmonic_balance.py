@@ -205,11 +205,11 @@ def test_speed_map_equals_pointwise_solves(pair, model):
     system, info = pair
     H = hb.HarmonicSet.paper(3, 2, info["mesh"], info["shaft"])
     speeds = np.array([5.0, 33.3, 52.0, 140.0])
-    rms = hb.speed_map(system, speeds, H, "pinion.y", model=model)
+    rms = hb.response_rms(system, speeds, H, "pinion.y", model=model)
     one = hb.solve if model == "LTV" else hb.lti_response
     ref = [one(system, s, H).rms("pinion.y") for s in speeds]
     assert np.allclose(rms, ref, rtol=1e-10, atol=0)
-    rms_fn = hb.speed_map(system, speeds, lambda s: H, 1, model=model)
+    rms_fn = hb.response_rms(system, speeds, lambda s: H, 1, model=model)
     assert np.allclose(rms_fn, ref, rtol=1e-10, atol=0)
 
 
@@ -254,11 +254,11 @@ def test_bad_solver_input_raises(pair):
     with pytest.raises(SpecError, match="period_revs"):
         hb.solve(system, 10.0, H, external_force={0: FourierSeries.constant(0.0, 2)})
     with pytest.raises(SpecError, match="model"):
-        hb.speed_map(system, [10.0], H, 0, model="LTX")
+        hb.response_rms(system, [10.0], H, 0, model="LTX")
     with pytest.raises(SpecError, match="dof"):
-        hb.speed_map(system, [10.0], H, "nope")
+        hb.response_rms(system, [10.0], H, "nope")
     with pytest.raises(SpecError, match="speeds_hz"):
-        hb.speed_map(system, [10.0, 0.0], H, 0)
+        hb.response_rms(system, [10.0, 0.0], H, 0)
     with pytest.raises(SpecError, match="dof"):
         hb.solve(system, 10.0, H).rms("nope")
 
@@ -268,10 +268,10 @@ def test_bad_solver_input_raises(pair):
 def config1_case_iv():
     from gearbox.io import description_file as description_io
     from gearbox.model import settings as model
-    from gearbox.solve import speed_map as speedmaps
+    from gearbox.solve.harmonic_sets import paper_harmonic_set
     tx = description_io.load("config1")
     system = model.build(tx, model.ModelSettings(case="IV"))
-    return system, speedmaps.paper_harmonic_set(tx, 4, 2, system=system)
+    return system, paper_harmonic_set(tx, 4, 2, system=system)
 
 
 def test_iterative_speed_map_equals_direct_lu(config1_case_iv):
@@ -280,8 +280,8 @@ def test_iterative_speed_map_equals_direct_lu(config1_case_iv):
     system, H = config1_case_iv
     speeds = np.array([3.0, 28.12, 30.0, 48.5, 53.5, 120.0, 400.0, 911.0, 1800.0])
     stats = {}
-    fast = hb.speed_map(system, speeds, H, "pinion.y", statistics=stats)
-    exact = hb.speed_map(system, speeds, H, "pinion.y", tolerance=None)
+    fast = hb.response_rms(system, speeds, H, "pinion.y", statistics=stats)
+    exact = hb.response_rms(system, speeds, H, "pinion.y", tolerance=None)
     assert np.allclose(fast, exact, rtol=1e-10, atol=0)
     assert stats["tolerance"] == hb.SPEED_MAP_TOLERANCE and stats["direct_fallbacks"] == 0
     assert stats["iterative_solves"] == speeds.size and stats["preconditioner_gcd"] == 918
@@ -296,8 +296,8 @@ def test_iterative_solve_falls_back_to_lu_when_tolerance_is_unreachable(config1_
     system, H = config1_case_iv
     speeds = np.array([30.0, 53.5])
     stats = {}
-    fast = hb.speed_map(system, speeds, H, "pinion.y", tolerance=1e-30, statistics=stats)
-    exact = hb.speed_map(system, speeds, H, "pinion.y", tolerance=None)
+    fast = hb.response_rms(system, speeds, H, "pinion.y", tolerance=1e-30, statistics=stats)
+    exact = hb.response_rms(system, speeds, H, "pinion.y", tolerance=None)
     assert stats["direct_fallbacks"] == speeds.size
     assert np.allclose(fast, exact, rtol=1e-12, atol=0)
 
@@ -321,7 +321,7 @@ def test_batched_gmres_solves_independent_systems():
 def test_bad_tolerance_raises(pair, tolerance):
     system, info = pair
     with pytest.raises(SpecError, match="tolerance"):
-        hb.speed_map(system, [10.0], hb.HarmonicSet.from_orders([12]), 0, tolerance=tolerance)
+        hb.response_rms(system, [10.0], hb.HarmonicSet.from_orders([12]), 0, tolerance=tolerance)
 
 
 def test_batched_gmres_reports_a_breakdown_as_not_converged():

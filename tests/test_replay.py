@@ -24,7 +24,7 @@ from gearbox.model.settings import ModelSettings, build
 from gearbox.io.recorder import TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_STATE, Recorder
 from gearbox.io.replay import compare_arrays, replay, replay_run
 from gearbox.io.runlog import TransientLog, log_speed_map, log_steady_state, simulate
-from gearbox.solve.speed_map import compute_speed_map
+from gearbox.solve.speed_map import speed_map_of_system
 from gearbox.io.run_read import load_run
 from gearbox.transient.stepper import StepInputs
 from gearbox.transient.methods import create_stepper
@@ -123,7 +123,7 @@ def test_steady_state_and_speed_map_recompute_bit_identically(tmp_path, system):
                      model_settings=SETTINGS)
     report = replay(tmp_path / "ss.mcap")
     assert report.kind == "steady_state" and report.points == len(H) and report.bit_identical
-    res = compute_speed_map(system, [28.0, 45.0], H, ["pinion.y"], stability={"rtol": 1e-8})
+    res = speed_map_of_system(system, [28.0, 45.0], H, ["pinion.y"], stability={"rtol": 1e-8})
     assert np.all(res.max_multiplier > 0) and np.all(np.isin(res.stable, [0.0, 1.0]))
     log_speed_map(tmp_path / "map.mcap", res, description_text=TEXT, model_settings=SETTINGS)
     report = replay(tmp_path / "map.mcap")

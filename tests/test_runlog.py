@@ -20,7 +20,7 @@ from gearbox.io.recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS
                               TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS,
                               Recorder)
 from gearbox.io.runlog import STATE_ATTACHMENT, TransientLog, log_speed_map, log_steady_state
-from gearbox.solve.speed_map import compute_speed_map
+from gearbox.solve.speed_map import speed_map_of_system
 from gearbox.io.run_read import load_run
 from gearbox.transient.stepper import StepInputs, Stepper
 from gearbox.transient.methods import create_stepper
@@ -185,10 +185,10 @@ def test_speed_map_round_trip_is_exact(tmp_path, system):
     speeds = np.array([25.0, 40.0, 55.0])
     H = hb.HarmonicSet.paper(2, 1, 27 * 34, [34, 27])
     H2 = hb.HarmonicSet.paper(3, 1, 27 * 34, [34, 27])
-    res = compute_speed_map(system, speeds, lambda s: H if s < 50 else H2,
+    res = speed_map_of_system(system, speeds, lambda s: H if s < 50 else H2,
                             ["pinion.theta_z", "pinion.y"])
     assert res.harmonic_sets == (tuple(H.orders), tuple(H2.orders))
-    direct = hb.speed_map(system, speeds[:2], H, "pinion.y")
+    direct = hb.response_rms(system, speeds[:2], H, "pinion.y")
     assert np.array_equal(res.rms[:2, 1], direct) and np.all(res.rms > 0)
     res = dataclasses.replace(res, stable=np.array([1.0, 0.0, np.nan]),
                               max_multiplier=np.array([0.99, 1.2, np.nan]))

@@ -79,8 +79,8 @@ def _register_core(sub):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gearbox", description=__doc__.splitlines()[0])
-    from .. import __version__
-    parser.add_argument("--version", action="version", version=f"gearbox {__version__}")
+    from ..core.version import VERSION
+    parser.add_argument("--version", action="version", version=f"gearbox {VERSION}")
     sub = parser.add_subparsers(dest="command", required=True)
     _register_core(sub)
     # sub-commands defined next to the features they drive (steady states and maps, logs)

@@ -84,7 +84,7 @@ def write_build_info(folder, description: str | Path = DEFAULT_DESCRIPTION) -> d
     The description is validated and assembled here, so a broken one fails the build rather
     than the first simulation. Returns the build info (label, SHA-256, gear and mesh names).
     """
-    from .. import __version__
+    from ..core.version import VERSION
     from ..model.settings import build
 
     text, label = description_text(description)
@@ -93,7 +93,7 @@ def write_build_info(folder, description: str | Path = DEFAULT_DESCRIPTION) -> d
     info = {"label": label if label.startswith("embedded:") else Path(label).name,
             "description_file": DESCRIPTION_FILE, "description_sha256": text_hash(text),
             "gear_names": list(tx.gear_names), "mesh_names": [m.name for m in tx.meshes],
-            "gearbox_version": __version__,
+            "gearbox_version": VERSION,
             "built_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
     folder = Path(folder)
     (folder / BUILD_INFO).write_text(json.dumps(info, indent=1), encoding="utf-8")

@@ -284,7 +284,7 @@ class Recorder:
                  description_toml: str | None = None, attachments: Mapping | None = None,
                  fmu_path=None, flush_interval_s: float = 1.0, fsync: bool = False,
                  compression: str = "zstd", chunk_size: int = 1 << 20, buffer_rows: int = 512):
-        from .. import __version__
+        from ..core.version import VERSION
 
         problems: list = []
         if not isinstance(kind, str) or not kind:
@@ -336,12 +336,12 @@ class Recorder:
         self._wall_start = time.monotonic()
         try:
             import mcap
-            library = f"gearbox/{__version__} mcap-python/{getattr(mcap, '__version__', '?')}"
+            library = f"gearbox/{VERSION} mcap-python/{getattr(mcap, '__version__', '?')}"
             self._file = McapFile(self.path, compression=compression, chunk_size=chunk_size,
                                   library=library)
         except OSError as exc:
             raise LogError(f"cannot create log {self.path!r}: {exc.strerror}") from None
-        header = {"format": LOG_FORMAT, "gearbox_version": __version__, "kind": kind,
+        header = {"format": LOG_FORMAT, "gearbox_version": VERSION, "kind": kind,
                   "started_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
                   "compression": self._file.compression}
         text = None if description_toml is None else description_toml.encode("utf-8")

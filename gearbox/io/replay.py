@@ -253,7 +253,7 @@ def _replay_steady_state(run: Run, system):
 
 
 def _replay_speed_map(run: Run, system):
-    from ..solve.speed_map import compute_speed_map
+    from ..solve.speed_map import speed_map_of_system
 
     solver = run.solver
     if not all(k in solver for k in ("dofs", "harmonic_sets", "model")):
@@ -266,7 +266,7 @@ def _replay_speed_map(run: Run, system):
     lookup = {float(s): sets[int(i)] for s, i in zip(speeds, cols["harmonic_set"])}
     harmonics = sets[0] if len(sets) == 1 else (lambda s: lookup[float(s)])
     stability = solver.get("stability")
-    result = compute_speed_map(system, speeds, harmonics, solver["dofs"], model=solver["model"],
+    result = speed_map_of_system(system, speeds, harmonics, solver["dofs"], model=solver["model"],
                                stability=stability)
     replayed = np.column_stack([result.speeds_hz, result.rms, result.set_index, result.stable,
                                 result.max_multiplier])
@@ -276,7 +276,7 @@ def _replay_speed_map(run: Run, system):
 
 def replay_run(run: Run) -> ReplayReport:
     """Replay a loaded :class:`~gearbox.io.run_read.Run` (see :func:`replay`)."""
-    from .. import __version__
+    from ..core.version import VERSION
 
     with tempfile.TemporaryDirectory(prefix="gearbox-replay-") as tmp:
         system = _build_system(run, tmp)
@@ -288,7 +288,7 @@ def replay_run(run: Run) -> ReplayReport:
             points, comparisons = _replay_speed_map(run, system)
     return ReplayReport(run.path, run.kind, run.status, points, tuple(comparisons),
                         max(c.max_abs for c in comparisons), max(c.max_rel for c in comparisons),
-                        all(c.bit_identical for c in comparisons), run.version, __version__)
+                        all(c.bit_identical for c in comparisons), run.version, VERSION)
 
 
 def replay(path) -> ReplayReport:

@@ -1,7 +1,7 @@
 """The log layout of every kind of run, and the one adapter between runs and the recorder.
 
 Scripts, the CLI, the FMU and replays write and read logs only through this module (reading,
-:func:`load_run` and :class:`Run`, lives in :mod:`gearbox.io.run_read` and is re-exported here), so
+:func:`load_run` and :class:`Run`, lives in :mod:`gearbox.io.run_read`), so
 a log of each kind of run has one layout (Foxglove conventions; field names are the library's
 DOF, gear and mesh names):
 
@@ -62,14 +62,13 @@ import numpy as np
 from ..core.errors import LogError, Problem, SolverError, SpecError
 from .log_points import PointOutputs
 from ..model.settings import ModelSettings
-from .run_read import KINDS, Run, load_run  # noqa: F401  (re-exported)
-from ..solve.speed_map import SpeedMapResult, compute_speed_map  # noqa: F401  (re-exported)
+from .run_read import KINDS
+from ..solve.speed_map import SpeedMapResult
 from .recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS, TOPIC_SPEED_MAP_POINTS,
                        TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS, Recorder)
 
 __all__ = ["KINDS", "STE_MODES", "STATE_ATTACHMENT", "TransientLog", "log_steady_state",
-           "log_speed_map", "compute_speed_map", "SpeedMapResult", "simulate",
-           "SimulationSummary", "load_run", "Run", "input_fields", "output_fields",
+           "log_speed_map", "simulate", "SimulationSummary", "input_fields", "output_fields",
            "state_fields", "STATS_FIELDS"]
 
 STE_MODES = ("add", "replace")                # encoded as their index in /gear/inputs
@@ -570,7 +569,7 @@ def log_steady_state(path, steady_state, *, description_text: str,
 def log_speed_map(path, result: SpeedMapResult, *, description_text: str,
                   model_settings: ModelSettings, description_label: str = "", base_dir=None,
                   metadata=None, **recorder_options) -> None:
-    """Log a speed map (:class:`SpeedMapResult`, e.g. from :func:`compute_speed_map`)."""
+    """Log a speed map (:class:`SpeedMapResult`, e.g. from :func:`speed_map_of_system`)."""
     r = result
     n = len(r.speeds_hz)
     shapes = {"rms": (np.shape(r.rms), (n, len(r.dofs))), "set_index": (np.shape(r.set_index),

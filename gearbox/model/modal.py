@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ..core.errors import Problem, SolverError, SpecError
 
@@ -100,11 +99,17 @@ def modal_split(M: np.ndarray, K: np.ndarray, dof_names=None) -> ModalSplit:
         lam, v = np.linalg.eigh(0.5 * (A + A.T))
         phi = inv_l[:, None] * v
     else:
+        # M = L L^T: the standard problem of L^-1 K L^-T (numpy only: the FMU's stepper uses
+        # this split, and an FMU should not need scipy)
         try:
-            lam, phi = scipy.linalg.eigh(0.5 * (K + K.T), M)
+            L = np.linalg.cholesky(M)
         except np.linalg.LinAlgError:
             raise SpecError([Problem("system.M", "must be symmetric positive definite",
                                      "Cholesky factorisation failed")]) from None
+        Li = np.linalg.inv(L)
+        A = Li @ K @ Li.T
+        lam, v = np.linalg.eigh(0.5 * (A + A.T))
+        phi = Li.T @ v
     if not np.isfinite(lam).all():
         raise SpecError([Problem("system.K", "must give finite eigenvalues (a description "
                                  "value is too large or too small)", "non-finite eigenvalues")])

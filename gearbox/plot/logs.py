@@ -1,7 +1,8 @@
 """Figures of a logged run (``gearbox log plot``): time histories, spectra, speed maps as PNG.
 
-Drawing only: the data come from :func:`gearbox.io.runlog.load_run`; matplotlib runs with the
-Agg backend (no display needed).
+Drawing only: the data come from :func:`gearbox.io.run_read.load_run`; figures are made without
+pyplot and without choosing a backend (:func:`gearbox.plot.results.new_figure`), so no display
+is needed and a user's matplotlib set-up is left alone.
 """
 from __future__ import annotations
 
@@ -11,15 +12,9 @@ import numpy as np
 
 from ..io.recorder import TOPIC_OUTPUTS, TOPIC_SPEED_MAP_POINTS
 from ..io.run_read import Run
+from .results import new_figure
 
 __all__ = ["plot_run", "amplitude_spectrum"]
-
-
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
 
 
 def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -36,14 +31,14 @@ def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def _transient(run: Run, out: Path) -> list[Path]:
-    plt = _plt()
     cols = run.columns(TOPIC_OUTPUTS)
     t = cols["t"]
     meshes = run.names("mesh_names")
     gears = run.names("gear_names")
     written = []
     rows = 2 * len(meshes) + 1
-    fig, axes = plt.subplots(rows, 1, figsize=(9, 2.2 * rows), sharex=True, squeeze=False)
+    fig = new_figure((9, 2.2 * rows))
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)
     axes = axes[:, 0]
     for i, m in enumerate(meshes):
         axes[2 * i].plot(t, cols[f"{m}.dte"] * 1e6, lw=0.8)
@@ -61,11 +56,10 @@ def _transient(run: Run, out: Path) -> list[Path]:
     fig.tight_layout()
     path = out / "time_history.png"
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     written.append(path)
 
-    fig, axes = plt.subplots(len(meshes) or 1, 2, figsize=(10, 3 * max(1, len(meshes))),
-                             squeeze=False)
+    fig = new_figure((10, 3 * max(1, len(meshes))))
+    axes = fig.subplots(len(meshes) or 1, 2, squeeze=False)
     # skip the start-up transient: spectra of the second half of the run
     half = len(t) // 2
     for i, m in enumerate(meshes):
@@ -80,17 +74,16 @@ def _transient(run: Run, out: Path) -> list[Path]:
     fig.tight_layout()
     path = out / "spectra.png"
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     written.append(path)
     return written
 
 
 def _steady_state(run: Run, out: Path) -> list[Path]:
-    plt = _plt()
     st = run.steady_state()
     rms = st.rms()
     top = [int(i) for i in np.argsort(-rms)[:4] if rms[i] > 0] or [0]
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7))
+    fig = new_figure((9, 7))
+    a1, a2 = fig.subplots(2, 1)
     t, q = st.time_history(points_per_period=512)
     for i in top:
         a1.plot(t, q[i] - q[i].mean(), lw=0.8, label=st.dof_names[i])
@@ -107,7 +100,6 @@ def _steady_state(run: Run, out: Path) -> list[Path]:
     fig.tight_layout()
     path = out / "steady_state.png"
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return [path]
 
 

@@ -107,11 +107,13 @@ def order_map(t, speed, signal, window_s: float = 0.04, max_order: float = 120.0
 
 
 def _plot(speed, rms, steady, waterfall, path, show):
-    import matplotlib
-    if not show:
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 4.2))
+    if show:          # a window: pyplot, with the user's backend
+        import matplotlib.pyplot as plt
+        fig = plt.figure(figsize=(13, 4.2))
+    else:
+        from ..plot.results import new_figure
+        fig = new_figure((13, 4.2))
+    ax, ax2 = fig.subplots(1, 2)
     ws, orders, amp = waterfall
     level = 20 * np.log10(np.maximum(amp.T, amp.max() * 1e-5))
     mesh = ax2.pcolormesh(ws, orders, level, shading="nearest", cmap="viridis")
@@ -129,5 +131,4 @@ def _plot(speed, rms, steady, waterfall, path, show):
     fig.savefig(path, dpi=120)
     if show:
         plt.show()
-    plt.close(fig)
 

@@ -48,7 +48,8 @@ def run(out: Path, quick: bool = False) -> dict:
     kbar = np.logspace(-2, 2, 60 if quick else 200)
     maps = {r: frequency_map(r, kbar) for r in FIG5_RATIOS}
     written = {"tables": out / "tables.txt", "modes": out / "modes_config1.json",
-               "tables_png": plots.plot_modes_table(rows_by, out / "tables.png"),
-               "fig5": plots.plot_fig5(maps, kbar, out / "fig5.png")}
+               "tables_png": out / "tables.png", "fig5": out / "fig5.png"}
+    plots.plot_modes_table(rows_by, written["tables_png"])
+    plots.plot_fig5(maps, kbar, written["fig5"])
     print("\nwritten:\n" + "\n".join(f"  {k}: {v}" for k, v in written.items()))
     return written

@@ -19,7 +19,8 @@ import numpy as np
 from ..solve import harmonic_balance as hb
 from ..io.description_file import embedded_text, parse_text
 from ..model.settings import CASES, ModelSettings, build
-from ..solve.speed_map import paper_harmonic_set, speed_map
+from ..solve.harmonic_sets import paper_harmonic_set
+from ..solve.speed_map import speed_map
 
 DOF = "pinion.y"
 # Table 6 of the paper, Y1 r.m.s. as printed (its unit label is garbled in the source text)
@@ -58,8 +59,9 @@ def response_at_30hz(out: Path, text: str, quick: bool) -> dict:
         _, q = st.time_history(t_int)
         gap = np.sqrt(np.mean((q[i] - x) ** 2)) / st.rms(DOF)
         tag = f"hb_ns{n_s}_nm{n_m}"
-        written[f"{tag}_png"] = plot_response(
-            st, DOF, out / f"response_30hz_{tag}.png", verify=(t_int, x),
+        written[f"{tag}_png"] = out / f"response_30hz_{tag}.png"
+        plot_response(
+            st, DOF, written[f"{tag}_png"], verify=(t_int, x),
             title=f"config1 case II, {DOF} at 30 Hz: HB n_s={n_s}, n_m={n_m} vs time integration")
         log_steady_state(out / f"response_30hz_{tag}.mcap", st, description_text=text,
                          model_settings=settings, description_label="embedded:config1")
@@ -90,8 +92,9 @@ def speed_maps(out: Path, text: str, quick: bool) -> tuple[dict, list, dict]:
                           description_label="embedded:config1")
             written[f"case{case}_{model}_log"] = path
             table[(case, model)] = [r.rms_of(DOF)[np.argmin(abs(speeds - c))] for c in check]
-        written[f"case{case}_png"] = plot_speed_maps(
-            results, out / f"speed_map_case{case}.png",
+        written[f"case{case}_png"] = out / f"speed_map_case{case}.png"
+        plot_speed_maps(
+            results, written[f"case{case}_png"],
             f"config1, case {case}: r.m.s. of {DOF} (paper Figs. 16-17)")
         ranges = results["LTV"].unstable_ranges()
         lines.append(f"case {case}: {speeds.size} speeds; parametrically unstable (LTV, Floquet): "

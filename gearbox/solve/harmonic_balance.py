@@ -44,7 +44,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import scipy.linalg
 
 from ..core.errors import Problem, SolverError, SpecError
 from ..core.fourier import FourierSeries
@@ -182,6 +181,7 @@ def solve_full(system: LTVSystem, speed_hz: float, harmonics, *, external_force=
     A[a0 * n:(a0 + 1) * n, n * nh:] = G
     A[n * nh:, a0 * n:(a0 + 1) * n] = G.T
     rhs = np.concatenate([force_matrix(prep, hs).T.ravel(), np.zeros(nr)])
+    import scipy.linalg       # here: importing gearbox costs no scipy (FMU hosts, start-up)
     x = scipy.linalg.solve(A, rhs)
     Q = x[:n * nh].reshape(nh, n).T[:, one_sided(hs, H)]
     res, err = _diagnostics(prep, H, Q, w0)
@@ -313,9 +313,9 @@ def _tolerance(tolerance):
     return t
 
 
-def speed_map(system: LTVSystem, speeds_hz, harmonics, dof, *, model: str = "LTV",
-              external_force=None, tolerance: float | None = SPEED_MAP_TOLERANCE,
-              statistics: dict | None = None) -> np.ndarray:
+def response_rms(system: LTVSystem, speeds_hz, harmonics, dof, *, model: str = "LTV",
+                 external_force=None, tolerance: float | None = SPEED_MAP_TOLERANCE,
+                 statistics: dict | None = None) -> np.ndarray:
     """r.m.s. of the dynamic response of one DOF against speed (paper §6, Figs. 16-17).
 
     Parameters

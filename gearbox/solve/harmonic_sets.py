@@ -13,11 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import Problem, SpecError
+from ..model.assembly import mesh_base_orders
+from ..model.description import Transmission
 from ..model.system import LTVSystem
 
 from .periodic import excitation_orders, stiffness_orders, two_sided
 
-__all__ = ["HarmonicSet", "SteadyState", "as_set"]
+__all__ = ["HarmonicSet", "SteadyState", "as_set", "paper_harmonic_set"]
 
 # ---------------------------------------------------------------------------------------------
 # harmonic sets
@@ -153,6 +155,36 @@ def as_set(harmonics) -> HarmonicSet:
     return harmonics if isinstance(harmonics, HarmonicSet) else HarmonicSet.from_orders(harmonics)
 
 
+def paper_harmonic_set(tx: Transmission, mesh_harmonics: int, shaft_harmonics: int,
+                       system=None, include_excitation: bool = False) -> HarmonicSet:
+    """The paper's (n_s, n_m) set of eq. (38) for every mesh of the train, united.
+
+    Orders |n f_m + m f_si + m' f_sj|, n <= n_m, |m|, |m'| <= n_s, per mesh. When the system has
+    no shaft-order content at all, shaft sidebands are dropped (they would be exactly zero).
+    ``include_excitation`` adds every order the excitation itself contains (STE force a0 e,
+    a1 e): a set that misses a forced order misses that part of the response entirely, and no
+    residual-based error estimate can see it.
+    """
+    orders = mesh_base_orders(tx)
+    out = HarmonicSet.from_orders([0])
+    for m in tx.meshes:
+        o = orders[m.name]
+        ns = shaft_harmonics
+        if system is not None and not _has_shaft_orders(system, o["mesh"]):
+            ns = 0
+        out = out | HarmonicSet.paper(mesh_harmonics, ns, o["mesh"], [o["shaft_i"], o["shaft_j"]])
+    if include_excitation and system is not None:
+        forced = excitation_orders(system)
+        if len(forced):
+            out = out | HarmonicSet.from_orders(forced)
+    return out
+
+
+def _has_shaft_orders(system, mesh_order: int) -> bool:
+    return any(np.any(s.orders % mesh_order != 0)
+               for m in system.meshes for s in (m.a0, m.a1, m.a2, m.ste))
+
+
 # ---------------------------------------------------------------------------------------------
 # result
 # ---------------------------------------------------------------------------------------------
@@ -252,6 +284,13 @@ class SteadyState:
         """r.m.s. of the dynamic part (k > 0) of one DOF (name or index), or of all (array)."""
         ms = 2.0 * np.sum(np.abs(self.Q[:, self.harmonics > 0]) ** 2, axis=1)
         return np.sqrt(ms) if dof is None else float(np.sqrt(ms[self._index(dof)]))
+
+    def plot(self, dof, axes=None, verify=None):
+        """Order spectrum and time history of one DOF
+        (:func:`gearbox.plot.results.draw_steady_state`); draws into two ``axes`` or a new
+        figure and returns the two axes."""
+        from ..plot.results import draw_steady_state
+        return draw_steady_state(self, dof, axes, verify=verify)
 
     def spectrum(self, dof):
         """(frequencies [Hz], single-sided amplitudes): |Q_0| at 0 Hz, 2|Q_k| (peak) above."""

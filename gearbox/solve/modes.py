@@ -62,6 +62,12 @@ class ModalResult:
         """(n_dof, n_modes) mass-normalised."""
         return np.column_stack([m.shape for m in self.modes])
 
+    def plot(self, ax=None):
+        """Natural frequencies coloured by mode type (:func:`gearbox.plot.results.draw_modes`);
+        draws into ``ax`` or a new figure and returns the axes."""
+        from ..plot.results import draw_modes
+        return draw_modes(self, ax)
+
     def as_dict(self) -> dict:
         return {"frequencies_hz": self.frequencies_hz.tolist(), "rigid_modes": self.rigid_modes,
                 "dof_names": list(self.dof_names), "modes": [m.as_dict() for m in self.modes]}

@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg
 
 from ..model.assembly import assemble_support, gear_dofs
 from ..model.kinematics import mesh_geometry
@@ -55,6 +54,7 @@ class PairModel:
     def natural_frequencies_hz(self) -> np.ndarray:
         """The three natural frequencies, ascending. [Hz]"""
         M, K = self.matrices()
+        from scipy import linalg  # here: importing gearbox costs no scipy
         lam = linalg.eigvals(K, M)
         return np.sort(np.sqrt(np.abs(lam.real))) / (2 * np.pi)
 

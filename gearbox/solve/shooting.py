@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from math import gcd
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .periodic import (check_speed, excitation_orders, external_force_coefficients, prepare,
                         stiffness_orders)
@@ -114,6 +113,7 @@ def _integrate(eq: _Equations, period: float, columns: int, rtol: float, rigid: 
     y0 = [np.eye(n2, columns).ravel()]
     if rigid:
         y0 += [np.zeros(n2), np.zeros(3 * nr)]
+    from scipy.integrate import solve_ivp   # here: importing gearbox costs no scipy
     sol = solve_ivp(rhs, (0.0, period), np.concatenate(y0), method="DOP853", rtol=rtol,
                     atol=rtol * 1e-3)
     if not sol.success:
@@ -173,6 +173,7 @@ class ShootingResult:
             A, b, fr = eq.matrices(t)
             return np.concatenate([A @ y[:2 * ne] + b, y[2 * ne + nr:], fr])
 
+        from scipy.integrate import solve_ivp
         sol = solve_ivp(rhs, (0.0, self.period), x0, method="DOP853", rtol=self.rtol,
                         atol=self.rtol * 1e-3 * np.abs(x0).max(), t_eval=tt[order],
                         dense_output=False)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import harmonic_balance as hb
-from ..model.assembly import mesh_base_orders
+from .harmonic_sets import paper_harmonic_set
 from ..core.errors import Problem, SpecError
 from ..model.settings import ModelSettings, build
 from ..model.description import Transmission
@@ -65,6 +65,12 @@ class SpeedMapResult:
         ends = np.concatenate([bad[breaks], [bad[-1]]])
         return [(float(self.speeds_hz[a]), float(self.speeds_hz[b])) for a, b in zip(starts, ends)]
 
+    def plot(self, ax=None, dofs=None, label: str = ""):
+        """r.m.s. against speed, unstable speeds drawn apart
+        (:func:`gearbox.plot.results.draw_speed_map`); returns the axes."""
+        from ..plot.results import draw_speed_map
+        return draw_speed_map(self, ax, label=label, dofs=dofs)
+
     def as_dict(self) -> dict:
         def clean(a):
             return [None if not np.isfinite(v) else float(v) for v in np.ravel(a)]
@@ -88,10 +94,10 @@ def check_speeds(speeds) -> np.ndarray:
     return s
 
 
-def compute_speed_map(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
+def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
                       stability: dict | None = None, progress=None,
                       chunk: int = 200) -> SpeedMapResult:
-    """r.m.s. of each DOF against speed (:func:`harmonic_balance.speed_map`) and, with
+    """r.m.s. of each DOF against speed (:func:`harmonic_balance.response_rms`) and, with
     ``stability`` (e.g. :data:`DEFAULT_STABILITY`), the Floquet multipliers of each LTV speed.
 
     ``harmonics`` is a HarmonicSet, a sequence of orders, or a callable speed -> set.
@@ -135,7 +141,7 @@ def compute_speed_map(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
             H = hb.HarmonicSet.from_orders(sets[int(key)])
             for c, d in enumerate(dofs):
                 stats = {}
-                rms[sel, c] = hb.speed_map(system, speeds[sel], H, d, model=model,
+                rms[sel, c] = hb.response_rms(system, speeds[sel], H, d, model=model,
                                            statistics=stats)
                 _merge_statistics(solver, stats)
         if scanner is not None:
@@ -158,36 +164,6 @@ def _merge_statistics(total: dict, stats: dict) -> None:
         total["preconditioner_gcd"] = int(stats["preconditioner_gcd"])
 
 
-def paper_harmonic_set(tx: Transmission, mesh_harmonics: int, shaft_harmonics: int,
-                       system=None, include_excitation: bool = False) -> hb.HarmonicSet:
-    """The paper's (n_s, n_m) set of eq. (38) for every mesh of the train, united.
-
-    Orders |n f_m + m f_si + m' f_sj|, n <= n_m, |m|, |m'| <= n_s, per mesh. When the system has
-    no shaft-order content at all, shaft sidebands are dropped (they would be exactly zero).
-    ``include_excitation`` adds every order the excitation itself contains (STE force a0 e,
-    a1 e): a set that misses a forced order misses that part of the response entirely, and no
-    residual-based error estimate can see it.
-    """
-    orders = mesh_base_orders(tx)
-    out = hb.HarmonicSet.from_orders([0])
-    for m in tx.meshes:
-        o = orders[m.name]
-        ns = shaft_harmonics
-        if system is not None and not _has_shaft_orders(system, o["mesh"]):
-            ns = 0
-        out = out | hb.HarmonicSet.paper(mesh_harmonics, ns, o["mesh"], [o["shaft_i"], o["shaft_j"]])
-    if include_excitation and system is not None:
-        forced = hb.excitation_orders(system)
-        if len(forced):
-            out = out | hb.HarmonicSet.from_orders(forced)
-    return out
-
-
-def _has_shaft_orders(system, mesh_order: int) -> bool:
-    return any(np.any(s.orders % mesh_order != 0)
-               for m in system.meshes for s in (m.a0, m.a1, m.a2, m.ste))
-
-
 def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
               mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
               stability: bool = True, progress=None, system=None) -> SpeedMapResult:
@@ -198,7 +174,7 @@ def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
     H = harmonics if harmonics is not None else paper_harmonic_set(
         tx, mesh_harmonics, shaft_harmonics, system=sys_, include_excitation=True)
     dofs = (dofs,) if isinstance(dofs, str) else tuple(dofs)
-    return compute_speed_map(sys_, speeds_hz, H, dofs, model=settings.model,
+    return speed_map_of_system(sys_, speeds_hz, H, dofs, model=settings.model,
                              stability=dict(DEFAULT_STABILITY) if stability else None,
                              progress=progress)
 
