@@ -6,7 +6,7 @@ Measures, in one run:
   III and IV (shaft-order stiffness: one coupled harmonic class) by preconditioned GMRES against
   LU (measured on every 20th speed in the same run);
 - harmonic balance time per speed against scipy RK45 run from rest to steady state (14 / (zeta_1
-  omega_1) plus one mesh cycle, MODEL.md §5) at a few speeds, with the agreement of the two;
+  omega_1) plus one mesh cycle, docs/model.md §5) at a few speeds, with the agreement of the two;
 - shooting (one mesh cycle, DOP853 rtol 1e-12) time per speed.
 Results are asserted valid before they are timed and written to benchmarks/results/.
 

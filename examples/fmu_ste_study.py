@@ -13,7 +13,7 @@ solved here directly (no stepper). The input is held over each communication ste
 hold), which scales a sine's fundamental by sinc(w h / 2) and delays it by h/2; the comparison
 includes that factor. The deflection is rebuilt from the outputs as dte(t_k+1) + e held over
 the step ending there (the source's output at t_k), since ``mesh.dte`` subtracts the held STE.
-The resonance is the 656 Hz torsion/mesh mode (MODEL.md §7).
+The resonance is the 656 Hz torsion/mesh mode (docs/model.md §7).
 
     python examples/fmu_ste_study.py [--quick] [--show] [--out DIR]
 """

@@ -8,7 +8,7 @@ from :mod:`gearbox.fmi.variables`; the physics is the library's: the system from
 :func:`gearbox.model.settings.build`, time integration by :class:`gearbox.transient.stepper.Stepper`, the steady
 state by :func:`gearbox.solve.harmonic_balance.solve`. See docs/fmu.md.
 
-Rules this adapter keeps (ECOSYSTEM.md): no exception ever leaves a setter, ``do_step`` or an
+Rules this adapter keeps (docs/fmu.md): no exception ever leaves a setter, ``do_step`` or an
 initialisation call (pythonfmu turns it into fmi2Fatal and a corrupt instance); a problem is
 logged at error level naming its cause and ``do_step`` returns False (fmi2Discard); the
 instance stays usable (a later step, a state restore or a reset works). Run-time imports are

@@ -1,7 +1,7 @@
 """Hand-built LTV systems for the periodic-solver tests (no dependence on the assembly module).
 
 - :func:`gear_pair`: two rigid 6-DOF spur gears on flexible supports joined by one mesh along Y
-  (centres on X), MODEL.md §2 rows w0 = [p, r1 e x p, -p, r2 e x p], w1 = [0, z x p, 0, -z x p];
+  (centres on X), docs/model.md §2 rows w0 = [p, r1 e x p, -p, r2 e x p], w1 = [0, z x p, 0, -z x p];
   no support in theta_z, so the counter-rotation of the pair is a rigid mode shared by W.
 - :func:`oscillator`: one DOF, y'' + c(t) y' + k(t) y = f(t), as a one-mesh system.
 """

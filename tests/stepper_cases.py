@@ -4,7 +4,7 @@
   closed forms apply (free vibration, receptance, Mathieu-type pumping).
 - ``gear_pair``: two 6-DOF gears like the paper's configuration 1 (27/34 teeth, masses 0.137 and
   0.218 kg, shafts 9.88e6 N/m, axial 3.25e8 N/m, mesh k = 9.04e5 N/m along Y, centres on X;
-  MODEL.md §7), with time-varying a0, a1, a2 and STE at mesh and shaft orders.
+  docs/model.md §7), with time-varying a0, a1, a2 and STE at mesh and shaft orders.
 """
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def gear_pair(damping=1e-5, variation=1.0, ste_amplitude=1e-6, rocking_scale=0.0
     Ks = np.zeros((12, 12))
     Ks[:6, :6], Ks[6:, 6:] = blocks
     r1, r2 = radii
-    # line of action +Y, contact line along Z (MODEL.md §2 with e = X, phi = 0, spur)
+    # line of action +Y, contact line along Z (docs/model.md §2 with e = X, phi = 0, spur)
     w0 = np.zeros(12)
     w0[[1, 5, 7, 11]] = [1.0, r1, -1.0, r2]
     w1 = np.zeros(12)

@@ -1,6 +1,6 @@
 """Cross-method tier on configuration 1: harmonic balance against time integration, the
 paper's harmonic-set comparison at 30 Hz, and Floquet stability against divergence of a time
-integration. References: Vinayak et al. (1995) §5.3 (Figs. 10-13), MODEL.md §5."""
+integration. References: Vinayak et al. (1995) §5.3 (Figs. 10-13), docs/model.md §5."""
 import numpy as np
 import pytest
 

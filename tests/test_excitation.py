@@ -2,7 +2,7 @@
 
 Tiers: analytic (closed-form patterns, exact Fourier round trips), cross-method (closed form
 against brute-force geometry + FFT, exact spur integration against the helical sampling path),
-bookkeeping (eq. 38 base orders for the paper's 27/34 pair, MODEL.md §5) and validation.
+bookkeeping (eq. 38 base orders for the paper's 27/34 pair, docs/model.md §5) and validation.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from gearbox.excitation.patterns import (contact_length_cycle_coefficients,
                                          loaded_ste_cycle_coefficients, loaded_ste_pattern)
 from gearbox.core.fourier import FourierSeries
 
-B = 0.01984           # config. 1 face width [m] (MODEL.md §7)
+B = 0.01984           # config. 1 face width [m] (docs/model.md §7)
 EPS = 0.0353 / B      # contact ratio that gives the paper's mean contact length 35.3 mm
 
 

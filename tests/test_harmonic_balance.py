@@ -1,4 +1,4 @@
-"""Harmonic balance of the LTV equations (paper §5, eqs. 31-38; MODEL.md §5).
+"""Harmonic balance of the LTV equations (paper §5, eqs. 31-38; docs/model.md §5).
 
 Tiers: cross-method (reduced Woodbury solve vs full physical Galerkin solve vs the paper's Newton
 iteration vs time integration), analytic (LTI receptance harmonic by harmonic, rigid-mode closed

@@ -1,5 +1,5 @@
 """Published tier, forced response: the qualitative claims of Vinayak, Singh & Padmanabhan
-(1995) §5-6 for configuration 1 (MODEL.md §6), with the representative excitation of
+(1995) §5-6 for configuration 1 (docs/model.md §6), with the representative excitation of
 gearbox.excitation.paper_cases (the paper's LDP amplitudes are not published, so only resonance
 locations and LTI/LTV relations are checked, not Table 6's amplitudes).
 

@@ -1,6 +1,6 @@
 """Published tier: the analytical columns of Tables 2, 3 and 4 of
 Vinayak, Singh & Padmanabhan, J. Sound Vib. 185(1), 1-32 (1995), row by row, with the parameter
-reading of MODEL.md §7 (examples/config*.toml). Tolerance: 1 % per mode (the reading reproduces
+reading of docs/model.md §7 (examples/config*.toml). Tolerance: 1 % per mode (the reading reproduces
 the tables to < 1 %); rigid modes below 1e-3 Hz; rigid-mode counts 1, 4 and 2 (§4.2-4.4).
 """
 import pytest
@@ -39,13 +39,13 @@ def test_rigid_mode_count(config, count):
 
 
 def test_three_dof_model_config1():
-    """§4.2, Fig. 4b: 656, 1126, 1445 Hz within 1 Hz (MODEL.md §7 gives 656.0, 1126.7, 1445.5)."""
+    """§4.2, Fig. 4b: 656, 1126, 1445 Hz within 1 Hz (docs/model.md §7 gives 656.0, 1126.7, 1445.5)."""
     f = pair_model(load("config1")).natural_frequencies_hz()
     for ours, ref in zip(f, (656.0, 1126.0, 1445.0)):
         assert abs(ours - ref) <= 1.0
 
 
-# MODEL.md §7: mode types of configuration 1 found with this reading
+# docs/model.md §7: mode types of configuration 1 found with this reading
 CONFIG1_KINDS = ["rigid", "torsion", "bending_normal_loa", "bending_along_loa",
                  "bending_normal_loa", "bending_along_loa", "rocking", "rocking", "rocking",
                  "rocking", "axial", "axial"]
@@ -58,6 +58,6 @@ def test_config1_mode_type(k, kind):
 
 
 def test_config1_torsion_mode_is_mesh_dominated():
-    """MODEL.md §7: the 656 Hz torsional mode holds about 72 % of its strain energy in the mesh."""
+    """docs/model.md §7: the 656 Hz torsional mode holds about 72 % of its strain energy in the mesh."""
     share = result("config1").modes[1].strain_shares["mesh:mesh"]
     assert 0.70 <= share <= 0.74

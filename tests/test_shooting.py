@@ -1,4 +1,4 @@
-"""Shooting: exact periodic solution and Floquet multipliers (paper §5; MODEL.md §5).
+"""Shooting: exact periodic solution and Floquet multipliers (paper §5; docs/model.md §5).
 
 Tiers: cross-method (complete-set harmonic balance vs shooting, <= 1e-6 relative, on a 12-DOF pair
 with a rigid mode, time-varying mesh stiffness and STE), analytic (Mathieu first instability

@@ -1,6 +1,6 @@
 """Tests of the time steppers (gearbox.transient.stepper, gearbox.transient.integrators).
 
-Tiers (STYLE.md): analytic (closed forms of 1-DOF systems, energy of an undamped LTI step,
+Tiers: analytic (closed forms of 1-DOF systems, energy of an undamped LTI step,
 the rigid-mode acceleration), cross-method (the exponential "fast" method against scipy's DOP853
 at tight tolerance on the 12-DOF LTV pair of tests/stepper_cases.py, with its observed order of
 convergence), and the contract the FMU adapter relies on (communication steps, state

@@ -3,7 +3,7 @@
 Every periodic quantity of a train at constant speed (contact length, offset, STE, stiffness
 coefficients, response) is a real function of the reference gear angle theta [rad] with the
 common period ``2*pi*period_revs``: ``period_revs`` reference revolutions after which every gear
-and every mesh are back in phase (MODEL.md §5; 34 pinion revolutions for a 27/34 pair). Its
+and every mesh are back in phase (docs/model.md §5; 34 pinion revolutions for a 27/34 pair). Its
 harmonics are integer *base orders* k, i.e. k / period_revs events per reference revolution:
 
     f(theta) = c_0 + 2 Re sum_{k>0} c_k exp(i k theta / period_revs)

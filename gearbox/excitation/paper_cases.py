@@ -2,7 +2,7 @@
 
 The paper took contact length and STE from a contact program (LDP) and shows them only as plots
 (Figs. 8-9, no amplitudes), so these cases are a representative, documented stand-in with the
-same spectral structure (MODEL.md §6); only resonance locations and the qualitative LTI/LTV
+same spectral structure (docs/model.md §6); only resonance locations and the qualitative LTI/LTV
 claims can be compared with the paper, not amplitudes.
 """
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Mesh excitation: contact length, contact-line offset and static transmission error of a mesh.
 
 For every mesh i-j the LTV model needs three periodic functions of the reference-gear angle
-theta (MODEL.md §2, §5; paper eqs. 11, 15, 38):
+theta (docs/model.md §2, §5; paper eqs. 11, 15, 38):
 
 - contact length Gamma(theta) [m],
 - contact-line offset h(theta) [m] across the face,
@@ -142,7 +142,7 @@ class MeshKinematics:
                  nominal_contact_length: float | None = None, **kwargs) -> "MeshKinematics":
         """A single pair with gear i as the reference gear.
 
-        The common period is Z_j/g revolutions of gear i, g = gcd(Z_i, Z_j) (MODEL.md §5):
+        The common period is Z_j/g revolutions of gear i, g = gcd(Z_i, Z_j) (docs/model.md §5):
         27/34 gives 34 revolutions, shaft orders 34 and 27, mesh order 1 = 918 base orders.
         ``nominal_contact_length`` defaults to the geometric mean b eps_alpha / cos(beta_b).
         """
@@ -198,7 +198,7 @@ class MeshFunctions:
         return self.contact_length.period_revs
 
     def stiffness_coefficients(self, stiffness_per_length: float):
-        """(a0, a1, a2) = K (Gamma, Gamma h, Gamma h**2 + Gamma**3/12) (eq. 15, MODEL.md §2).
+        """(a0, a1, a2) = K (Gamma, Gamma h, Gamma h**2 + Gamma**3/12) (eq. 15, docs/model.md §2).
 
         Parameters
         ----------

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 __all__ = ["DOF_LABELS", "FmuVariable", "PARAMETERS", "fmu_variables", "input_names",
            "output_names", "displacement_names", "velocity_names", "parameter"]
 
-#: The 6 DOFs of a rigid gear, in the library's order (MODEL.md §1).
+#: The 6 DOFs of a rigid gear, in the library's order (docs/model.md §1).
 DOF_LABELS = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
 _DOF_UNITS = ("m", "m", "m", "rad", "rad", "rad")
 

@@ -3,7 +3,7 @@
 DOFs: 6 per gear, ``q_i = [x, y, z, theta_x, theta_y, theta_z]`` in global axes, gear order of
 the description; Z is every shaft axis. Pure functions returning ndarrays; the global matrices
 are scattered with a DOF map. References: Vinayak, Singh & Padmanabhan (1995), equation numbers
-at the lines that implement them; MODEL.md §1-4.
+at the lines that implement them; docs/model.md §1-4.
 """
 from __future__ import annotations
 

@@ -34,7 +34,7 @@ class Gear:
         Reference helix angle beta; positive right hand, negative left hand, 0 spur. [deg]
     pressure_angle_deg : float
         Normal pressure angle alpha_n. 0 makes the moment arm equal to the pitch radius, the
-        reading that reproduces the paper's tables (MODEL.md §7). [deg]
+        reading that reproduces the paper's tables (docs/model.md §7). [deg]
     module : float or None
         Normal module m_n; pitch diameter m_n Z / cos(beta). [m]
     base_diameter : float or None

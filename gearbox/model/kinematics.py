@@ -3,9 +3,9 @@
 - Layout: gear centres in the global X-Y plane follow from each mesh's centre-line angle and
   centre distance (sum of operating pitch radii); gears on one shaft share a centre.
 - Speed ratios are exact fractions: gear j of an external mesh turns at -Z_i/Z_j times gear i;
-  gears on one shaft turn together. The common period (MODEL.md §5) is the smallest number of
+  gears on one shaft turn together. The common period (docs/model.md §5) is the smallest number of
   reference revolutions after which every gear has made a whole number of revolutions.
-- Mesh geometry (MODEL.md §2): centre-line unit vector e, t = z x e, line of action l, the
+- Mesh geometry (docs/model.md §2): centre-line unit vector e, t = z x e, line of action l, the
   direction p of the normal contact force and q of the contact line.
 """
 from __future__ import annotations
@@ -96,7 +96,7 @@ def layout(tx: Transmission) -> dict[str, np.ndarray]:
 
 @dataclass(frozen=True)
 class MeshGeometry:
-    """Unit vectors and radii of one mesh (MODEL.md §2).
+    """Unit vectors and radii of one mesh (docs/model.md §2).
 
     e : centre line from gear i to gear j; t = z x e; l : transverse line of action;
     p : direction of the contact normal (helical: tilted by the base helix angle);

@@ -7,7 +7,7 @@ the same system from the same inputs:
 - ``model = "LTV"``: contact length, offset and STE vary with the reference angle; stiffness
   a0, a1, a2 and the STE force a0 e, a1 e follow (eqs. 11, 15).
 - ``model = "LTI"``: the time-averaged mesh stiffness (the means of a0, a1, a2 of the same
-  excitation) with the same STE, i.e. excitation kbar e(theta) (paper §6, MODEL.md §6).
+  excitation) with the same STE, i.e. excitation kbar e(theta) (paper §6, docs/model.md §6).
 
 ``case`` applies one of the paper's Table 5 cases to every mesh instead of the description's
 own excitation (see :func:`gearbox.excitation.functions.paper_case`).

@@ -2,7 +2,7 @@
 
     M q'' + C(theta) q' + K(theta) q = F_ste(theta) + Q(t),      theta = integral of Omega dt
 
-with, for each mesh m (eq. 15 written as MODEL.md §2 restates it),
+with, for each mesh m (eq. 15 in the closed form of docs/model.md §2),
 
     K_m(theta) = W_m^T S_m(theta) W_m,   S_m = [[a0, a1], [a1, a2]],   W_m = [w0; w1]  (2 x n)
     C(theta)   = sum_m c_d,m K_m(theta)                                  (eq. 21)

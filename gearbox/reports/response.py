@@ -5,7 +5,7 @@
 - Figs. 16-17: LTI and LTV speed maps of the pinion's line-of-action translation for the four
   excitation cases of Table 5, with parametrically unstable speeds flagged.
 - Table 6: r.m.s. at 8.14, 53.5 and 660 Hz, ours next to the paper's (amplitudes are not
-  comparable: the paper's excitation amplitudes are unpublished; see MODEL.md §6).
+  comparable: the paper's excitation amplitudes are unpublished; see docs/model.md §6).
 
 Every computation is logged to MCAP (:mod:`gearbox.io.runlog`); plots go next to the logs.
 """

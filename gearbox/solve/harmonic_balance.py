@@ -199,7 +199,7 @@ def newton_iterate(system: LTVSystem, speed_hz: float, harmonics, *, external_fo
     The unknowns are the real Fourier coefficients a (cos/sin pairs, eq. 33) of the elastic modal
     coordinates; the residual R(t_j) = q'' + C q' + K q - F of eq. (34) is sampled at ``samples``
     equally spaced instants of the common period and projected with the pseudo-inverse
-    F^+ = (F^T F)^-1 F^T (MODEL.md §8: the printed F^T (F F^T)^-1 is singular when there are more
+    F^+ = (F^T F)^-1 F^T (docs/model.md §8: the printed F^T (F F^T)^-1 is singular when there are more
     samples than coefficients). The Jacobian is eq. (36a). For this linear system the first
     Newton step lands on the solution; the default sample count makes the projection alias-free,
     so that solution equals :func:`solve`'s.
@@ -287,7 +287,7 @@ def _real_coefficients(X: np.ndarray, orders: np.ndarray, H: np.ndarray) -> np.n
 # LTI model and speed maps (paper §6)
 # ---------------------------------------------------------------------------------------------
 def lti_system(system: LTVSystem) -> LTVSystem:
-    """The LTI model of MODEL.md §6: mean stiffness, excitation a0_mean e(theta) (and a1_mean e)."""
+    """The LTI model of docs/model.md §6: mean stiffness, excitation a0_mean e(theta) (and a1_mean e)."""
     N = system.period_revs
     meshes = tuple(dataclasses.replace(m, a0=FourierSeries.constant(m.a0.mean, N),
                                        a1=FourierSeries.constant(m.a1.mean, N),

@@ -89,7 +89,7 @@ class HarmonicSet:
         shaft_orders : sequence of int
             Base orders of shaft order 1 of each gear (f_s1, f_s2, ...).
         cross_terms : bool
-            True: combinations of all shafts' sidebands (MODEL.md §5 reading of eq. 38); False:
+            True: combinations of all shafts' sidebands (docs/model.md §5 reading of eq. 38); False:
             one shaft at a time, as eq. (38) is printed (sum over l of n f_m + m f_s^l).
         """
         so = np.atleast_1d(np.asarray(shaft_orders))

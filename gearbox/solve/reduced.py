@@ -2,7 +2,7 @@
 
 Coordinates x = [y1, y2, p]: the translations of both gears along the line of action and the
 dynamic transmission error p = y1 - y2 + r1 theta1 + r2 theta2, with
-1/m_e = r1^2/J1 + r2^2/J2 (MODEL.md §4):
+1/m_e = r1^2/J1 + r2^2/J2 (docs/model.md §4):
 
     [[m1, 0, 0], [0, m2, 0], [-m_e, m_e, m_e]] x'' + [[k_s, 0, k], [0, k_s, -k], [0, 0, k]] x = 0
 

@@ -1,4 +1,4 @@
-"""Parametric stability of the LTV system at constant speed: Floquet multipliers (MODEL.md §5).
+"""Parametric stability of the LTV system at constant speed: Floquet multipliers (docs/model.md §5).
 
 Over one period P of the stiffness the free response maps x(P) = Phi x(0) (the monodromy
 matrix); the train is parametrically unstable where some |mu| = |eig(Phi)| > 1, and there no

@@ -11,7 +11,7 @@ This module holds what the methods share or precompute:
   one vectorized call (the hot loop must not pay ``FourierSeries.__call__`` per value);
 - :func:`modal_basis` and :func:`expm`: the mean-system modal basis and a scaling-and-squaring
   matrix exponential, both numpy only, so that the fast method runs inside an FMU without scipy
-  (scipy crashed some non-Python FMU hosts at exit, see ECOSYSTEM.md);
+  (scipy crashed some non-Python FMU hosts at exit, see docs/fmu.md, Limitations);
 - :class:`CollocationMatrices`: the exponential-collocation matrices of one sub-step size h.
 
 Nothing here knows about communication steps, inputs or state handling.
@@ -32,7 +32,7 @@ class CoefficientTable:
     """All mesh functions of a system as one dense harmonic table.
 
     ``values(theta)`` returns an array of shape ``theta.shape + (n_mesh, 6)`` holding, for each
-    angle, ``[a0, a1, a2, e, a0 e, a1 e]`` of each mesh [N/m, N, N m, m, N, N m] (MODEL.md §2);
+    angle, ``[a0, a1, a2, e, a0 e, a1 e]`` of each mesh [N/m, N, N m, m, N, N m] (docs/model.md §2);
     the products are exact Fourier series (the STE force of eq. 11).
 
     Parameters
