@@ -39,10 +39,24 @@ def test_rigid_mode_count(config, count):
 
 
 def test_three_dof_model_config1():
-    """§4.2, Fig. 4b: 656, 1126, 1445 Hz within 1 Hz (docs/model.md §7 gives 656.0, 1126.7, 1445.5)."""
+    """§4.2, Fig. 4b, Table 2's 3-DOF column: 656, 1126, 1445 Hz.
+
+    Tolerance 1 Hz: the column is printed to whole hertz (0.5 Hz), and the paper's own 3-DOF and
+    12-DOF columns, which it calls "virtually the same", differ by up to 1 Hz (1126 vs 1127).
+    """
     f = pair_model(load("config1")).natural_frequencies_hz()
-    for ours, ref in zip(f, (656.0, 1126.0, 1445.0)):
-        assert abs(ours - ref) <= 1.0
+    assert len(f) == len(paper.THREE_DOF_CONFIG1_HZ) == 3
+    for ours, ref in zip(f, paper.THREE_DOF_CONFIG1_HZ):
+        assert abs(ours - ref) <= 1.0, f"{ours:.2f} Hz vs paper {ref} Hz"
+
+
+def test_three_dof_model_equals_the_12dof_modes_it_reduces():
+    """A gear at mid-span with h = 0: the 3-DOF model is exact for modes 2, 4 and 6 of the 12-DOF
+    model (docs/model.md §4), a second method for the same three frequencies."""
+    f3 = pair_model(load("config1")).natural_frequencies_hz()
+    f12 = result("config1").frequencies_hz
+    for ours, full in zip(f3, (f12[1], f12[3], f12[5])):
+        assert abs(ours - full) <= 1e-9 * full
 
 
 # docs/model.md §7: mode types of configuration 1 found with this reading

@@ -31,7 +31,7 @@ def tables_text() -> tuple[str, dict]:
     pm = pair_model(load("config1"))
     f3 = pm.natural_frequencies_hz()
     blocks.append("3-DOF pair model of config1 (Fig. 4b): " + ", ".join(f"{f:.1f}" for f in f3)
-                  + " Hz (MODEL.md: " + ", ".join(f"{f:.1f}" for f in paper.THREE_DOF_CONFIG1_HZ)
+                  + " Hz (paper, Table 2: " + ", ".join(f"{f}" for f in paper.THREE_DOF_CONFIG1_HZ)
                   + f"); f^_n1 = {pm.torsional_estimate_hz:.1f} Hz, Kbar = {pm.k / pm.k_s1:.3f}")
     return "\n\n".join(blocks), rows_by
 

@@ -1,7 +1,8 @@
 """Published numbers of Vinayak, Singh & Padmanabhan (1995) and comparisons against them.
 
-Analytical columns of Tables 2-4 (natural frequencies [Hz]) and the 3-DOF values of §4.2 as
-restated in docs/model.md §7; Table 6's check speeds (§6). Data and pure comparison functions only.
+Analytical columns of Tables 2-4 (natural frequencies [Hz]), the 3-DOF column of Table 2 (§4.2,
+Fig. 4b), Table 6's check speeds (§6); the parameter reading behind our side of the comparison is
+docs/model.md §7. Data and pure comparison functions only.
 """
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ TABLE_4 = (0, 0, 91, 102, 110, 110, 110, 112, 283, 304, 430, 430, 444, 445, 1431
 TABLES = {"config1": ("Table 2", TABLE_2), "config2": ("Table 3", TABLE_3),
           "config3": ("Table 4", TABLE_4)}
 RIGID_MODES = {"config1": 1, "config2": 4, "config3": 2}
-THREE_DOF_CONFIG1_HZ = (656.0, 1126.7, 1445.5)
+# Table 2, 3-DOF column (modes 2, 4, 6 of the 12-DOF model), printed to whole hertz
+THREE_DOF_CONFIG1_HZ = (656, 1126, 1445)
 # Table 6 check speeds of the pinion [Hz] and what they excite (docs/model.md §6, §8 errata)
 TABLE_6_SPEEDS_HZ = {8.14: "3 f_m ~ f_n2 (LTV only)", 53.5: "f_m ~ f_n6 (LTI and LTV)",
                      660.0: "f_s ~ f_n2 (shaft orders only)"}
