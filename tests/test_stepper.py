@@ -293,6 +293,7 @@ def test_save_step_restore_step_is_bit_identical(method):
     st = Stepper.create(system, method, q0=PAIR_Q0)
     run(st, np.arange(1, 11) * 1e-4, StepInputs(30.0))
     saved, blob = st.get_state(), st.serialize()
+    at_save = _outputs_vector(st)
     rng = np.random.default_rng(3)
     inputs = [StepInputs(30.0 + k, torque=rng.normal(size=2) * 0.01, ste=rng.normal(size=1) * 1e-7,
                          ste_mode=("add", "replace")[k % 2], speed_hz_end=31.0 + k)
@@ -308,7 +309,8 @@ def test_save_step_restore_step_is_bit_identical(method):
 
     first = replay(st)
     st.set_state(saved)
-    assert np.array_equal(_outputs_vector(st), _outputs_vector(st))
+    assert not np.array_equal(_outputs_vector(st), first[0][-1])
+    assert np.array_equal(_outputs_vector(st), at_save)
     second = replay(st)
     fresh = Stepper.create(system, method)
     restored = fresh.deserialize(blob)
