@@ -7,13 +7,26 @@ import numpy as np
 import pytest
 
 from gearbox.solve import harmonic_balance as hb
-from gearbox.io.description_file import load
+from gearbox.io.description_file import EMBEDDED, embedded_text, load
 from gearbox.model.settings import ModelSettings, build
 from gearbox.solve.modes import modal_analysis
 from gearbox.solve.speed_map import paper_harmonic_set, steady_state
 from gearbox.transient.stepper import Stepper, StepInputs
 
 EXAMPLES = sorted((Path(__file__).parents[1] / "examples").glob("*.toml"))
+DATA = Path(__file__).parents[1] / "gearbox" / "data"
+
+
+def test_example_configs_are_the_embedded_ones_byte_for_byte():
+    """examples/config*.toml (links into the package) and the package data gearbox/data, which
+    the installed package reads, must not drift apart."""
+    examples = {p.name for p in EXAMPLES if p.name.startswith("config")}
+    assert examples == {p.name for p in DATA.glob("config*.toml")}
+    assert examples == {f"{n}.toml" for n in EMBEDDED}
+    for name in EMBEDDED:
+        example = (Path(__file__).parents[1] / "examples" / f"{name}.toml").read_bytes()
+        assert example == (DATA / f"{name}.toml").read_bytes(), name
+        assert example.decode("utf-8") == embedded_text(name), name
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
