@@ -206,6 +206,7 @@ def _example(name):
     return module
 
 
+@pytest.mark.slow
 def test_example_runup_follows_the_harmonic_balance(fmus, tmp_path):
     from gearbox.io.log_reader import read_log
     r = _example("fmu_runup").run(tmp_path, quick=True, fmu=fmus["gearbox"])
@@ -227,6 +228,7 @@ def test_example_torque_step_matches_rigid_body_closed_form(fmus, tmp_path):
     assert abs(r["settled_force"] - r["expected_force"]) < 1e-4 * r["expected_force"]
 
 
+@pytest.mark.slow
 def test_example_ste_study_matches_receptance(fmus, tmp_path):
     r = _example("fmu_ste_study").run(tmp_path, quick=True, fmu=fmus["gearbox"])
     assert np.allclose(r["fmu_deflection_per_ste"], r["receptance_deflection_per_ste"],

@@ -274,6 +274,7 @@ def config1_case_iv():
     return system, speedmaps.paper_harmonic_set(tx, 4, 2, system=system)
 
 
+@pytest.mark.slow
 def test_iterative_speed_map_equals_direct_lu(config1_case_iv):
     """Case IV (stiffness at shaft orders: one 450-unknown class): GMRES preconditioned by the
     mesh-order blocks against LU, across resonances of the map."""

@@ -45,6 +45,7 @@ def test_complete_harmonic_balance_agrees_with_shooting(mesh_only_pair, speed_hz
     assert shot.stable
 
 
+@pytest.mark.slow
 def test_shaft_order_excitation_full_period_agrees():
     """Shaft-order stiffness and STE: minimal period is the common period (3 pinion revs)."""
     system, info = gear_pair(contact_variation=0.15, shaft_variation=0.05, ste_shaft=3e-7)

@@ -154,7 +154,7 @@ def test_energy_conservation_of_undamped_lti_step_response(method):
     assert np.abs(energies).max() <= tol * max(kinetic)
 
 
-@pytest.mark.parametrize("method", ALL)
+@pytest.mark.parametrize("method", ["fast", pytest.param("rk45", marks=pytest.mark.slow)])
 def test_forced_damped_steady_state_matches_receptance(method):
     m, k, cd = 1.0, 1e6, 1e-4                           # f_n = 159 Hz, zeta = 0.05
     E, order, speed = 2e-6, 5, 30.0                     # STE at 5 per rev: 150 Hz
