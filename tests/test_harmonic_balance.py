@@ -1,4 +1,4 @@
-"""Harmonic balance of the LTV equations (paper §5, eqs. 31-38; MODEL.md §5).
+"""Harmonic balance of the LTV equations (paper §5, eqs. 31-38; docs/model.md §5).
 
 Tiers: cross-method (reduced Woodbury solve vs full physical Galerkin solve vs the paper's Newton
 iteration vs time integration), analytic (LTI receptance harmonic by harmonic, rigid-mode closed
@@ -274,6 +274,7 @@ def config1_case_iv():
     return system, paper_harmonic_set(tx, 4, 2, system=system)
 
 
+@pytest.mark.slow
 def test_iterative_speed_map_equals_direct_lu(config1_case_iv):
     """Case IV (stiffness at shaft orders: one 450-unknown class): GMRES preconditioned by the
     mesh-order blocks against LU, across resonances of the map."""

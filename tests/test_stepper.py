@@ -1,6 +1,6 @@
 """Tests of the time steppers (gearbox.transient.stepper, gearbox.transient.integrators).
 
-Tiers (STYLE.md): analytic (closed forms of 1-DOF systems, energy of an undamped LTI step,
+Tiers: analytic (closed forms of 1-DOF systems, energy of an undamped LTI step,
 the rigid-mode acceleration), cross-method (the exponential "fast" method against scipy's DOP853
 at tight tolerance on the 12-DOF LTV pair of tests/stepper_cases.py, with its observed order of
 convergence), and the contract the FMU adapter relies on (communication steps, state
@@ -158,7 +158,7 @@ def test_energy_conservation_of_undamped_lti_step_response(method):
     assert np.abs(energies).max() <= tol * max(kinetic)
 
 
-@pytest.mark.parametrize("method", ALL)
+@pytest.mark.parametrize("method", ["fast", pytest.param("rk45", marks=pytest.mark.slow)])
 def test_forced_damped_steady_state_matches_receptance(method):
     m, k, cd = 1.0, 1e6, 1e-4                           # f_n = 159 Hz, zeta = 0.05
     E, order, speed = 2e-6, 5, 30.0                     # STE at 5 per rev: 150 Hz
@@ -298,6 +298,7 @@ def test_save_step_restore_step_is_bit_identical(method):
     st = create_stepper(system, method, q0=PAIR_Q0)
     run(st, np.arange(1, 11) * 1e-4, StepInputs(30.0))
     saved, blob = st.get_state(), st.serialize()
+    at_save = _outputs_vector(st)
     rng = np.random.default_rng(3)
     inputs = [StepInputs(30.0 + k, torque=rng.normal(size=2) * 0.01, ste=rng.normal(size=1) * 1e-7,
                          ste_mode=("add", "replace")[k % 2], speed_hz_end=31.0 + k)
@@ -313,7 +314,8 @@ def test_save_step_restore_step_is_bit_identical(method):
 
     first = replay(st)
     st.set_state(saved)
-    assert np.array_equal(_outputs_vector(st), _outputs_vector(st))
+    assert not np.array_equal(_outputs_vector(st), first[0][-1])
+    assert np.array_equal(_outputs_vector(st), at_save)
     second = replay(st)
     fresh = create_stepper(system, method)
     restored = fresh.deserialize(blob)
