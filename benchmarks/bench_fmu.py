@@ -41,7 +41,7 @@ from gearbox.io import description_file as description_io  # noqa: E402
 from gearbox.model import settings as model  # noqa: E402
 from gearbox.fmi.build import GEARBOX_FMU_SCRIPT, build_fmu, write_build_info  # noqa: E402
 from gearbox.fmi.variables import output_names  # noqa: E402
-from gearbox.transient.stepper import StepInputs, Stepper  # noqa: E402
+from gearbox.transient.stepper import StepInputs  # noqa: E402
 from gearbox.transient.methods import create_stepper
 
 SPEED, STEP, DAMPING = 30.0, 1e-4, 1e-4

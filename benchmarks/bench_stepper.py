@@ -37,7 +37,7 @@ from gearbox.solve import harmonic_balance as hb                      # noqa: E4
 from gearbox.model import settings as gm                                 # noqa: E402
 from gearbox.model.assembly import mesh_base_orders                   # noqa: E402
 from gearbox.io.description_file import load                         # noqa: E402
-from gearbox.transient.stepper import StepInputs, Stepper                 # noqa: E402
+from gearbox.transient.stepper import StepInputs                          # noqa: E402
 from gearbox.transient.methods import create_stepper
 from stepper_cases import gear_pair                             # noqa: E402
 

@@ -16,6 +16,7 @@ from gearbox.excitation.types import (FourierFunction, FourierTerm, GearErrors, 
 from gearbox.excitation.patterns import contact_length_pattern
 from gearbox.excitation.schema import excitation_from_dict
 from gearbox.excitation.functions import mesh_functions, validate_excitation
+from gearbox.model.assembly import stiffness_coefficients
 from gearbox.excitation.paper_cases import paper_case
 from gearbox.excitation.tables import table_excitation
 from gearbox.excitation.csv_tables import read_excitation_csv
@@ -461,7 +462,7 @@ def test_stiffness_coefficients_pointwise(kin):
     f = mesh_functions(paper_case("IV", kin), kin)
     f = MeshFunctions(f.contact_length, FourierSeries.from_cosines([(918, 1e-3, 0.2)], 34, 2e-3),
                       f.ste)
-    a0, a1, a2 = f.stiffness_coefficients(2.56e7)
+    a0, a1, a2 = stiffness_coefficients(2.56e7, f.contact_length, f.offset)
     theta = np.linspace(0, 2 * np.pi * 34, 301)
     G, h = f.contact_length(theta), f.offset(theta)
     np.testing.assert_allclose(a0(theta), 2.56e7 * G, rtol=1e-12)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from gearbox.io.description_file import load
-from gearbox.model.settings import ModelSettings, build
+from gearbox.model.settings import ModelSettings
 from gearbox.solve.modes import modal_analysis
 from gearbox.solve.speed_map import speed_map
 

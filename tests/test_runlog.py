@@ -22,7 +22,7 @@ from gearbox.io.recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS
 from gearbox.io.runlog import STATE_ATTACHMENT, TransientLog, log_speed_map, log_steady_state
 from gearbox.solve.speed_map import speed_map_of_system
 from gearbox.io.run_read import load_run
-from gearbox.transient.stepper import StepInputs, Stepper
+from gearbox.transient.stepper import StepInputs
 from gearbox.transient.methods import create_stepper
 
 TEXT = embedded_text("config1")

@@ -18,7 +18,7 @@ from gearbox.core.errors import SolverError, SpecError
 from gearbox.core.fourier import FourierSeries
 from gearbox.model.modal import modal_split
 from gearbox.transient.integrators import CoefficientTable, expm
-from gearbox.transient.stepper import StepInputs, StepperState
+from gearbox.transient.stepper import StepInputs
 from gearbox.transient.methods import create_stepper
 
 from stepper_cases import gear_pair, one_dof

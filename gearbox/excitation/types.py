@@ -10,7 +10,7 @@ theta (docs/model.md §2, §5; paper eqs. 11, 15, 38):
 each returned as a :class:`~gearbox.core.fourier.FourierSeries` over the train's common period of
 ``period_revs`` reference revolutions. The assembly forms a0 = K Gamma, a1 = K Gamma h,
 a2 = K (Gamma h**2 + Gamma**3/12) by series products (eq. 15), see
-:meth:`MeshFunctions.stiffness_coefficients`.
+:func:`gearbox.model.assembly.stiffness_coefficients` (the one implementation of eq. 15).
 
 Bookkeeping (eq. 38). One revolution of gear i is ``shaft_order_i`` base orders, one of gear j
 ``shaft_order_j``; mesh order 1 is ``teeth_i * shaft_order_i`` base orders. A component at mesh
@@ -196,24 +196,6 @@ class MeshFunctions:
     @property
     def period_revs(self) -> int:
         return self.contact_length.period_revs
-
-    def stiffness_coefficients(self, stiffness_per_length: float):
-        """(a0, a1, a2) = K (Gamma, Gamma h, Gamma h**2 + Gamma**3/12) (eq. 15, docs/model.md §2).
-
-        Parameters
-        ----------
-        stiffness_per_length : float
-            K [N/m^2].
-
-        Returns
-        -------
-        a0 [N/m], a1 [N], a2 [N m] : FourierSeries
-        """
-        K, G, h = float(stiffness_per_length), self.contact_length, self.offset
-        a0 = G.scaled(K)
-        a1 = (G * h).scaled(K)
-        a2 = (G * h * h + (G * G * G).scaled(1.0 / 12.0)).scaled(K)
-        return a0, a1, a2
 
 
 @dataclass(frozen=True)

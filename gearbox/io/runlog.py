@@ -500,7 +500,7 @@ def simulate(path, description_text: str, *, speed_hz: float, duration_s: float,
     """
     from .description_file import parse_text
     from ..model.settings import build
-    from ..transient.stepper import StepInputs, Stepper
+    from ..transient.stepper import StepInputs
     from ..transient.methods import create_stepper
 
     settings = model_settings or ModelSettings()

@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass, replace
 
 from ..core.errors import Problem, SpecError
-from ..core.fourier import FourierSeries
 from ..excitation.functions import mesh_functions, validate_excitation
 from ..excitation.paper_cases import paper_case
 from ..excitation.schema import excitation_from_dict
@@ -152,11 +151,5 @@ def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None
                                       for m in tx.meshes))
     system = build_system(tx, mesh_functions_of(tx, settings, base_dir=base_dir))
     if settings.model == "LTI":
-        # the time-averaged mesh stiffness (paper §6): the mean of each coefficient a0, a1, a2,
-        # not the coefficients of the mean contact length (mean(Gamma^3) != mean(Gamma)^3)
-        N = system.period_revs
-        system = replace(system, meshes=tuple(
-            replace(m, a0=FourierSeries.constant(m.a0.mean, N),
-                    a1=FourierSeries.constant(m.a1.mean, N),
-                    a2=FourierSeries.constant(m.a2.mean, N)) for m in system.meshes))
+        system = system.time_averaged()
     return system

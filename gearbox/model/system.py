@@ -15,7 +15,7 @@ period. This module holds the data and evaluates it; solvers live in their own m
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -97,6 +97,19 @@ class LTVSystem:
             return self.dof_names.index(name)
         except ValueError:
             raise KeyError(f"unknown DOF {name!r}; known: {', '.join(self.dof_names)}") from None
+
+    def time_averaged(self) -> "LTVSystem":
+        """The LTI model (paper §6): each mesh's stiffness coefficients a0, a1, a2 replaced by
+        their means over the period, the STE kept, so the excitation is kbar e(theta).
+
+        The means of the coefficients, not the coefficients of the mean contact length
+        (mean(Gamma^3) != mean(Gamma)^3). The one LTI averaging of the library.
+        """
+        N = self.period_revs
+        meshes = tuple(replace(m, a0=FourierSeries.constant(m.a0.mean, N),
+                               a1=FourierSeries.constant(m.a1.mean, N),
+                               a2=FourierSeries.constant(m.a2.mean, N)) for m in self.meshes)
+        return replace(self, meshes=meshes)
 
     def mean_stiffness(self) -> np.ndarray:
         K = self.K_support.copy()

@@ -11,7 +11,6 @@ Every computation is logged to MCAP (:mod:`gearbox.io.runlog`); plots go next to
 """
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np

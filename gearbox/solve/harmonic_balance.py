@@ -46,7 +46,6 @@ import dataclasses
 import numpy as np
 
 from ..core.errors import Problem, SolverError, SpecError
-from ..core.fourier import FourierSeries
 from ..model.system import LTVSystem
 
 from .periodic import (Prepared, check_speed, excitation_orders, prepare, stiffness_orders,
@@ -54,8 +53,8 @@ from .periodic import (Prepared, check_speed, excitation_orders, prepare, stiffn
 from .galerkin import force_matrix, one_sided, rigid_coordinates, solve_reduced
 from .harmonic_sets import HarmonicSet, SteadyState, as_set
 
-__all__ = ["HarmonicSet", "SteadyState", "solve", "solve_full", "newton_iterate", "lti_system",
-           "lti_response", "speed_map", "prepare", "stiffness_orders", "excitation_orders",
+__all__ = ["HarmonicSet", "SteadyState", "solve", "solve_full", "newton_iterate",
+           "lti_response", "response_rms", "prepare", "stiffness_orders", "excitation_orders",
            "SPEED_MAP_TOLERANCE"]
 
 SPEED_MAP_TOLERANCE = 1e-12   # relative residual of the iterative reduced solve in speed maps
@@ -286,20 +285,10 @@ def _real_coefficients(X: np.ndarray, orders: np.ndarray, H: np.ndarray) -> np.n
 # ---------------------------------------------------------------------------------------------
 # LTI model and speed maps (paper §6)
 # ---------------------------------------------------------------------------------------------
-def lti_system(system: LTVSystem) -> LTVSystem:
-    """The LTI model of docs/model.md §6: mean stiffness, excitation a0_mean e(theta) (and a1_mean e)."""
-    N = system.period_revs
-    meshes = tuple(dataclasses.replace(m, a0=FourierSeries.constant(m.a0.mean, N),
-                                       a1=FourierSeries.constant(m.a1.mean, N),
-                                       a2=FourierSeries.constant(m.a2.mean, N))
-                   for m in system.meshes)
-    return dataclasses.replace(system, meshes=meshes)
-
-
 def lti_response(system: LTVSystem, speed_hz: float, harmonics, *,
                  external_force=None) -> SteadyState:
     """LTI response: receptance of the mean system, all modes, to kbar e(theta) (+ Q)."""
-    st = solve(lti_system(system), speed_hz, harmonics, external_force=external_force)
+    st = solve(system.time_averaged(), speed_hz, harmonics, external_force=external_force)
     return dataclasses.replace(st, model="LTI")
 
 
@@ -350,7 +339,7 @@ def response_rms(system: LTVSystem, speeds_hz, harmonics, dof, *, model: str = "
         raise SpecError([Problem("model", "must be 'LTV' or 'LTI'", model)])
     speeds = check_speed(speeds_hz, "speeds_hz").ravel()
     tol = _tolerance(tolerance)
-    sys_ = lti_system(system) if model == "LTI" else system
+    sys_ = system.time_averaged() if model == "LTI" else system
     if isinstance(dof, str):
         if dof not in system.dof_names:
             raise SpecError([Problem("dof", "unknown DOF name", dof)])

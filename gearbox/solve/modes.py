@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.assembly import (assemble_mass, assemble_mesh, assemble_support, dof_names, gear_dofs,
+from ..model.assembly import (assemble_mass, assemble_mesh, assemble_support, dof_names,
                        mesh_mean_S, mesh_w_rows)
 from ..model.kinematics import mesh_geometry
 from ..model.modal import modal_split

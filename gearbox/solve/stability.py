@@ -28,6 +28,8 @@ not touch are undamped and have |mu| = 1 too, so "stable" means |mu| <= 1 + tole
 """
 from __future__ import annotations
 
+from math import gcd
+
 import numpy as np
 
 from ..core.errors import Problem, SpecError
@@ -90,7 +92,6 @@ class FloquetScanner:
 
 
 def _stiffness_gcd(system: LTVSystem) -> int:
-    from math import gcd
     g = 0
     for m in system.meshes:
         for s in (m.a0, m.a1, m.a2):
@@ -103,7 +104,6 @@ def _mesh_periodic_part(system: LTVSystem):
     """The system with each mesh's stiffness restricted to multiples of its mesh order, or None
     when that changes nothing."""
     from dataclasses import replace
-    from math import gcd
 
     # the mesh order of a mesh is the gcd of the orders of its largest stiffness harmonics
     terms, changed = [], False

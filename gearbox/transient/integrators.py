@@ -22,7 +22,6 @@ import math
 
 import numpy as np
 
-from ..core.errors import SolverError
 from ..model.modal import modal_split
 
 
