@@ -41,21 +41,22 @@ def _axes(ax, **kw):
 
 
 def draw_modes(result, ax=None):
-    """Natural frequencies of a modal analysis as stems coloured by mode type (eq. 30, §4).
+    """Natural frequencies of a modal analysis, one row per mode type (eq. 30, §4).
 
     ``result``: a :class:`~gearbox.solve.modes.ModalResult`. Returns the axes.
     """
     ax = _axes(ax)
-    seen = set()
+    kinds = [k for k in MODE_COLOURS if any(m.kind == k for m in result.modes)]
+    kinds += sorted({m.kind for m in result.modes} - set(kinds))
     for m in result.modes:
-        colour = MODE_COLOURS.get(m.kind, "k")
-        label = None if m.kind in seen else m.kind.replace("_", " ")
-        seen.add(m.kind)
-        ax.vlines(m.frequency_hz, 0, 1, colors=colour, lw=2, label=label)
+        row = kinds.index(m.kind)
+        ax.vlines(m.frequency_hz, row - 0.35, row + 0.35, colors=MODE_COLOURS.get(m.kind, "k"),
+                  lw=2)
+    ax.set_yticks(range(len(kinds)), [k.replace("_", " ") for k in kinds])
+    ax.set_ylim(-0.6, len(kinds) - 0.4)
     ax.set_xlabel("natural frequency [Hz]")
-    ax.set_yticks([])
-    ax.set_title(f"{len(result.modes)} modes, {result.rigid_modes} rigid")
-    ax.legend(fontsize=8, loc="upper left")
+    ax.set_title(f"{len(result.modes)} modes ({result.rigid_modes} rigid), by dominant "
+                 "kinetic energy")
     ax.grid(True, axis="x", alpha=0.3)
     return ax
 

@@ -84,6 +84,25 @@ class SpeedMapResult:
                 "solver": self.solver}
 
 
+def speed_grid(start_hz: float, stop_hz: float, points: int, spacing: str = "log") -> np.ndarray:
+    """Reference-gear speeds for a map [Hz]: ``points`` values from ``start_hz`` to ``stop_hz``,
+    log-spaced (``"log"``, for the paper's log speed axes: even density per decade) or
+    ``"linear"``."""
+    problems = []
+    for key, v in (("start_hz", start_hz), ("stop_hz", stop_hz)):
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+            problems.append(Problem(key, "must be a finite number > 0 [Hz]", v))
+    if not (isinstance(points, (int, np.integer)) and points >= 1):
+        problems.append(Problem("points", "must be an integer >= 1", points))
+    if spacing not in ("log", "linear"):
+        problems.append(Problem("spacing", "must be 'log' or 'linear'", spacing))
+    if problems:
+        raise SpecError(problems)
+    if spacing == "log":
+        return np.geomspace(float(start_hz), float(stop_hz), int(points))
+    return np.linspace(float(start_hz), float(stop_hz), int(points))
+
+
 def check_speeds(speeds) -> np.ndarray:
     s = np.asarray(speeds, dtype=float).ravel()
     if s.size == 0:
