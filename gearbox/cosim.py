@@ -121,7 +121,8 @@ def build_python_fmu(script, dest_dir, module_name: str | None = None,
         fmu = dest_dir / fmu.name
     if not fmu.is_file():
         raise CosimulationError(f"building {script.name} printed no FMU path:\n{completed.stdout}")
-    return fmu
+    from .fmu_native import install_native_layer
+    return install_native_layer(fmu)
 
 
 def build_signal_source_fmu(dest_dir) -> Path:

@@ -159,4 +159,5 @@ def build_fmu(dest="dist", description: str | Path = DEFAULT_DESCRIPTION,
     fmu = dest / "Gearbox.fmu"
     if not fmu.is_file():
         raise GearboxError(f"the build printed no FMU at {fmu}:\n{completed.stdout}")
-    return fmu
+    from .fmu_native import install_native_layer
+    return install_native_layer(fmu)
