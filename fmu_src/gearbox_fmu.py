@@ -8,9 +8,14 @@ from :mod:`gearbox.fmu_variables`; the physics is the library's: the system from
 :func:`gearbox.model.build`, time integration by :class:`gearbox.stepper.Stepper`, the steady
 state by :func:`gearbox.harmonic_balance.solve`. See docs/fmu.md.
 
-Rules this adapter keeps (ECOSYSTEM.md): no exception ever leaves a setter, ``do_step`` or an
-initialisation call (pythonfmu turns it into fmi2Fatal and a corrupt instance); a problem is
-logged at error level naming its cause and ``do_step`` returns False (fmi2Discard); the
+The FMU's native layer (fmu_src/native, docs/fmu.md) calls this class through a bridge that
+checks every value reference, type, state and value first and turns any exception into
+fmi2Error with a message. The adapter's own rules: no exception leaves a setter, ``do_step`` or
+an initialisation call except ``_set_fmu_state`` (the bridge then restores the previous state);
+a problem is logged at error level naming its cause; ``exit_initialization_mode`` returns False
+(fmi2Error) when the parameters, the description or the log path are wrong; ``do_step``
+returns False (fmi2Discard) when a step cannot be completed, including a step beyond the
+sub-step budget (MAX_SUBSTEPS); ``check_value`` refuses a speed beyond that budget at once; the
 instance stays usable (a later step, a state restore or a reset works). Run-time imports are
 numpy and the gearbox modules; the harmonic balance (scipy) is imported only in steady_state
 mode, the MCAP recorder only when ``log_path`` is set.
@@ -29,10 +34,18 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Intege
 from pythonfmu.enums import Fmi2Status
 
 BUILD_INFO = "gearbox_fmu.json"
+#: most internal sub-steps one doStep may take (about 1 s of wall clock with the fast method):
+#: a longer step or a higher speed is refused at once instead of running unbounded
+MAX_SUBSTEPS = 100_000
 _STATE_MAGIC = b"GEARBOX-FMU-STATE\x00"
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 _CAUSALITY = {"input": Fmi2Causality.input, "output": Fmi2Causality.output,
               "parameter": Fmi2Causality.parameter}
+
+
+def p_transient(params) -> bool:
+    """Transient mode integrates in sub-steps; steady_state samples a periodic solution."""
+    return params["mode"] == "transient"
 
 
 def _resources_sha256(folder: Path) -> str:
@@ -68,6 +81,7 @@ class Gearbox(Fmi2Slave):
         self._start_time = 0.0
         self._initialized = False   # after exit_initialization_mode: parameters are fixed
         self._stepper = None
+        self._harmonic_rate = 0.0
         self._config_error = ""     # why the instance cannot step (bad parameters, description)
         self._refused = []          # parameters set after initialisation, reported by do_step
         self._steady_cache = {}
@@ -159,12 +173,45 @@ class Gearbox(Fmi2Slave):
         self._start_time = float(start_time)
 
     def exit_initialization_mode(self):
+        """Build the system and stepper; False (fmi2Error in the FMU) when that fails."""
         try:
             self._configure()
         except Exception as exc:  # noqa: BLE001 - reported by every do_step, never raised
             self._config_error = self._describe(exc)
             self.log(f"cannot initialise: {self._config_error}", Fmi2Status.error)
         self._initialized = True
+        return not self._config_error
+
+    def check_value(self, vr, value):
+        """Why an input value is refused at once (the FMU's setReal returns fmi2Error), or ""."""
+        if self._input_index.get(vr) != 0 or self._stepper is None:
+            return ""
+        limit = self._speed_limit()
+        if abs(value) > limit:
+            return (f"speed = {value!r} Hz: beyond what the step budget can integrate (|speed| "
+                    f"<= {limit:.6g} Hz with max_step = {self._params['max_step']!r} s: at most "
+                    f"{MAX_SUBSTEPS} sub-steps per doStep)")
+        return ""
+
+    def _substeps(self, h, speed):
+        """Sub-steps a step h [s] at speed [Hz] takes: h / max_step, and the fast method's
+        phase-step rule for the highest mesh harmonic (a lower bound for rk45's adaptive steps)."""
+        st = self._stepper
+        n = h / st.options["max_step"]
+        rate = self._harmonic_rate
+        if rate > 0:
+            n = max(n, h * 2.0 * math.pi * abs(speed) * rate
+                    / st.options.get("max_phase_step", 2.5))
+        return math.ceil(n) if math.isfinite(n) else math.inf
+
+    def _speed_limit(self):
+        """Largest |speed| [Hz] one communication step of max_step can integrate in budget."""
+        rate = self._harmonic_rate
+        if not rate > 0:
+            return math.inf
+        st = self._stepper
+        return (MAX_SUBSTEPS * st.options.get("max_phase_step", 2.5)
+                / (2.0 * math.pi * rate * st.options["max_step"]))
 
     @staticmethod
     def _describe(exc):
@@ -236,6 +283,11 @@ class Gearbox(Fmi2Slave):
         if p["method"] != "fast":
             options["rtol"] = float(p["rtol"])
         self._stepper = Stepper.create(self._system, p["method"], t0=self._start_time, **options)
+        self._harmonic_rate = self._stepper.table.max_rate()
+        if abs(self._speed) > self._speed_limit():
+            raise SpecError([("speed", f"must be at most {self._speed_limit():.6g} Hz in "
+                              f"magnitude (the step budget of {MAX_SUBSTEPS} sub-steps per "
+                              f"max_step)", repr(self._speed))])
         self._steady_cache = {}
         self._harmonics = self._harmonic_set() if p["mode"] == "steady_state" else None
         self._config_error = ""
@@ -307,6 +359,11 @@ class Gearbox(Fmi2Slave):
                                                         + sum(self._ste)) else "")
         if bad:
             return self._discard(f"non-finite inputs at t = {current_time!r} s: {bad}")
+        n_sub = self._substeps(step_size, self._speed) if p_transient(self._params) else 1
+        if n_sub > MAX_SUBSTEPS:
+            return self._discard(f"a step of {step_size!r} s at speed {self._speed!r} Hz needs "
+                                 f"{n_sub} sub-steps, more than the budget of {MAX_SUBSTEPS}; "
+                                 f"step at most {step_size * MAX_SUBSTEPS / n_sub:.3g} s")
         t1 = current_time + step_size
         wall = time.perf_counter()
         try:
@@ -419,9 +476,9 @@ class Gearbox(Fmi2Slave):
             self._out = list(a["out"])
             if self._recorder is not None:
                 self._event(f"state restored to t = {self._stepper.t!r} s", "info")
-        except Exception as exc:  # noqa: BLE001 - never raise out of an FMI call
+        except Exception as exc:  # noqa: BLE001 - the FMU's bridge restores the previous state
             self._config_error = f"restoring a state failed: {self._describe(exc)}"
-            self.log(self._config_error, Fmi2Status.error)
+            raise ValueError(self._config_error) from None
 
     def _configure_keep_log(self, recorder):
         log_path, self._params["log_path"] = self._params["log_path"], ""

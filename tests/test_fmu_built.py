@@ -10,7 +10,8 @@ runners of :mod:`gearbox.cosim` isolate themselves the same way.
   ``pinion.torque``) it gives bit-identical outputs under libcosim and under the fmpy runner;
 - through fmpy's ``FMU2Slave``: getFMUstate/setFMUstate and serialize/deserialize give
   bit-identical continuations, reset gives a fresh run, two instances are independent, errors
-  come back as fmi2Discard with the cause in the FMU's log and the instance stays usable.
+  come back with the status FMI 2.0 prescribes and the cause in the FMU's log, and the
+  instance stays usable.
 """
 from __future__ import annotations
 
@@ -143,18 +144,21 @@ FMPY_SCRIPT = textwrap.dedent('''
     result["independent"] = mixed == fresh
 
     f = make("f", **CASE)
-    put(f, **{"mesh.ste": math.nan})
-    result["nan_input"] = status(lambda: f.doStep(0.0, 1e-4))
-    put(f, **{"mesh.ste": 0.0})
+    result["nan_input"] = status(lambda: put(f, **{"mesh.ste": math.nan}))
     result["after_nan"] = status(lambda: f.doStep(0.0, 1e-4))
     result["zero_step"] = status(lambda: f.doStep(1e-4, 0.0))
-    put(f, damping=0.3)
-    result["after_late_parameter"] = status(lambda: f.doStep(1e-4, 1e-4))
+    result["after_late_parameter"] = status(lambda: put(f, damping=0.3))
     result["then"] = status(lambda: f.doStep(1e-4, 1e-4))
     put(f, **{"mesh.ste": 1.0})
     result["diverged"] = status(lambda: f.doStep(2e-4, 1e-4))
-    g = make("g", description="missing.toml", **CASE)
-    result["unknown_description"] = status(lambda: g.doStep(0.0, 1e-4))
+    g = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="g")
+    g.instantiate(loggingOn=True)
+    put(g, description="missing.toml", **CASE)
+    g.setupExperiment(startTime=0.0)
+    g.enterInitializationMode()
+    result["unknown_description"] = status(g.exitInitializationMode)
+    result["step_after_failed_init"] = status(lambda: g.doStep(0.0, 1e-4))
     for s in (a, b, e, f, g, other):
         s.terminate()
         s.freeInstance()
@@ -179,16 +183,22 @@ def test_state_reset_and_instances_under_fmpy(fmpy_run, key):
     assert fmpy_run[0][key] is True
 
 
-@pytest.mark.parametrize("key,words", [
-    ("nan_input", ["non-finite inputs", "mesh.ste = nan"]),
-    ("zero_step", ["step size must be"]),
-    ("after_late_parameter", ["'damping' cannot change after initialisation"]),
-    ("diverged", ["solver failed", "diverged"]),
-    ("unknown_description", ["missing.toml", "no such file"]),
+@pytest.mark.parametrize("key,expected,words", [
+    ("nan_input", "fmi2SetReal failed with status 3 (error).", ["mesh.ste = nan", "finite"]),
+    ("zero_step", "fmi2DoStep failed with status 3 (error).", ["communicationStepSize must be"]),
+    ("after_late_parameter", "fmi2SetReal failed with status 3 (error).",
+     ["damping is a fixed parameter", "before fmi2ExitInitializationMode"]),
+    ("diverged", "fmi2DoStep failed with status 2 (discard).", ["solver failed", "diverged"]),
+    ("unknown_description", "fmi2ExitInitializationMode failed with status 3 (error).",
+     ["missing.toml", "no such file"]),
+    ("step_after_failed_init", "fmi2DoStep failed with status 3 (error).",
+     ["not allowed in the error state"]),
 ])
-def test_errors_are_discards_with_a_named_cause(fmpy_run, key, words):
+def test_errors_have_the_fmi_status_and_a_named_cause(fmpy_run, key, expected, words):
+    # FMI 2.0: invalid arguments and calls in the wrong state are fmi2Error (the call has no
+    # effect); a step the solver could not complete is fmi2Discard
     result, log = fmpy_run
-    assert result[key] == "fmi2DoStep failed with status 2 (discard).", result[key]
+    assert result[key] == expected, result[key]
     text = "\n".join(log)
     for word in words:
         assert word in text, (word, text[-2000:])
