@@ -67,6 +67,7 @@ class Gearbox(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         from gearbox import fmu_variables as fv
+        from gearbox import model  # noqa: F401 - numpy and scipy: missing ones fail fmi2Instantiate
 
         self._resources = Path(self.resources)
         self._build = json.loads((self._resources / BUILD_INFO).read_text(encoding="utf-8"))
@@ -362,7 +363,7 @@ class Gearbox(Fmi2Slave):
         n_sub = self._substeps(step_size, self._speed) if p_transient(self._params) else 1
         if n_sub > MAX_SUBSTEPS:
             return self._discard(f"a step of {step_size!r} s at speed {self._speed!r} Hz needs "
-                                 f"{n_sub} sub-steps, more than the budget of {MAX_SUBSTEPS}; "
+                                 f"{n_sub:.3g} sub-steps, more than the budget of {MAX_SUBSTEPS}; "
                                  f"step at most {step_size * MAX_SUBSTEPS / n_sub:.3g} s")
         t1 = current_time + step_size
         wall = time.perf_counter()

@@ -11,7 +11,6 @@ an FMU's imports. The coupling scheme is described in :mod:`gearbox.cosim`.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
 from pathlib import Path
@@ -225,11 +224,4 @@ def main(argv) -> int:
 
 
 if __name__ == "__main__":
-    status = main(sys.argv[1:])
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # End without the C-level exit handlers. Once pythonfmu FMUs have been loaded and freed in
-    # this process, libgfortran's exit handler (numpy's OpenBLAS) can abort on a heap the
-    # unloaded FMU libraries left inconsistent ("corrupted double-linked list" at _dl_fini,
-    # seen here). The result file is complete and closed by then; nothing else is lost.
-    os._exit(status)
+    sys.exit(main(sys.argv[1:]))

@@ -39,6 +39,10 @@ _DIGEST = 32                         # SHA-256 over everything before it
 _USER_ERRORS = (ValueError, TypeError, LookupError, OSError)
 
 
+def _a(word):
+    return ("an " if word[0] in "AEIOUaeiou" else "a ") + word
+
+
 class _Var:
     __slots__ = ("name", "kind", "causality", "variability")
 
@@ -79,7 +83,16 @@ class Instance:
         self._set_ok = {}       # kind -> tuple of value references that passed in step mode
         self._check_value = getattr(self.slave, "check_value", None)
 
+    def _pull(self):
+        """Move the slave's messages into the queue (keeps the order of all messages)."""
+        slave = self.slave
+        if slave is not None and slave.log_queue:
+            for m in slave.log_queue:
+                self.queue.append((int(m.status), str(m.category), str(m.msg)))
+            slave.log_queue.clear()
+
     def _log(self, status, message, category=None):
+        self._pull()
         self.queue.append((status, category or ("logStatusError" if status >= ERROR else
                                                 "logStatusWarning" if status else "logAll"),
                            f"{message}"))
@@ -110,12 +123,8 @@ class Instance:
         return self._done(OK)
 
     def drain(self):
+        self._pull()
         out, self.queue = self.queue, []
-        if self.slave is not None and self.slave.log_queue:
-            for m in self.slave.log_queue:
-                status = int(m.status)
-                out.append((status, str(m.category), str(m.msg)))
-            self.slave.log_queue.clear()
         if not self.logging_on:
             out = [m for m in out if m[0] >= WARNING]
         return out
@@ -252,7 +261,7 @@ class Instance:
             if var is None:
                 bad.append(f"value reference {vr} is unknown")
             elif var.kind != kind:
-                bad.append(f"value reference {vr} ({var.name}) is a {var.kind} variable, "
+                bad.append(f"value reference {vr} ({var.name}) is {_a(var.kind)} variable, "
                            f"not {kind}")
         return "; ".join(bad)
 
@@ -308,7 +317,7 @@ class Instance:
             if var is None:
                 bad.append(f"value reference {vr} is unknown")
             elif var.kind != kind:
-                bad.append(f"value reference {vr} ({var.name}) is a {var.kind} variable, "
+                bad.append(f"value reference {vr} ({var.name}) is {_a(var.kind)} variable, "
                            f"not {kind}")
             elif var.causality not in ("input", "parameter"):
                 bad.append(f"{var.name} is an {var.causality}; only inputs and parameters "
