@@ -7,7 +7,11 @@ side by side in one run:
 - stepper: ``Stepper.advance`` + ``outputs()`` in a Python loop (the baseline);
 - slave: the FMU's slave class in-process, ``do_step`` + ``get_real`` of every output;
 - fmpy: the built FMU through fmpy's ``FMU2Slave`` in a child process, ``setReal(speed)`` +
-  ``doStep`` + ``getReal`` of every output (what a Python co-simulation host pays).
+  ``doStep`` + ``getReal`` of every output (what a Python co-simulation host pays);
+- C host: the same calls from tests/c_host/fmi2_host.c (compiled here), a process without
+  Python, through the FMU's native layer (what a C/C++ co-simulation host pays);
+- fmpy, pythonfmu binary: the fmpy path with pythonfmu's prebuilt binary in place of the native
+  layer (the FMU's binary before the native layer), for the before/after comparison.
 
 Every path must give the same final outputs before its time counts. Each path first takes
 ``--warmup`` untimed steps (the one-off set-up of the sub-step matrices, caches, imports), then
@@ -131,6 +135,48 @@ def bench_fmpy(case, n, fmu, work, warmup, repeats):
     return result["wall"], np.array(result["last"])
 
 
+def with_pythonfmu_binary(fmu, dest):
+    """A copy of the FMU whose binary is pythonfmu's prebuilt wrapper."""
+    import zipfile
+    import pythonfmu
+    lib = Path(pythonfmu.__file__).parent / "resources/binaries/linux64/libpythonfmu-export.so"
+    out = Path(dest) / "old" / "Gearbox.fmu"
+    out.parent.mkdir()
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for info in src.infolist():
+            if not info.filename.startswith("binaries/"):
+                z.writestr(info, src.read(info))
+        z.write(lib, "binaries/linux64/Gearbox.so")
+    return out
+
+
+def bench_c_host(case, n, fmu, work, warmup, repeats):
+    import re
+    import zipfile
+    work = Path(work)
+    host, folder = work / "fmi2_host", work / "unzipped"
+    if not host.exists():
+        subprocess.run([os.environ.get("CC", "cc"), "-O2", "-o", str(host),
+                        str(ROOT / "tests/c_host/fmi2_host.c"), "-I",
+                        str(ROOT / "fmu_src/native"), "-ldl"], check=True)
+        with zipfile.ZipFile(fmu) as z:
+            z.extractall(folder)
+    from fmpy import read_model_description
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    command = [str(host), "--bench", f"{vr['speed']}={SPEED!r}", "--warmup", str(warmup),
+               "--repeats", str(repeats), str(folder), md.coSimulation.modelIdentifier,
+               md.guid, str(n), repr(STEP), f"s:{vr['case']}={case}",
+               f"r:{vr['damping']}={DAMPING!r}", "--", *[str(vr[o]) for o in OUTPUTS]]
+    env = {"PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1"}
+    done = subprocess.run(command, capture_output=True, text=True, timeout=900, env=env)
+    if done.returncode != 0:
+        raise RuntimeError(done.stdout[-3000:] + done.stderr[-3000:])
+    row = next(x for x in done.stdout.splitlines() if x.startswith("t="))
+    wall = float(re.search(r"WALL (\S+)", done.stdout).group(1))
+    return wall, np.array([float.fromhex(x) for x in row[2:].split()[1:]])
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="steps per timed run")
@@ -150,20 +196,29 @@ def main(argv=None) -> int:
         resources = Path(work) / "resources"
         resources.mkdir()
         write_build_info(resources)
+        old = with_pythonfmu_binary(fmu, work)
         for case in ("I", "IV"):
             t_step, ref, substeps = bench_stepper(case, n, w, r)
             t_slave, slave_out = bench_slave(case, n, resources, w, r)
             t_fmpy, fmpy_out = bench_fmpy(case, n, fmu, work, w, r)
-            # the three paths run the same code: identical outputs before any time counts
+            t_c, c_out = bench_c_host(case, n, fmu, work, w, r)
+            t_old, old_out = bench_fmpy(case, n, old, work, w, r)
+            # every path runs the same code: identical outputs before any time counts
             assert np.array_equal(ref, slave_out), "slave differs from the stepper"
             assert np.array_equal(ref, fmpy_out), "fmpy-hosted FMU differs from the stepper"
+            assert np.array_equal(ref, c_out), "C-hosted FMU differs from the stepper"
+            assert np.array_equal(ref, old_out), "pythonfmu binary differs from the stepper"
             lines.append(f"case {case}: {substeps:g} internal sub-steps per communication step")
             for label, wall in (("stepper (baseline)", t_step), ("slave in-process", t_slave),
-                                ("FMU through fmpy", t_fmpy)):
-                lines.append(f"  {label:20s} {wall / n * 1e6:8.1f} us/step   real-time factor "
+                                ("FMU through fmpy", t_fmpy), ("FMU in the C host", t_c),
+                                ("fmpy, pythonfmu binary", t_old)):
+                lines.append(f"  {label:22s} {wall / n * 1e6:8.1f} us/step   real-time factor "
                              f"{n * STEP / wall:6.2f}   x{wall / t_step:5.2f} of the stepper")
             lines.append(f"  per-step overhead: slave {(t_slave - t_step) / n * 1e6:6.1f} us, "
-                         f"fmpy host {(t_fmpy - t_step) / n * 1e6:6.1f} us")
+                         f"fmpy host {(t_fmpy - t_step) / n * 1e6:6.1f} us, C host "
+                         f"{(t_c - t_step) / n * 1e6:6.1f} us, fmpy with pythonfmu's binary "
+                         f"{(t_old - t_step) / n * 1e6:6.1f} us")
+            lines.append(f"  native layer / pythonfmu binary through fmpy: x{t_fmpy / t_old:5.2f}")
             lines.append("")
     text = "\n".join(lines)
     print(text)

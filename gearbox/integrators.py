@@ -10,8 +10,7 @@ This module holds what the methods share or precompute:
 - :class:`CoefficientTable`: every mesh's a0, a1, a2 and e(theta) evaluated at many angles with
   one vectorized call (the hot loop must not pay ``FourierSeries.__call__`` per value);
 - :func:`modal_basis` and :func:`expm`: the mean-system modal basis and a scaling-and-squaring
-  matrix exponential, both numpy only, so that the fast method runs inside an FMU without scipy
-  (scipy crashed some non-Python FMU hosts at exit, see ECOSYSTEM.md);
+  matrix exponential, both numpy only, so that the fast method itself needs no scipy;
 - :class:`CollocationMatrices`: the exponential-collocation matrices of one sub-step size h.
 
 Nothing here knows about communication steps, inputs or state handling.

@@ -317,6 +317,14 @@ def wrong_guid_and_type():
     statuses.append(3 if not component else 0)   # model exchange is not implemented
 
 
+def bad_resource_location():
+    s = FMU2Slave(guid=MD.guid, unzipDirectory=FOLDER,
+                  modelIdentifier=MD.coSimulation.modelIdentifier, instanceName="g")
+    for uri in (b"file:///tmp", b"http://example.org/resources", b"file://otherhost/tmp"):
+        component = s.fmi2Instantiate(b"g", 1, MD.guid.encode(), uri, None, 0, 1)
+        statuses.append(3 if not component else 0)
+
+
 def uri_forms_and_non_ascii_path():
     folder = os.path.join(tempfile.mkdtemp(), "Zahnrad-Getriebe \u00e9\u00df")
     shutil.copytree(FOLDER, folder)

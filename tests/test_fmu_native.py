@@ -131,6 +131,7 @@ def test_c_host_without_python_matches_fmpy_bit_for_bit(fmu, unzipped, host):
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert done.stderr == ""
     assert "DONE failures=0" in done.stdout
+    assert "UNLOADED yes" in done.stdout          # dlclose really unloaded the binary
     rows = parse_rows(done.stdout)
     reference = fmpy_rows(fmu, CASE)
     assert len(rows) == len(reference) == 51
@@ -209,6 +210,8 @@ MATRIX = {
     "two_instances_alternately": ([OK], [], {"a_independent": True, "b_independent": True}),
     "instantiate_free_cycles": ([OK], [], {}),
     "wrong_guid_and_type": ([ERROR, ERROR], ["does not match", "co-simulation only"], {}),
+    "bad_resource_location": ([ERROR] * 3, ["gearbox_fmi2.cfg", "cannot read the resource "
+                                             "location http://example.org"], {}),
     "uri_forms_and_non_ascii_path": ([OK] * 5, [], {}),
 }
 

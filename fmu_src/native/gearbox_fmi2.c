@@ -440,6 +440,8 @@ static int ensure_python(const Config *cfg, char *err)
 static int uri_to_path(const char *uri, char *out, size_t size)
 {
     const char *p = uri;
+    size_t scheme = strspn(p, "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789+.-");
+    if (scheme > 1 && p[scheme] == ':' && strncmp(p, "file:", 5) != 0) return 0;  /* http: ... */
     if (strncmp(p, "file:", 5) == 0) {
         p += 5;
         if (strncmp(p, "//", 2) == 0) {

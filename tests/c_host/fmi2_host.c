@@ -4,7 +4,10 @@
  *   SET: r:VR=VALUE (Real), i:VR=VALUE (Integer), s:VR=VALUE (String), set before
  *        fmi2EnterInitializationMode (VALUE may be "V0,V1,..." for one value per instance).
  *   Options before the directory: --cycles N (instantiate/free N times, print max RSS),
- *   --instances N (N instances stepped alternately, outputs of the last one printed).
+ *   --instances N (N instances stepped alternately, outputs of the last one printed),
+ *   --bench VR=VALUE: set this Real input before every doStep (as a master does), print only
+ *   the last row, and "WALL <s>" for the fastest of --repeats R (default 5) runs of N_STEPS
+ *   steps after --warmup W (default 200) untimed ones, one instance.
  *
  * Prints "t=<%a> <%a>..." after exitInitializationMode and after every step (hex floats: bit
  * exact), the FMU's log lines as "LOG <status> <category> <message>", and exits 0 when every call
@@ -16,6 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/resource.h>
+#include <time.h>
 
 #include "fmi2FunctionTypes.h"
 
@@ -49,10 +53,19 @@ static void check(fmi2Status s, const char *call)
 
 int main(int argc, char **argv)
 {
-    int cycles = 1, instances = 1, a = 1;
-    while (a < argc && strncmp(argv[a], "--", 2) == 0 && argv[a][2]) {
+    int cycles = 1, instances = 1, a = 1, repeats = 5, warmup = 200, bench = 0;
+    fmi2ValueReference bench_vr = 0;
+    double bench_value = 0.0;
+    while (a + 1 < argc && strncmp(argv[a], "--", 2) == 0 && argv[a][2]) {
         if (strcmp(argv[a], "--cycles") == 0) cycles = atoi(argv[a + 1]);
         if (strcmp(argv[a], "--instances") == 0) instances = atoi(argv[a + 1]);
+        if (strcmp(argv[a], "--repeats") == 0) repeats = atoi(argv[a + 1]);
+        if (strcmp(argv[a], "--warmup") == 0) warmup = atoi(argv[a + 1]);
+        if (strcmp(argv[a], "--bench") == 0) {
+            bench = 1;
+            bench_vr = (fmi2ValueReference)strtoul(argv[a + 1], NULL, 10);
+            bench_value = strtod(strchr(argv[a + 1], '=') ? strchr(argv[a + 1], '=') + 1 : "0", NULL);
+        }
         a += 2;
     }
     if (argc - a < 5) {
@@ -121,6 +134,26 @@ int main(int argc, char **argv)
             check(fmi2ExitInitializationMode(c[k]), "fmi2ExitInitializationMode");
         }
         int print = cycle == cycles - 1;
+        if (bench) {
+            double best = 1e300;
+            long k = 0;
+            for (int run = 0; run <= repeats; ++run) {
+                struct timespec t0, t1;
+                clock_gettime(CLOCK_MONOTONIC, &t0);
+                for (int i = 0; i < (run == 0 ? warmup : n_steps); ++i, ++k) {
+                    check(fmi2SetReal(c[0], &bench_vr, 1, &bench_value), "fmi2SetReal");
+                    check(fmi2DoStep(c[0], k * h, h, fmi2True), "fmi2DoStep");
+                    check(fmi2GetReal(c[0], out, n_out, values), "fmi2GetReal");
+                }
+                clock_gettime(CLOCK_MONOTONIC, &t1);
+                double wall = (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec);
+                if (run > 0 && wall < best) best = wall;
+            }
+            printf("t=%a", k * h);
+            for (int i = 0; i < n_out; ++i) printf(" %a", values[i]);
+            printf("\nWALL %.9f\n", best);
+            n_steps = -1;   /* no further stepping below */
+        }
         for (int step = 0; step <= n_steps; ++step) {
             double t = step * h;   /* the same time arithmetic as the fmpy reference */
             for (int k = 0; k < instances; ++k) {
@@ -145,6 +178,14 @@ int main(int argc, char **argv)
     free(out);
     free(values);
     dlclose(handle);
+    /* is the FMU's library really gone from the process after dlclose? */
+    int mapped = 0;
+    FILE *maps = fopen("/proc/self/maps", "r");
+    char line[8192];
+    while (maps && fgets(line, sizeof line, maps))
+        if (strstr(line, "/binaries/linux64/") && strstr(line, id)) mapped = 1;
+    if (maps) fclose(maps);
+    printf("UNLOADED %s\n", mapped ? "no" : "yes");
     printf("DONE failures=%d\n", failures);
     return failures ? 1 : 0;
 }
