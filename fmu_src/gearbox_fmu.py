@@ -83,6 +83,7 @@ class Gearbox(Fmi2Slave):
         self._initialized = False   # after exit_initialization_mode: parameters are fixed
         self._stepper = None
         self._harmonic_rate = 0.0
+        self._speed_max = math.inf  # |speed| limit of the step budget, known once configured
         self._config_error = ""     # why the instance cannot step (bad parameters, description)
         self._refused = []          # parameters set after initialisation, reported by do_step
         self._steady_cache = {}
@@ -118,6 +119,7 @@ class Gearbox(Fmi2Slave):
                 table = self._output_index if var.causality == "output" else self._input_index
                 table[scalar.value_reference] = index
         self._output_refs = sorted(self._output_index, key=self._output_index.get)
+        self._speed_vr = next(vr for vr, i in self._input_index.items() if i == 0)
 
     # -- variable access ----------------------------------------------------------------------
     # pythonfmu's C layer calls get_real/set_real by name with a list of value references
@@ -185,14 +187,11 @@ class Gearbox(Fmi2Slave):
 
     def check_value(self, vr, value):
         """Why an input value is refused at once (the FMU's setReal returns fmi2Error), or ""."""
-        if self._input_index.get(vr) != 0 or self._stepper is None:
+        if vr != self._speed_vr or not abs(value) > self._speed_max:
             return ""
-        limit = self._speed_limit()
-        if abs(value) > limit:
-            return (f"speed = {value!r} Hz: beyond what the step budget can integrate (|speed| "
-                    f"<= {limit:.6g} Hz with max_step = {self._params['max_step']!r} s: at most "
-                    f"{MAX_SUBSTEPS} sub-steps per doStep)")
-        return ""
+        return (f"speed = {value!r} Hz: beyond what the step budget can integrate (|speed| "
+                f"<= {self._speed_max:.6g} Hz with max_step = {self._params['max_step']!r} s: "
+                f"at most {MAX_SUBSTEPS} sub-steps per doStep)")
 
     def _substeps(self, h, speed):
         """Sub-steps a step h [s] at speed [Hz] takes: h / max_step, and the fast method's
@@ -285,6 +284,7 @@ class Gearbox(Fmi2Slave):
             options["rtol"] = float(p["rtol"])
         self._stepper = Stepper.create(self._system, p["method"], t0=self._start_time, **options)
         self._harmonic_rate = self._stepper.table.max_rate()
+        self._speed_max = self._speed_limit()
         if abs(self._speed) > self._speed_limit():
             raise SpecError([("speed", f"must be at most {self._speed_limit():.6g} Hz in "
                               f"magnitude (the step budget of {MAX_SUBSTEPS} sub-steps per "

@@ -44,13 +44,15 @@ def python_config() -> dict:
     if done.returncode != 0:
         raise GearboxError(f"cannot read sys.path of {sys.executable}: {done.stderr.strip()}")
     paths = [p for p in done.stdout.splitlines() if p and Path(p).exists()]
-    libpython = ""
-    if sysconfig.get_config_var("Py_ENABLE_SHARED"):
-        name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY")
-        candidate = Path(sysconfig.get_config_var("LIBDIR") or "") / (name or "")
-        if name and candidate.is_file():
-            libpython = str(candidate)
-    return {"python_version": f"{sys.version_info.major}.{sys.version_info.minor}",
+    # the interpreter's own shared library; a statically linked interpreter may still have the
+    # distribution's libpython of the same version next to it (Debian: package libpython3.X)
+    version = f"{sys.version_info.major}.{sys.version_info.minor}"
+    names = [sysconfig.get_config_var("INSTSONAME"), f"libpython{version}.so.1.0"]
+    folders = [sysconfig.get_config_var("LIBDIR"),
+               f"/usr/lib/{sysconfig.get_config_var('MULTIARCH') or 'x86_64-linux-gnu'}"]
+    candidates = [Path(f) / n for f in folders if f for n in names if n and n.endswith(".0")]
+    libpython = next((str(c) for c in candidates if c.is_file()), "")
+    return {"python_version": version,
             "libpython": libpython, "executable": sys.executable, "paths": paths}
 
 

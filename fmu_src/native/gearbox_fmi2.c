@@ -115,6 +115,12 @@ typedef struct {
     PyObject *m_get_real, *m_set_real, *m_do_step;   /* bound methods of the per-step calls */
     char **strings;          /* storage behind the last fmi2GetString */
     size_t n_strings;
+    /* the value-reference lists of the last fmi2GetReal and fmi2SetReal, reused while the host
+     * passes the same references (the usual case: the same outputs and inputs every step);
+     * the bridge never changes them */
+    fmi2ValueReference *get_vr, *set_vr;
+    size_t n_get_vr, n_set_vr;
+    PyObject *get_list, *set_list;
 } Component;
 
 typedef struct {
@@ -233,6 +239,31 @@ static fmi2Status list_status(Component *c, PyObject *result, const char *call)
 
 #define ENTER PyGILState_STATE gil__ = py.PyGILState_Ensure()
 #define LEAVE py.PyGILState_Release(gil__)
+
+static PyObject *vr_list(const fmi2ValueReference vr[], size_t n);
+
+/* A list of the value references (new reference), reused from *cached when they are the same. */
+static PyObject *cached_vr_list(const fmi2ValueReference vr[], size_t n, fmi2ValueReference **keep,
+                                size_t *n_keep, PyObject **cached)
+{
+    if (*cached != NULL && *n_keep == n && (n == 0 || memcmp(*keep, vr, n * sizeof *vr) == 0)) {
+        py.Py_IncRef(*cached);
+        return *cached;
+    }
+    PyObject *list = vr_list(vr, n);
+    if (list == NULL) return NULL;
+    fmi2ValueReference *copy = malloc(n ? n * sizeof *vr : 1);
+    if (copy != NULL) {
+        if (n) memcpy(copy, vr, n * sizeof *vr);
+        if (*cached) py.Py_DecRef(*cached);
+        free(*keep);
+        *keep = copy;
+        *n_keep = n;
+        *cached = list;
+        py.Py_IncRef(list);
+    }
+    return list;
+}
 
 static PyObject *vr_list(const fmi2ValueReference vr[], size_t n)
 {
@@ -494,6 +525,8 @@ static int resources_from_library(char *out, size_t size)
 static void component_free(Component *c)
 {
     if (c == NULL) return;
+    free(c->get_vr);
+    free(c->set_vr);
     for (size_t i = 0; i < c->n_strings; ++i) free(c->strings[i]);
     free(c->strings);
     free(c->name);
@@ -634,6 +667,8 @@ void fmi2FreeInstance(fmi2Component component)
     py.Py_DecRef(c->m_get_real);
     py.Py_DecRef(c->m_set_real);
     py.Py_DecRef(c->m_do_step);
+    if (c->get_list) py.Py_DecRef(c->get_list);
+    if (c->set_list) py.Py_DecRef(c->set_list);
     py.Py_DecRef(c->bridge);
     LEAVE;
     component_free(c);
@@ -700,7 +735,7 @@ fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], s
     CHECK_C(c, "fmi2GetReal");
     NULL_ARRAYS(c, "fmi2GetReal", nvr, vr, value);
     ENTER;
-    PyObject *vrs = vr_list(vr, nvr);
+    PyObject *vrs = cached_vr_list(vr, nvr, &c->get_vr, &c->n_get_vr, &c->get_list);
     PyObject *r = vrs ? py.PyObject_CallFunctionObjArgs(c->m_get_real, vrs, NULL) : NULL;
     if (vrs) py.Py_DecRef(vrs);
     fmi2Status s = list_status(c, r, "fmi2GetReal");
@@ -805,7 +840,8 @@ fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], s
     CHECK_C(c, "fmi2SetReal");
     NULL_ARRAYS(c, "fmi2SetReal", nvr, vr, value);
     ENTER;
-    PyObject *vrs = vr_list(vr, nvr), *values = py.PyList_New((Py_ssize_t)nvr);
+    PyObject *vrs = cached_vr_list(vr, nvr, &c->set_vr, &c->n_set_vr, &c->set_list);
+    PyObject *values = py.PyList_New((Py_ssize_t)nvr);
     fmi2Status s;
     if (vrs == NULL || values == NULL) {
         s = python_error(c, "fmi2SetReal");

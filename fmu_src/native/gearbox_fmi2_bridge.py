@@ -79,8 +79,10 @@ class Instance:
         self.time = self.start = 0.0
         self.stop = None
         self.vars = {vr: _Var(v) for vr, v in self.slave.vars.items()}
-        self._get_ok = {}       # kind -> last list of value references that passed the checks
-        self._set_ok = {}       # kind -> tuple of value references that passed in step mode
+        # kind -> the last list of value references that passed the checks (the native layer
+        # passes the same list object while the references are the same, and never changes it)
+        self._get_ok = {}
+        self._set_ok = {}       # the same, for setters in step mode
         self._check_value = getattr(self.slave, "check_value", None)
 
     def _pull(self):
@@ -267,7 +269,8 @@ class Instance:
 
     def _get(self, call, kind, vrs, method):
         try:
-            if self._get_ok.get(kind) != vrs:
+            ok = self._get_ok.get(kind)
+            if ok is not vrs and ok != vrs:
                 problem = self._check_get(call, kind, vrs)
                 if problem:
                     return [self._refuse(call, problem)]
@@ -333,13 +336,13 @@ class Instance:
         try:
             if len(vrs) != len(values):
                 return self._refuse(call, f"{len(vrs)} value references but {len(values)} values")
-            key = tuple(vrs)
-            if self.mode != STEPPING or self._set_ok.get(kind) != key:
+            ok = self._set_ok.get(kind)
+            if self.mode != STEPPING or (ok is not vrs and ok != vrs):
                 bad = self._check_set(kind, vrs, values)
                 if bad:
                     return self._refuse(call, "; ".join(bad) + "; nothing was set")
                 if self.mode == STEPPING:
-                    self._set_ok[kind] = key
+                    self._set_ok[kind] = list(vrs) if type(vrs) is not list else vrs
             bad = []
             for vr, value in zip(vrs, values):
                 if kind == "Real" and not math.isfinite(value):
