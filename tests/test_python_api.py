@@ -1,6 +1,5 @@
 """The public Python API: every exported name exists, and docs/python_api.md's worked example
 runs as written and gets right answers (checked against independent values here)."""
-import os
 import re
 from pathlib import Path
 

@@ -202,8 +202,8 @@ class ExponentialStepper(Stepper):
             ste, torque, mode = inputs.ste, inputs.torque, inputs.ste_mode
             for k in range(n_sub):
                 x = maps.step(x, vals[k], ste, torque, mode)
-            return StepReport(x, n_sub, n_sub * s, last_step=hs,
-                              mesh_values=tuple(vals[-1, -1].ravel().tolist()))
+            # positional: keywords cost a little on the FMU's hot path
+            return StepReport(x, n_sub, n_sub * s, 0, tuple(vals[-1, -1].ravel().tolist()), hs)
         for j0 in range(0, n_sub, self._CHUNK):
             p = min(n_sub, j0 + self._CHUNK) - j0
             tau = (np.arange(j0, j0 + p)[:, None] + self.nodes[None, :]) * hs
