@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from ..core.errors import Problem, SpecError
 from ..core.fourier import FourierSeries
 from .kinematics import common_period_revs, mesh_geometry, speed_ratios
 from .description import Mesh, Shaft, Transmission
@@ -234,6 +235,13 @@ def apply_scale(shaft: Shaft, K: np.ndarray) -> np.ndarray:
 
 def shaft_matrix(shaft: Shaft) -> tuple[list, np.ndarray]:
     """Condensed, calibrated stiffness of one shaft on its bearings onto its gears."""
+    if shaft.model == "timoshenko":
+        # a shaft with mass has no stiffness-only condensation onto the gears: refuse rather
+        # than silently drop its inertia (gearbox.model.rotor keeps its nodes)
+        raise SpecError([Problem(f"shafts.{shaft.name}.model", "the 6-DOF-per-gear model (time-"
+                                 "varying solvers, FMU) needs the massless readings 'fe' or "
+                                 "'paper'; a 'timoshenko' shaft keeps its nodes: use `gearbox "
+                                 "modes` or `gearbox campbell`", shaft.model)])
     gears, K = shaft_paper(shaft) if shaft.model == "paper" else shaft_fe_condensed(shaft)
     return gears, apply_scale(shaft, K)
 

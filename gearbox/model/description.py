@@ -151,8 +151,10 @@ class Shaft:
         E and G. [Pa]
     gears : tuple of GearSeat
     bearings : tuple of Bearing
-    model : {"fe", "paper"}
-        "fe": Euler-beam finite elements with the bearing springs assembled, condensed onto the
+    model : {"fe", "paper", "timoshenko"}
+        "timoshenko": Timoshenko beam elements with distributed mass, rotary and polar inertia,
+        the shaft nodes kept (:mod:`gearbox.model.rotor`; modes and Campbell diagram only).
+        "fe": massless Euler-beam finite elements with the bearing springs assembled, condensed onto the
         gear nodes (exact for a massless Euler beam; needed for several gears, eq. 26-27).
         "paper": the closed form of eq. (19) in series with eq. (17) through eq. (20); one gear
         between two bearings only; axial stiffness A E / (a + b) as printed.
@@ -163,6 +165,12 @@ class Shaft:
         Calibration factors per term of the condensed shaft matrix: bending (X,X; Y,Y),
         rocking (theta_x, theta_y), coupling (X-theta_y, Y-theta_x), axial (Z), torsion. A scale
         other than 1 is a calibration against measurement or FEM and is reported as such.
+    density : float
+        Shaft material density ("timoshenko" only). [kg/m^3]
+    element_length : float or None
+        Largest finite-element length ("timoshenko"); default length / 20. [m]
+    shear_factor : float or None
+        Shear correction factor kappa ("timoshenko"); default Cowper's for the tube section. [-]
     """
 
     name: str
@@ -178,6 +186,9 @@ class Shaft:
     model: str = "fe"
     torsion: bool = False
     stiffness_scale: dict = field(default_factory=dict)
+    density: float = 7850.0
+    element_length: float | None = None
+    shear_factor: float | None = None
 
     @property
     def section_area(self) -> float:

@@ -110,7 +110,7 @@ _GEAR_KEYS = ("name", "teeth", "face_width", "helix_angle_deg", "pressure_angle_
               "mass", "diametral_inertia", "polar_inertia")
 _SHAFT_KEYS = ("name", "length", "outer_diameter", "inner_diameter", "area", "second_moment",
                "youngs_modulus", "shear_modulus", "gears", "bearings", "model", "torsion",
-               "stiffness_scale")
+               "stiffness_scale", "density", "element_length", "shear_factor")
 _MESH_KEYS = ("name", "gears", "angle_deg", "stiffness_per_length", "stiffness", "contact_length",
               "offset", "flank", "damping", "excitation", "centre_distance")
 
@@ -162,7 +162,11 @@ def _read_shaft(r: _Reader, d, path) -> Shaft | None:
         r.bad(f"{path}.inner_diameter", f"must be smaller than outer_diameter {od}", idia)
     E = r.number(d, "youngs_modulus", path, default=2.07e11, positive=True)
     G = r.number(d, "shear_modulus", path, default=7.96e10, positive=True)
-    model = r.string(d, "model", path, default="fe", choices=("fe", "paper"))
+    model = r.string(d, "model", path, default="fe", choices=("fe", "paper", "timoshenko"))
+    fe_kw = {"density": r.number(d, "density", path, default=7850.0, positive=True),
+             "element_length": r.number(d, "element_length", path, optional=True, positive=True),
+             "shear_factor": r.number(d, "shear_factor", path, optional=True, positive=True,
+                                      lo=0.0, hi=1.0)}
     torsion = d.get("torsion", False)
     if not isinstance(torsion, bool):
         r.bad(f"{path}.torsion", "must be true or false", torsion)
@@ -208,7 +212,7 @@ def _read_shaft(r: _Reader, d, path) -> Shaft | None:
         if pos is not None and ok:
             bearings.append(Bearing(pos, tuple(float(x) for x in st)))
     n_bearings = len(r.array(d, "bearings", path))
-    if n_bearings < 2 and model == "fe" and n_bearings == len(bearings):
+    if n_bearings < 2 and model in ("fe", "timoshenko") and n_bearings == len(bearings):
         r.bad(f"{path}.bearings", "needs at least two bearings (a shaft on one bearing is a "
               "mechanism)", n_bearings)
     if model == "paper":
@@ -225,7 +229,7 @@ def _read_shaft(r: _Reader, d, path) -> Shaft | None:
     return Shaft(name=name, length=length, gears=tuple(seats), bearings=tuple(bearings),
                  outer_diameter=od, inner_diameter=idia or 0.0, area=area, second_moment=second,
                  youngs_modulus=E, shear_modulus=G, model=model, torsion=torsion,
-                 stiffness_scale=clean_scale)
+                 stiffness_scale=clean_scale, **fe_kw)
 
 
 def _read_mesh(r: _Reader, d, path) -> Mesh | None:

@@ -85,7 +85,14 @@ def _loa_directions(tx: Transmission) -> dict[str, np.ndarray]:
 
 
 def modal_analysis(tx: Transmission) -> ModalResult:
-    """Natural frequencies, shapes and classification of a train (eq. 30, §4)."""
+    """Natural frequencies, shapes and classification of a train (eq. 30, §4).
+
+    A train with a ``"timoshenko"`` shaft keeps its shaft nodes (``dof_names`` then name them;
+    :func:`gearbox.solve.rotor_modes.rotor_modal_analysis`).
+    """
+    if any(s.model == "timoshenko" for s in tx.shafts):
+        from .rotor_modes import rotor_modal_analysis
+        return rotor_modal_analysis(tx).result
     M = assemble_mass(tx)
     Ksb = assemble_support(tx)
     # per mesh only W (2 x n) and S (2 x 2): its strain energy is (W v)^T S (W v)
