@@ -97,7 +97,7 @@ def test_truncated_basis_against_full_basis():
     f_full, _ = gyroscopic_modes(tx, 12, basis=10 ** 6).at(3000.0, 12)
     f_cut, _ = gyroscopic_modes(tx, 12).at(3000.0, 12)
     assert np.all(f_cut >= f_full * (1 - 1e-9))            # a Ritz basis: upper bounds
-    assert np.abs(f_cut / f_full - 1).max() < 2e-3
+    assert np.abs(f_cut / f_full - 1).max() < 1e-4
 
 
 def test_massless_pair_rocking_split_against_ross():
@@ -148,3 +148,33 @@ def test_cli_campbell_writes_json_csv_png(tmp_path, capsys):
 def test_cli_campbell_bad_range_exit_2(capsys):
     assert main(["campbell", str(EXAMPLE), "--from", "100", "--to", "50"]) == 2
     assert "--to" in capsys.readouterr().err
+
+
+def test_mode_shapes_export_and_gear_energy(tmp_path, capsys):
+    from gearbox.solve.mode_shapes import mode_shapes, shapes_csv_text
+    tx = load(EXAMPLE)
+    shapes = mode_shapes(tx, [2, 3])
+    s = shapes[0]
+    assert s.index == 2 and s.frequency_hz == pytest.approx(483.6, abs=0.1)
+    d = s.shafts["input"]
+    assert len(d["position"]) == 21 and d["position"][10] == pytest.approx(0.1)
+    # simply supported on stiff bearings: tiny deflection at the bearings, largest translation 1
+    top = max(max(abs(v) for v in sh[k]) for sh in s.shafts.values() for k in ("x", "y", "z"))
+    assert top == pytest.approx(1.0)
+    assert 0 < sum(s.gear_energy.values()) < 1          # the shafts carry the rest
+    assert shapes_csv_text(shapes).count("\n") == 1 + 2 * 2 * 21
+    rc = main(["mode-shapes", str(EXAMPLE), "--modes", "2-3", "--json", str(tmp_path / "s.json"),
+               "--plot", str(tmp_path / "s.png")])
+    assert rc == 0 and (tmp_path / "s.png").stat().st_size > 10000
+    assert main(["mode-shapes", str(EXAMPLE), "--modes", "1"]) == 2
+    assert "rigid" in capsys.readouterr().err
+
+
+def test_rigid_modes_of_the_example():
+    res = modal_analysis_of_example()
+    assert res.rigid_modes == 1 and res.modes[0].kinetic_shares["torsion"] > 0.99
+
+
+def modal_analysis_of_example():
+    from gearbox.solve.modes import modal_analysis
+    return modal_analysis(load(EXAMPLE))

@@ -231,8 +231,9 @@ def rotor_split(M: np.ndarray, K: np.ndarray, dof_names=None) -> ModalSplit:
     Li = np.linalg.inv(L)
     lam, v = np.linalg.eigh(Li @ (0.5 * (K + K.T)) @ Li.T)
     phi = Li.T @ v
-    U = np.einsum("ik,ij,jk->k", phi, K, phi)
-    scale = np.einsum("ik,ij,jk->k", np.abs(phi), np.abs(K), np.abs(phi))
+    U = ((K @ phi) * phi).sum(0)
+    aphi = np.abs(phi)
+    scale = ((np.abs(K) @ aphi) * aphi).sum(0)
     rigid = np.abs(U) < ENERGY_RIGID_TOL * np.maximum(scale, np.finfo(float).tiny)
     bad = (lam < 0) & ~rigid
     if bad.any():
