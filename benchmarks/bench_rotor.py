@@ -62,6 +62,28 @@ def main():
         f"Campbell diagram of the massless pair: "
         f"{t_camp_fe * 1e3:8.1f} ms ({w_camp_fe * 1e3:.1f}) = {t_camp_fe / t_base:6.1f} x baseline",
     ]
+    # LTV speed map (harmonic balance, the CLI's default GMRES tolerance) on the Craig-Bampton
+    # reduced model (default cut-off) against the massless pair with the same mesh functions
+    from gearbox.core.fourier import FourierSeries
+    from gearbox.model.assembly import build_system, mesh_base_orders
+    from gearbox.model.reduction import build_reduced_system
+    from gearbox.solve.harmonic_balance import response_rms
+    base = mesh_base_orders(tx)["mesh"]
+    N, k = base["period_revs"], base["mesh"]
+    G = FourierSeries.from_cosines([(k, 0.003, 0.0)], N, mean=0.01)
+    mf = {"mesh": (G, FourierSeries.constant(0.0, N), FourierSeries.from_cosines([(k, 1e-6, 0.0)], N))}
+    H = [k, 2 * k, 3 * k, 4 * k]
+    speeds = np.linspace(5.0, 200.0, 200)
+    sys_fe, sys_red = build_system(tx_fe, mf), build_reduced_system(tx, mf)
+    t_map_fe, _, w_map_fe = best(lambda: response_rms(sys_fe, speeds, H, "gear.y"), n=3)
+    t_map_red, _, w_map_red = best(lambda: response_rms(sys_red, speeds, H, "gear.y"), n=3)
+    lines += [
+        f"LTV speed map, 200 speeds, 4 mesh harmonics, massless pair ({sys_fe.n_dof} DOF): "
+        f"{t_map_fe * 1e3:8.1f} ms ({w_map_fe * 1e3:.1f})",
+        f"LTV speed map, same, Craig-Bampton reduced Timoshenko pair ({sys_red.n_dof} DOF): "
+        f"{t_map_red * 1e3:8.1f} ms ({w_map_red * 1e3:.1f}) = {t_map_red / t_map_fe:.2f} x the "
+        f"massless pair",
+    ]
     text = "\n".join(lines)
     print(text)
     out = ROOT / "benchmarks" / "results"

@@ -241,7 +241,9 @@ def shaft_matrix(shaft: Shaft) -> tuple[list, np.ndarray]:
         raise SpecError([Problem(f"shafts.{shaft.name}.model", "the 6-DOF-per-gear model (time-"
                                  "varying solvers, FMU) needs the massless readings 'fe' or "
                                  "'paper'; a 'timoshenko' shaft keeps its nodes: use `gearbox "
-                                 "modes` or `gearbox campbell`", shaft.model)])
+                                 "modes`, `gearbox campbell`, or gearbox.model.reduction."
+                                 "build_reduced_system for the time-varying solvers",
+                                 shaft.model)])
     gears, K = shaft_paper(shaft) if shaft.model == "paper" else shaft_fe_condensed(shaft)
     return gears, apply_scale(shaft, K)
 
