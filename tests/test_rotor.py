@@ -176,3 +176,41 @@ def test_dof_names_and_gear_dofs():
     i = rotor.gear_dofs["pinion"]
     assert [rotor.dof_names[k] for k in i] == [f"input.n10.{x}" for x in
                                                 ("x", "y", "z", "theta_x", "theta_y", "theta_z")]
+
+
+def two_stage():
+    def sh(name, gears, model, d=0.03):
+        return {"name": name, "length": 0.25, "outer_diameter": d, "model": model,
+                "torsion": True, "gears": [{"gear": g, "position": p} for g, p in gears],
+                "bearings": [{"position": 0.0, "stiffness": [5e8, 5e8, 2e8]},
+                             {"position": 0.25, "stiffness": [5e8, 5e8, 0.0]}]}
+    return transmission_from_dict({
+        "name": "two_stage",
+        "gears": [{"name": "g1", "teeth": 23, "module": 0.003, "face_width": 0.03},
+                  {"name": "g2", "teeth": 51, "module": 0.003, "face_width": 0.03},
+                  {"name": "g3", "teeth": 19, "module": 0.004, "face_width": 0.04},
+                  {"name": "g4", "teeth": 47, "module": 0.004, "face_width": 0.04}],
+        "shafts": [sh("in", [("g1", 0.1)], "fe"),
+                   sh("mid", [("g2", 0.06), ("g3", 0.18)], "timoshenko"),
+                   sh("out", [("g4", 0.18)], "timoshenko", d=0.05)],
+        "meshes": [{"name": "m1", "gears": ["g1", "g2"], "angle_deg": 0.0,
+                    "stiffness_per_length": 1.4e10, "contact_length": 0.04},
+                   {"name": "m2", "gears": ["g3", "g4"], "angle_deg": 60.0,
+                    "stiffness_per_length": 1.4e10, "contact_length": 0.05}]})
+
+
+def test_two_stage_train_with_mixed_shaft_models():
+    """A massless input shaft, an FE intermediate shaft with two gears in torsion, an FE output
+    shaft: one rigid mode (the train's free rotation), speeds and orders from the kinematics."""
+    from gearbox.model.reduction import truncation_error
+    from gearbox.solve.campbell import excitation_lines
+    tx = two_stage()
+    res = modal_analysis(tx)
+    assert res.rigid_modes == 1
+    rotor = build_rotor(tx)
+    ratios = {s.shaft: s.speed_ratio for s in rotor.shafts}
+    assert ratios["mid"] == pytest.approx(-23 / 51) and ratios["out"] == pytest.approx(23 / 51 * 19 / 47)
+    assert np.allclose(rotor.G1, -rotor.G1.T)
+    orders = {ln["name"]: ln["order"] for ln in excitation_lines(tx)}
+    assert orders["m2 mesh order 1"] == pytest.approx(19 * 23 / 51)
+    assert truncation_error(tx, np.inf, up_to_hz=1e4)["max"] < 1e-9
