@@ -178,3 +178,13 @@ def test_rigid_modes_of_the_example():
 def modal_analysis_of_example():
     from gearbox.solve.modes import modal_analysis
     return modal_analysis(load(EXAMPLE))
+
+
+def test_cli_on_shaft_nodes(capsys):
+    """`check` counts the shaft nodes' DOFs; the 6-DOF-per-gear commands refuse the FE shafts
+    with an error naming the field (exit 2), never a silently massless answer."""
+    assert main(["check", str(EXAMPLE)]) == 0
+    assert "252 DOF" in capsys.readouterr().out
+    assert main(["speedmap", str(EXAMPLE), "--from", "1", "--to", "10", "--points", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "shafts.input.model" in err and "timoshenko" in err

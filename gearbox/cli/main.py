@@ -23,8 +23,10 @@ def _load(source):
 def cmd_check(args) -> int:
     from ..model.kinematics import layout, speed_ratios
     tx = _load(args.spec)
+    from ..model.rotor import build_rotor, has_shaft_nodes
+    n_dof = build_rotor(tx).n_dof if has_shaft_nodes(tx) else 6 * len(tx.gears)
     print(f"{args.spec}: ok ({len(tx.gears)} gears, {len(tx.shafts)} shafts, "
-          f"{len(tx.meshes)} meshes, {6 * len(tx.gears)} DOF)")
+          f"{len(tx.meshes)} meshes, {n_dof} DOF)")
     centres, ratios = layout(tx), speed_ratios(tx)
     for g in tx.gears:
         x, y = centres[g.name]
