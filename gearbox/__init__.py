@@ -32,7 +32,8 @@ from .model.settings import ModelSettings
 from .model.settings import build as build_system
 from .model.system import LTVSystem
 from .solve.harmonic_sets import HarmonicSet, SteadyState, paper_harmonic_set
-from .solve.modes import ModalResult, modal_analysis
+from .solve.modal_result import ModalResult
+from .solve.modes import modal_analysis
 from .solve.shooting import periodic_solution
 from .solve.speed_map import (SpeedMapResult, speed_grid, speed_map, speed_map_of_system,
                               steady_state)

@@ -15,7 +15,7 @@ import numpy as np
 from ..model.description import Transmission
 from ..model.kinematics import mesh_geometry
 from ..model.rotor import RotorModel, build_rotor, rotor_split
-from .modes import KINDS, ModalResult, Mode
+from .modal_result import KINDS, ModalResult, Mode
 
 
 def _loa_rotate(tx: Transmission, rotor: RotorModel, v: np.ndarray) -> np.ndarray:
