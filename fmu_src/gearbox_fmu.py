@@ -180,7 +180,7 @@ class Gearbox(Fmi2Slave):
         p, out = self._params, []
         choices = {"model": ("LTV", "LTI"), "mode": ("transient", "steady_state"),
                    "ste_mode": ("add", "replace"), "case": ("", "I", "II", "III", "IV"),
-                   "method": tuple(sorted(METHODS))}
+                   "method": tuple(sorted(METHODS)), "start": ("rest", "static", "steady")}
         for key, allowed in choices.items():
             if p[key] not in allowed:
                 out.append(f"parameter {key}: must be one of {list(allowed)}, got {p[key]!r}")
@@ -235,6 +235,15 @@ class Gearbox(Fmi2Slave):
         options = {"max_step": float(p["max_step"])}
         if p["method"] != "fast":
             options["rtol"] = float(p["rtol"])
+        if p["start"] != "rest":
+            # start where the train is (docs/fmu.md): the steady state needs the speed input
+            from gearbox.solve.initial_state import initial_state
+            if p["start"] == "steady" and not self._speed > 0:
+                raise SpecError([("start", "steady needs a speed input > 0 at initialisation",
+                                  self._speed)])
+            options["q0"], options["qdot0"] = initial_state(
+                self._system, self._speed or 1.0, p["start"],
+                harmonics=self._harmonic_set() if p["start"] == "steady" else None)
         self._stepper = create_stepper(self._system, p["method"], t0=self._start_time, **options)
         self._steady_cache = {}
         self._harmonics = self._harmonic_set() if p["mode"] == "steady_state" else None

@@ -84,8 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _register_core(sub)
     # sub-commands defined next to the features they drive (steady states and maps, logs)
-    from . import log, response
+    from . import excitation, log, response
     response.register(sub)
+    excitation.register(sub)
     log.register(sub)
     return parser
 

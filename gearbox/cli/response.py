@@ -21,30 +21,15 @@ def _settings(args):
                          stiffness_variation=args.stiffness_variation)
 
 
-class _Progress:
-    """A one-line progress bar on stderr (only when stderr is a terminal, or when asked)."""
-
-    def __init__(self, label: str, enabled: bool):
-        self.label, self.enabled = label, enabled
-
-    def __call__(self, done: int, total: int):
-        if not self.enabled:
-            return
-        width = 30
-        n = int(width * done / total)
-        sys.stderr.write(f"\r{self.label} [{'#' * n}{'.' * (width - n)}] {done}/{total}")
-        if done == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+def output_list(args) -> list:
+    """Output names of ``--out a,b,c`` (or the one ``--dof``)."""
+    if args.out:
+        return [n.strip() for n in args.out.split(",") if n.strip()]
+    return [args.dof]
 
 
-def cmd_speedmap(args) -> int:
-    from dataclasses import replace
-
-    from ..io.description_file import description_text, parse_text
+def _speeds(args):
     from ..core.errors import Problem, SpecError
-    from ..solve.speed_map import speed_map
-
     problems = []
     if not (args.speed_from > 0):
         problems.append(Problem("--from", "must be > 0 [Hz]", args.speed_from))
@@ -54,28 +39,67 @@ def cmd_speedmap(args) -> int:
         problems.append(Problem("--points", "must be >= 2", args.points))
     if problems:
         raise SpecError(problems)
+    # the map is drawn on a log speed axis: geometric spacing gives even points on it
+    if args.linear_spacing:
+        return np.linspace(args.speed_from, args.speed_to, args.points)
+    return np.geomspace(args.speed_from, args.speed_to, args.points)
+
+
+def _check_names(tx, settings, names):
+    """Unknown output names are a user mistake: say so before any solve."""
+    from ..model.settings import build
+    from ..solve.outputs import define_outputs
+    system = build(tx, settings)
+    define_outputs(tx, system, names)
+    return system
+
+
+def cmd_speedmap(args) -> int:
+    from dataclasses import replace
+
+    from ..io.description_file import description_text, parse_text
+    from ..solve.speed_map import speed_map
+    from .progress import Progress, check_output_paths
+
+    check_output_paths(json=args.json, csv=args.csv, plot=args.plot, log=args.log,
+                       orders_plot=args.orders_plot)
+    speeds = _speeds(args)
     text, label = description_text(args.spec)
     tx = parse_text(text, label)
-    speeds = (np.geomspace(args.speed_from, args.speed_to, args.points) if args.log_spacing
-              else np.linspace(args.speed_from, args.speed_to, args.points))
+    names = output_list(args)
     base = _settings(args)
+    system = _check_names(tx, base, names)
     models = ("LTI", "LTV") if args.model == "both" else (args.model,)
     results = {}
-    show = args.progress or sys.stderr.isatty()
     for model in models:
         s = replace(base, model=model)
-        results[model] = speed_map(tx, s, speeds, args.dof, mesh_harmonics=args.mesh_harmonics,
+        results[model] = speed_map(tx, s, speeds, names, mesh_harmonics=args.mesh_harmonics,
                                    shaft_harmonics=args.shaft_harmonics,
                                    stability=not args.no_stability,
-                                   progress=_Progress(f"{model} speed map", show))
+                                   progress=Progress.for_args(f"{model} speed map", args),
+                                   system=system if model == base.model else None)
     if not np.any(results[models[-1]].rms):
         print("note: the response is zero everywhere: the description has no mesh excitation "
               "([meshes.excitation], docs/excitation.md) and no --case was given", file=sys.stderr)
     for model, r in results.items():
         unstable = r.unstable_speeds_hz
-        print(f"{model}: {r.speeds_hz.size} speeds {r.speeds_hz[0]:g}-{r.speeds_hz[-1]:g} Hz, "
-              f"{len(r.harmonic_sets[0])} harmonic orders; peak r.m.s. of {args.dof} "
-              f"{np.nanmax(r.rms):.4g} at {r.speeds_hz[np.nanargmax(r.rms[:, 0])]:.4g} Hz")
+        print(f"{model}: {r.speeds_hz.size} speeds {r.speeds_hz[0]:g}-{r.speeds_hz[-1]:g} Hz "
+              f"({r.speeds_hz[0] * 60:g}-{r.speeds_hz[-1] * 60:g} rpm), "
+              f"{len(r.harmonic_sets[0])} harmonic orders")
+        ok = r.stable != 0.0
+        for i, name in enumerate(r.dofs):
+            col = np.where(ok, r.rms[:, i], np.nan)
+            if not np.any(np.isfinite(col)):
+                print(f"  {name}: no stable speed")
+                continue
+            j = int(np.nanargmax(col))
+            top = ""
+            if r.order_labels:
+                k = int(np.argmax(r.order_rms[j, i]))
+                top = (f"; largest order there {r.order_labels[k]} "
+                       f"{r.order_rms[j, i, k]:.4g} {r.units[i]}")
+            print(f"  {name}: peak r.m.s. {col[j]:.4g} {r.units[i]} at {r.speeds_hz[j]:.4g} Hz "
+                  f"({r.speeds_hz[j] * 60:.5g} rpm){top}")
         if r.solver and r.solver.get("iterative_solves"):
             print(f"  shaft-order stiffness: {r.solver['iterative_solves']} preconditioned "
                   f"iterative solves to a residual <= {r.solver['tolerance']:g} (largest "
@@ -86,7 +110,8 @@ def cmd_speedmap(args) -> int:
             print(f"  parametrically unstable at {unstable.size} speeds"
                   + (": " + ", ".join(f"{a:.4g}-{b:.4g} Hz" for a, b in ranges) if ranges else "")
                   + (f"; {r.stability['approximation']}" if r.stability.get("approximation")
-                     else ""))
+                     else "") + ("; drawn apart, not part of the curves" if ranges else ""))
+        _warn_contact_loss(model, r)
     settings = {"description": label, "model_settings": base.as_dict(),
                 "mesh_harmonics": args.mesh_harmonics, "shaft_harmonics": args.shaft_harmonics}
     if args.json:
@@ -94,18 +119,18 @@ def cmd_speedmap(args) -> int:
         Path(args.json).write_text(json.dumps(out, indent=1))
         print(f"written {args.json}")
     if args.csv:
-        cols = ["speed_hz"] + [f"{m}.rms" for m in results] + [f"{m}.stable" for m in results] \
-            + [f"{m}.max_multiplier" for m in results]
-        data = np.column_stack([speeds] + [r.rms[:, 0] for r in results.values()]
-                               + [r.stable for r in results.values()]
-                               + [r.max_multiplier for r in results.values()])
-        np.savetxt(args.csv, data, delimiter=",", header=",".join(cols), comments="")
+        _write_map_csv(args.csv, results)
         print(f"written {args.csv}")
+    case = f", case {args.case}" if args.case else ""
     if args.plot:
         from ..plot.results import plot_speed_maps
-        title = f"{label}: {args.dof}" + (f", case {args.case}" if args.case else "")
-        plot_speed_maps(results, Path(args.plot), title)
+        plot_speed_maps(results, Path(args.plot), f"{label}{case}")
         print(f"written {args.plot}")
+    if args.orders_plot:
+        from ..plot.results import plot_order_tracks
+        r = results[models[-1]]
+        plot_order_tracks(r, Path(args.orders_plot), f"{label}{case}: order tracks ({r.model})")
+        print(f"written {args.orders_plot}")
     if args.log:
         from ..io.runlog import log_speed_map
         for model, r in results.items():
@@ -117,51 +142,109 @@ def cmd_speedmap(args) -> int:
     return 0
 
 
+def _warn_contact_loss(model, r) -> None:
+    for name, bad in r.contact_loss().items():
+        print(f"warning: {model} {name}: the dynamic mesh force exceeds the static load at "
+              f"{bad.size} speeds ({bad[0]:.4g}-{bad[-1]:.4g} Hz): the teeth lose contact there "
+              "and the linear model does not hold", file=sys.stderr)
+    for name in r.unloaded():
+        print(f"note: {model} {name}: no static load in the excitation (mean mesh force 0), "
+              "so contact loss is not judged", file=sys.stderr)
+
+
+def _fmt(v) -> str:
+    return "" if not np.isfinite(v) else repr(float(v))
+
+
+def _write_map_csv(path, results) -> None:
+    """Speeds [Hz, rpm], r.m.s. and order tracks of every output, stable flags (1/0, empty
+    where not computed) and multipliers; units in the headers."""
+    first = next(iter(results.values()))
+    cols = ["speed [Hz]", "speed [rpm]"]
+    data = [first.speeds_hz, 60.0 * first.speeds_hz]
+    for m, r in results.items():
+        for i, d in enumerate(r.dofs):
+            cols.append(f"{m}.{d}.rms [{r.units[i]}]")
+            data.append(r.rms[:, i])
+            for k, lab in enumerate(r.order_labels):
+                cols.append(f"{m}.{d}.order_rms.{lab.replace(' ', '_')} [{r.units[i]}]")
+                data.append(r.order_rms[:, i, k])
+    lines = [",".join(cols + [f"{m}.stable [1/0]" for m in results]
+                      + [f"{m}.max_multiplier [-]" for m in results])]
+    for j in range(first.speeds_hz.size):
+        row = [_fmt(c[j]) for c in data]
+        row += ["" if not np.isfinite(r.stable[j]) else str(int(r.stable[j]))
+                for r in results.values()]
+        row += [_fmt(r.max_multiplier[j]) for r in results.values()]
+        lines.append(",".join(row))
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
 def cmd_response(args) -> int:
     from ..io.description_file import description_text, parse_text
     from ..model.settings import build
+    from ..solve.outputs import steady_outputs
     from ..solve.speed_map import steady_state
+    from .progress import check_output_paths
 
+    check_output_paths(json=args.json, plot=args.plot, log=args.log)
     text, label = description_text(args.spec)
     tx = parse_text(text, label)
     settings = _settings(args)
     system = build(tx, settings)
+    names = output_list(args)
+    from ..solve.outputs import define_outputs
+    define_outputs(tx, system, names)       # unknown names: an error before the solve
     st = steady_state(tx, settings, args.speed, mesh_harmonics=args.mesh_harmonics,
                       shaft_harmonics=args.shaft_harmonics, system=system)
-    dof = args.dof
-    print(f"{label} at {args.speed:g} Hz ({settings.model}): {len(st.harmonics)} harmonic orders, "
-          f"period {st.period_revs} revolutions; eq. 37 residual {st.residual_norm:.2e}, "
-          f"truncation error estimate {st.error_estimate:.2e}")
-    print(f"r.m.s. of {dof}: {st.rms(dof):.6g}")
-    f, amp = st.spectrum(dof)
-    top = np.argsort(-amp)[:args.top]
-    print(f"{'order':>10} {'f [Hz]':>10} {'amplitude':>12}")
-    for k in sorted(top, key=lambda k: f[k]):
-        print(f"{f[k] / args.speed:>10.4g} {f[k]:>10.2f} {amp[k]:>12.4e}")
+    oh = steady_outputs(tx, system, st, names)
+    print(f"{label} at {args.speed:g} Hz = {args.speed * 60:g} rpm ({settings.model}): "
+          f"{len(st.harmonics)} harmonic orders, period {st.period_revs} revolutions; eq. 37 "
+          f"residual {st.residual_norm:.2e}, truncation error estimate {st.error_estimate:.2e}")
+    for i, name in enumerate(names):
+        unit = oh.units[i]
+        print(f"{name}: r.m.s. {oh.rms(name):.6g} {unit}, mean {oh.mean(name):.6g} {unit}")
+        f, amp = oh.spectrum(name)
+        top = [k for k in np.argsort(-amp)[:args.top] if amp[k] > 0]
+        print(f"  {'order':>10} {'f [Hz]':>10} {'amplitude [' + unit + ']':>16}")
+        for k in sorted(top, key=lambda k: f[k]):
+            print(f"  {f[k] / args.speed:>10.4g} {f[k]:>10.2f} {amp[k]:>16.4e}")
+    for name, (static, peak) in oh.contact_loss().items():
+        print(f"warning: {name}: the dynamic mesh force (peak {peak:.4g} N) exceeds the static "
+              f"load {static:.4g} N: the teeth lose contact and the linear model does not hold",
+              file=sys.stderr)
     verify = None
     if args.verify:
-        verify = _verify(system, st, dof, args)
-        t, x = verify
-        _, q = st.time_history(t - t[0])
-        i = st.dof_names.index(dof)
-        diff = np.sqrt(np.mean((x - q[i]) ** 2)) / max(st.rms(dof), 1e-300)
-        print(f"time integration ({args.verify}) started on the harmonic-balance state, over "
-              f"{args.periods} period(s) of the response: r.m.s. difference / r.m.s. = "
-              f"{diff:.2e}")
+        verify = _verify(system, st, tx, names, args)
+        t, y = verify
+        _, yh = oh.time_history(t - t[0])
+        for i, name in enumerate(names):
+            diff = np.sqrt(np.mean((y[i] - yh[i]) ** 2)) / max(oh.rms(name), 1e-300)
+            print(f"time integration ({args.verify}) started on the harmonic-balance state, over "
+                  f"{args.periods} period(s) of the response: {name} r.m.s. difference / "
+                  f"r.m.s. = {diff:.2e}")
     if args.json:
-        t, q = st.time_history(points_per_period=args.points)
-        out = {"description": label, "speed_hz": args.speed, "model": settings.model,
+        t, y = oh.time_history(points_per_period=args.points)
+        out = {"description": label, "speed_hz": args.speed, "speed_rpm": 60 * args.speed,
+               "model": settings.model,
                "harmonics": st.harmonics.tolist(), "frequencies_hz": st.frequencies_hz.tolist(),
                "residual_norm": st.residual_norm, "error_estimate": st.error_estimate,
                "rms": dict(zip(st.dof_names, st.rms().tolist())),
-               "spectrum": {"dof": dof, "amplitude": amp.tolist()},
-               "time_s": t.tolist(), "time_history": {dof: q[st.dof_names.index(dof)].tolist()}}
+               "outputs": {n: {"unit": oh.units[i], "rms": oh.rms(n), "mean": oh.mean(n),
+                               "orders": oh.orders.tolist(),
+                               "amplitude": oh.spectrum(n)[1].tolist(),
+                               "time_history": y[i].tolist()} for i, n in enumerate(names)},
+               "output_frequencies_hz": oh.frequencies_hz.tolist(),
+               "contact_loss": {k: {"static_load_n": v[0], "peak_dynamic_force_n": v[1]}
+                                for k, v in oh.contact_loss().items()},
+               "time_s": t.tolist()}
         Path(args.json).write_text(json.dumps(out, indent=1))
         print(f"written {args.json}")
     if args.plot:
         from ..plot.results import plot_response
-        plot_response(st, dof, Path(args.plot), verify=verify,
-                      title=f"{label}: {dof} at {args.speed:g} Hz ({settings.model})")
+        plot_response(oh, names, Path(args.plot), verify=verify,
+                      title=f"{label} at {args.speed:g} Hz = {args.speed * 60:g} rpm "
+                            f"({settings.model})")
         print(f"written {args.plot}")
     if args.log:
         from ..io.runlog import log_steady_state
@@ -172,12 +255,15 @@ def cmd_response(args) -> int:
     return 0
 
 
-def _verify(system, st, dof, args):
+def _verify(system, st, tx, names, args):
     """Time integration started on the harmonic-balance state, over whole minimal periods of
-    the response, ``args.points`` samples each (so its spectrum has exact bins)."""
+    the response, ``args.points`` samples each (so its spectrum has exact bins); returns
+    (t [s], outputs (n_out, n_t))."""
+    from ..solve.outputs import define_outputs, evaluate_outputs
     from ..solve.shooting import minimal_period
     from ..transient.stepper import StepInputs
     from ..transient.methods import create_stepper
+    from .progress import Progress
     _, q0 = st.time_history(np.array([0.0]))
     _, v0 = st.time_history(np.array([0.0]), derivative=1)
     opts = {"rtol": 1e-9} if args.verify != "fast" else {}
@@ -189,18 +275,28 @@ def _verify(system, st, dof, args):
     per_period = max(args.points, 4 * cycles)
     n = per_period * args.periods
     times = np.arange(1, n + 1) * period / per_period
-    i = st.dof_names.index(dof)
-    x = [q0[i, 0]]
+    qs, vs = [q0[:, 0]], [v0[:, 0]]
     inputs = StepInputs(args.speed)
-    for t in times[:-1]:
+    bar = Progress.for_args(f"time integration ({args.verify})", args)
+    for j, t in enumerate(times[:-1]):
         stp.advance(t, inputs)
-        x.append(stp.q[i])
-    return np.concatenate([[0.0], times[:-1]]), np.array(x)
+        qs.append(np.array(stp.q))
+        vs.append(np.array(stp.qdot))
+        bar(j + 1, n - 1)
+    t = np.concatenate([[0.0], times[:-1]])
+    solved = system.time_averaged() if st.model == "LTI" else system
+    y = evaluate_outputs(define_outputs(tx, solved, names), 2 * np.pi * args.speed * t,
+                         np.array(qs).T, np.array(vs).T)
+    return t, y
 
 
 def _common(p):
     p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
-    p.add_argument("--dof", default="pinion.y", help="DOF name, e.g. pinion.y (default)")
+    p.add_argument("--dof", default="pinion.y", help="one DOF name, e.g. pinion.y (default); "
+                   "see --out for other outputs")
+    p.add_argument("--out", help="outputs, comma separated: DOFs (pinion.y), <mesh>.dte, "
+                   "<mesh>.force, <shaft>.bearing<k>.force_x|y|z (force into the housing)")
+    p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     p.add_argument("--case", choices=("I", "II", "III", "IV"),
                    help="the paper's Table 5 excitation case instead of the description's own")
     p.add_argument("--damping", type=float, help="mesh damping c_d of every mesh [s]")
@@ -223,12 +319,16 @@ def register(sub):
     p.add_argument("--from", dest="speed_from", type=float, default=1.0, help="[Hz]")
     p.add_argument("--to", dest="speed_to", type=float, default=1800.0, help="[Hz]")
     p.add_argument("--points", type=int, default=2000)
-    p.add_argument("--log-spacing", action="store_true", help="geometric speed spacing")
+    p.add_argument("--log-spacing", action="store_true",
+                   help="geometric speed spacing (the default; kept for old scripts)")
+    p.add_argument("--linear-spacing", action="store_true",
+                   help="equal speed steps instead of geometric spacing")
+    p.add_argument("--orders-plot", help="write a PNG of the order tracks of each output")
     p.add_argument("--model", default="LTV", choices=("LTV", "LTI", "both"))
     p.add_argument("--no-stability", action="store_true",
                    help="skip the Floquet stability flags of LTV points")
-    p.add_argument("--csv", help="write speeds, r.m.s., stable flags and multipliers as CSV")
-    p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
+    p.add_argument("--csv", help="write speeds, r.m.s., order tracks, stable flags and "
+                   "multipliers as CSV (units in the headers)")
     p.set_defaults(func=cmd_speedmap)
     p = sub.add_parser("response", help="one steady state: spectrum and time history")
     _common(p)

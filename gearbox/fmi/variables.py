@@ -68,6 +68,9 @@ PARAMETERS = (
      "steady_state: shaft harmonics n_s of eq. 38 (raise it when the excitation has shaft "
      "orders; the cost grows fast)"),
     ("log_path", "String", "", "", "MCAP log of the run ('' = no log)"),
+    ("start", "String", "rest", "",
+     "transient initial state: rest, static (static deflection at the start angle) or steady "
+     "(harmonic-balance steady state at the speed input at initialisation)"),
 )
 
 

@@ -491,12 +491,14 @@ class SimulationSummary:
 
 def simulate(path, description_text: str, *, speed_hz: float, duration_s: float, step_s: float,
              method: str = "fast", model_settings: ModelSettings | None = None,
-             options=None, description_label: str = "", base_dir=None,
+             options=None, description_label: str = "", base_dir=None, progress=None,
              **recorder_options) -> SimulationSummary:
-    """A logged time integration at constant speed from rest (``gearbox simulate``).
+    """A logged time integration at constant speed (``gearbox simulate``), from rest unless
+    ``options`` give ``q0``, ``qdot0`` (:func:`gearbox.solve.initial_state.initial_state`).
 
     Communication point k is at t = k * step_s (a product, never a float sum), k = 1 ..
     round(duration_s / step_s); ``duration_s`` must be a whole number of steps.
+    ``progress(k, n)`` is called after each point.
     """
     from .description_file import parse_text
     from ..model.settings import build
@@ -527,6 +529,8 @@ def simulate(path, description_text: str, *, speed_hz: float, duration_s: float,
         for k in range(1, n + 1):
             stepper.advance(k * step_s, inputs)
             log.record(inputs, stepper)
+            if progress is not None:
+                progress(k, n)
     return SimulationSummary(os.fspath(path), log.points, stepper.t, time.perf_counter() - wall,
                              stepper.outputs())
 

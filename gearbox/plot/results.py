@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["new_figure", "draw_modes", "draw_steady_state", "draw_speed_map", "plot_fig5",
-           "plot_modes_table", "plot_speed_maps", "plot_response", "save"]
+           "plot_modes_table", "plot_speed_maps", "plot_response", "save", "add_speed_axes",
+           "draw_order_tracks", "plot_order_tracks", "draw_excitation", "plot_excitation"]
 
 MODE_COLOURS = {"rigid": "0.6", "torsion": "C0", "bending_along_loa": "C1",
                 "bending_normal_loa": "C2", "rocking": "C3", "axial": "C4"}
@@ -60,26 +61,113 @@ def draw_modes(result, ax=None):
     return ax
 
 
-def draw_speed_map(result, ax=None, label: str = "", dofs=None):
-    """r.m.s. against speed, log-log (paper Figs. 16-17), one line per DOF.
+def _unit_of(result, name) -> str:
+    units = getattr(result, "units", ())
+    names = getattr(result, "dofs", None) or getattr(result, "names", None) or ()
+    if units and name in names:
+        return units[list(names).index(name)]
+    return "rad" if ".theta_" in name else "m"
 
-    Points flagged parametrically unstable are drawn apart, as red crosses at their
-    (meaningless) harmonic-balance value, so the reader sees where the steady state does not
-    exist. ``result``: a :class:`~gearbox.solve.speed_map.SpeedMapResult`. Returns the axes.
+
+def _mesh_order_per_rev(result):
+    """Order (per reference revolution) of the first mesh's fundamental, from the tracked
+    orders of a speed map (None when the map tracks none)."""
+    for lab, k in zip(getattr(result, "order_labels", ()), getattr(result, "order_base", ())):
+        if lab.startswith("1x mesh"):
+            return lab[len("1x mesh"):].strip(), k / result.period_revs
+    return None
+
+
+def add_speed_axes(ax, result):
+    """Secondary axes on a reference-speed [Hz] axis: rpm on top and, when the map knows the
+    mesh order, the first mesh's frequency just above it."""
+    rpm = ax.secondary_xaxis("top", functions=(lambda f: 60.0 * f, lambda r: r / 60.0))
+    rpm.set_xlabel("reference-gear speed [rpm]", fontsize=8, labelpad=1)
+    rpm.tick_params(labelsize=8)
+    mesh = _mesh_order_per_rev(result)
+    if mesh is not None:
+        name, order = mesh
+        sec = ax.secondary_xaxis(1.24, functions=(lambda f: order * f, lambda g: g / order))
+        sec.set_xlabel(f"mesh frequency{' of ' + name if name else ''} [Hz]", fontsize=8,
+                       labelpad=1)
+        sec.tick_params(labelsize=8)
+    return ax
+
+
+def _mark_contact_loss(ax, result, name, values):
+    lost = result.contact_loss().get(name) if hasattr(result, "contact_loss") else None
+    if lost is not None and len(lost):
+        bad = np.isin(result.speeds_hz, lost)
+        ax.loglog(result.speeds_hz[bad], values[bad], "o", color="orange", ms=3, mfc="none",
+                  label="contact loss: dynamic force > static load (linear model invalid)")
+
+
+def _stable_parts(result, values):
+    """values with unstable speeds masked (NaN breaks the line there) and the unstable points."""
+    bad = result.stable == 0.0
+    return np.where(bad, np.nan, values), bad
+
+
+def draw_speed_map(result, ax=None, label: str = "", dofs=None):
+    """r.m.s. against speed, log-log (paper Figs. 16-17), one line per output.
+
+    Speeds flagged parametrically unstable are not part of the curves: the line breaks there
+    and the (meaningless) harmonic-balance values are drawn apart as red crosses, so the reader
+    sees where the steady state does not exist. ``result``: a
+    :class:`~gearbox.solve.speed_map.SpeedMapResult`. Returns the axes.
     """
     ax = _axes(ax)
     style = {"LTV": "-", "LTI": ":"}.get(result.model, "-")
     prefix = f"{label} " if label else f"{result.model} "
-    for dof in (dofs or result.dofs):
-        ax.loglog(result.speeds_hz, result.rms_of(dof), style, lw=1.0, label=prefix + dof)
-        bad = result.stable == 0.0
+    names = list(dofs or result.dofs)
+    for dof in names:
+        line, bad = _stable_parts(result, result.rms_of(dof))
+        ax.loglog(result.speeds_hz, line, style, lw=1.0, label=prefix + dof)
         if bad.any():
             ax.loglog(result.speeds_hz[bad], result.rms_of(dof)[bad], "rx", ms=4,
-                      label=f"{prefix}parametrically unstable")
+                      label=f"{prefix}parametrically unstable (no steady state)")
+        _mark_contact_loss(ax, result, dof, result.rms_of(dof))
     ax.set_xlabel("reference-gear speed [Hz]")
-    ax.set_ylabel("r.m.s. of the dynamic response [m or rad]")
+    units = sorted({_unit_of(result, d) for d in names})
+    ax.set_ylabel(f"r.m.s. of the dynamic part [{' or '.join(units)}]")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
+    return ax
+
+
+def draw_order_tracks(result, output: str, ax=None, top: int | None = 6):
+    """Order tracks of one output: the r.m.s. of each tracked mesh/shaft order against speed,
+    with the total r.m.s. (black) for comparison; unstable speeds break the lines. ``top``: the
+    largest orders drawn (by their peak), None for all. Returns the axes."""
+    ax = _axes(ax)
+    i = result.dofs.index(output)
+    unit = _unit_of(result, output)
+    total, bad = _stable_parts(result, result.rms[:, i])
+    ax.loglog(result.speeds_hz, total, "k-", lw=1.4, label="total r.m.s.")
+    tracks = result.order_rms[:, i, :]
+    ok = np.where(bad[:, None], 0.0, tracks)
+    order = np.argsort(-ok.max(axis=0))
+    if top is not None:
+        order = order[:top]
+    for k in order:
+        if not np.any(ok[:, k] > 0):
+            continue
+        line = np.where(bad | (tracks[:, k] <= 0), np.nan, tracks[:, k])
+        ax.loglog(result.speeds_hz, line, lw=0.9,
+                  label=f"{result.order_labels[k]} (order {result.orders_per_rev[k]:.4g})")
+    rest = np.sqrt(np.clip(result.rms[:, i] ** 2 - np.sum(tracks ** 2, axis=1), 0.0, None))
+    if np.any(rest > 1e-3 * np.nanmax(total, initial=0.0)):
+        # what the named orders do not explain (sidebands, higher products of the excitation)
+        ax.loglog(result.speeds_hz, np.where(bad | (rest <= 0), np.nan, rest), "--",
+                  color="0.5", lw=0.9, label="all other orders")
+    if bad.any():
+        ax.loglog(result.speeds_hz[bad], result.rms[bad, i], "rx", ms=4,
+                  label="parametrically unstable (no steady state)")
+    _mark_contact_loss(ax, result, output, result.rms[:, i])
+    ax.set_xlabel("reference-gear speed [Hz]")
+    ax.set_ylabel(f"r.m.s. of {output} [{unit}]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
     return ax
 
 
@@ -96,16 +184,20 @@ def draw_steady_state(steady, dof: str, axes=None, verify=None):
     a1, a2 = axes
     f, amp = steady.spectrum(dof)
     orders = f / steady.speed_hz
-    keep = (orders > 0) & (amp > 0)
+    # amplitudes below 1e-9 of the largest are rounding, not content: a log axis would
+    # otherwise span tens of decades
+    keep = (orders > 0) & (amp > 1e-9 * amp[orders > 0].max(initial=0.0))
     a1.semilogy(orders[keep], amp[keep], "o", mfc="none", label="harmonic balance")
     if verify is not None:
         t, x = verify
+        x = x[steady.dof_names.index(dof)] if np.ndim(x) == 2 else x
         X = np.fft.rfft(x - x.mean()) / x.size * 2
         fo = np.fft.rfftfreq(x.size, t[1] - t[0]) / steady.speed_hz
         big = np.abs(X) > 1e-6 * np.abs(X).max()
         a1.semilogy(fo[big][1:], np.abs(X)[big][1:], "+", label="time integration")
     a1.set_xlabel("order (multiples of the reference-gear speed)")
-    a1.set_ylabel(f"amplitude of {dof}")
+    unit = _unit_of(steady, dof)
+    a1.set_ylabel(f"amplitude of {dof} [{unit}]")
     a1.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize=8)
     # two reference revolutions, 40 points per cycle of the highest harmonic
@@ -118,9 +210,10 @@ def draw_steady_state(steady, dof: str, axes=None, verify=None):
     a2.plot(steady.speed_hz * t_hb, q[i], "-", lw=1.0, label="harmonic balance")
     if verify is not None:
         t, x = verify
+        x = x[i] if np.ndim(x) == 2 else x
         a2.plot(steady.speed_hz * (t - t[0]), x, "--", lw=0.8, label="time integration")
     a2.set_xlabel("reference-gear revolutions")
-    a2.set_ylabel(dof)
+    a2.set_ylabel(f"{dof} [{unit}]")
     a2.set_xlim(0, revs)
     a2.grid(alpha=0.3)
     a2.legend(fontsize=8)
@@ -172,25 +265,127 @@ def plot_modes_table(rows_by_config: dict, path=None):
 
 
 def plot_speed_maps(results: dict, path=None, title: str = ""):
-    """Several labelled speed maps on one log-log axes (:func:`draw_speed_map`). Returns the
-    figure (saved to ``path`` when given)."""
-    fig = new_figure()
-    ax = fig.subplots()
-    for label, r in results.items():
-        draw_speed_map(r, ax, label=label)
-    ax.set_title(title)
+    """Speed maps on log-log axes, one panel per output (outputs have different units), every
+    labelled map (e.g. LTI and LTV) in each, with rpm and mesh-frequency axes on top. Returns
+    the figure (saved to ``path`` when given)."""
+    first = next(iter(results.values()))
+    names = list(first.dofs)
+    fig = new_figure((8, 1.2 + 3.6 * len(names)))
+    axes = np.atleast_1d(fig.subplots(len(names), 1, squeeze=False)[:, 0])
+    for ax, name in zip(axes, names):
+        for label, r in results.items():
+            draw_speed_map(r, ax, label=label, dofs=[name])
+        ax.set_ylabel(f"r.m.s. of {name} [{_unit_of(first, name)}]")
+        add_speed_axes(ax, first)
+    fig.suptitle(title)
     if path is not None:
         save(fig, path)
     return fig
 
 
-def plot_response(steady, dof: str, path=None, verify=None, title: str = ""):
-    """Spectrum and time history of one steady state (:func:`draw_steady_state`). Returns
-    the figure (saved to ``path`` when given)."""
-    fig = new_figure((11, 4))
-    axes = fig.subplots(1, 2)
-    draw_steady_state(steady, dof, axes, verify=verify)
-    fig.suptitle(title or f"{dof} at {steady.speed_hz:g} Hz")
+def plot_order_tracks(result, path=None, title: str = "", top: int | None = 6):
+    """Order tracks of every output of a speed map (:func:`draw_order_tracks`), one panel per
+    output, with rpm and mesh-frequency axes. Returns the figure."""
+    names = list(result.dofs)
+    fig = new_figure((8, 1.2 + 3.8 * len(names)))
+    axes = np.atleast_1d(fig.subplots(len(names), 1, squeeze=False)[:, 0])
+    for ax, name in zip(axes, names):
+        draw_order_tracks(result, name, ax, top=top)
+        add_speed_axes(ax, result)
+    fig.suptitle(title)
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+def plot_response(steady, dofs, path=None, verify=None, title: str = ""):
+    """Spectrum and time history of one steady state, one row per output
+    (:func:`draw_steady_state`; ``steady`` a SteadyState or the OutputHarmonics of
+    :mod:`gearbox.solve.outputs`). Returns the figure (saved to ``path`` when given)."""
+    names = [dofs] if isinstance(dofs, str) else list(dofs)
+    fig = new_figure((11, 0.6 + 3.4 * len(names)))
+    axes = fig.subplots(len(names), 2, squeeze=False)
+    for row, name in zip(axes, names):
+        draw_steady_state(steady, name, row, verify=verify)
+    fig.suptitle(title or f"{', '.join(names)} at {steady.speed_hz:g} Hz")
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# excitation
+# ---------------------------------------------------------------------------------------------
+def draw_excitation(contact_length, offset, ste, mesh_order: float, axes=None, cycles: int = 3,
+                    name: str = ""):
+    """Mesh functions of one mesh (docs/excitation.md): Gamma(theta) and h(theta) and e(theta)
+    over ``cycles`` mesh cycles, e(theta) over the whole common period, and the STE spectrum.
+
+    ``contact_length``, ``offset``, ``ste``: FourierSeries in the reference angle [m];
+    ``mesh_order``: mesh events per reference revolution. ``axes``: four axes. Returns them.
+    """
+    if axes is None:
+        axes = new_figure((11, 6.5)).subplots(2, 2).ravel()
+    a_g, a_e, a_full, a_s = axes
+    N = ste.period_revs
+    kmax = max(int(f.orders.max(initial=1)) for f in (contact_length, offset, ste))
+    # one mesh cycle is 2 pi / mesh_order of the reference angle; 200 points per cycle of the
+    # highest harmonic, at least 600 over the window
+    window = 2 * np.pi * cycles / mesh_order
+    th = np.linspace(0.0, window, max(600, int(200 * kmax * cycles / (mesh_order * N)) + 1))
+    x = th * mesh_order / (2 * np.pi)
+    a_g.plot(x, contact_length(th) * 1e3, "C0-", label="contact length Γ")
+    a_g.set_ylabel("Γ [mm]", color="C0")
+    a_h = a_g.twinx()
+    a_h.plot(x, offset(th) * 1e3, "C1--", label="offset h")
+    a_h.set_ylabel("h [mm]", color="C1")
+    a_g.set_xlabel("mesh cycles")
+    a_g.set_title(f"{name}: contact length and offset" if name else "contact length and offset")
+    a_g.grid(alpha=0.3)
+    # the mesh-periodic part (orders that are multiples of the mesh order): runout and pitch
+    # errors would hide the tooth-to-tooth shape over a few cycles
+    M = int(round(mesh_order * N))
+    mesh_part = ste.restricted(ste.orders[ste.orders % M == 0]) if M > 0 else ste
+    a_e.plot(x, mesh_part(th) * 1e6, "C2-")
+    a_e.set_xlabel("mesh cycles")
+    a_e.set_ylabel("STE e, mesh-periodic part [µm]")
+    a_e.set_title("static transmission error: tooth-to-tooth shape")
+    a_e.grid(alpha=0.3)
+    thf = np.linspace(0.0, 2 * np.pi * N, min(400_000, max(2000, 16 * kmax)) + 1)
+    a_full.plot(thf / (2 * np.pi), ste(thf) * 1e6, "C2-", lw=0.4)
+    a_full.set_xlabel(f"reference-gear revolutions (common period {N})")
+    a_full.set_ylabel("STE e [µm]")
+    a_full.set_title("STE over the common period (shaft-order content)")
+    a_full.grid(alpha=0.3)
+    k, c = ste.orders, ste.coefficients
+    amp = 2.0 * np.abs(c)
+    keep = (k > 0) & (amp > 1e-9 * max(amp.max(initial=0.0), 1e-300))
+    if np.any(keep):
+        order = k[keep] / N
+        floor = amp[keep].min() * 1e6 / 3
+        a_s.vlines(order, floor, amp[keep] * 1e6, colors="C2", lw=1.2)
+        a_s.plot(order, amp[keep] * 1e6, "C2o", ms=3)
+        a_s.set_xscale("log")
+        a_s.set_yscale("log")
+        a_s.set_ylim(floor, amp[keep].max() * 1e6 * 3)
+        for n in range(1, int(order.max() / mesh_order) + 1):
+            a_s.axvline(n * mesh_order, color="0.6", lw=0.6, ls=":")
+        a_s.text(mesh_order, amp[keep].max() * 1e6 * 1.5, " 1x mesh", fontsize=8, color="0.4")
+    a_s.set_xlabel("order (per reference-gear revolution); dotted: mesh harmonics")
+    a_s.set_ylabel("STE amplitude (peak) [µm]")
+    a_s.set_title(f"STE spectrum (mesh order {mesh_order:g} per reference rev)")
+    a_s.grid(True, which="both", alpha=0.3)
+    return axes
+
+
+def plot_excitation(functions: dict, mesh_orders: dict, path=None, title: str = ""):
+    """:func:`draw_excitation` for every mesh, ``functions`` ``{mesh: (Gamma, h, e)}`` and
+    ``mesh_orders`` ``{mesh: mesh order per reference revolution}``. Returns the figure."""
+    fig = new_figure((11, 0.6 + 6.0 * len(functions)))
+    axes = fig.subplots(2 * len(functions), 2)
+    for i, (name, (G, h, e)) in enumerate(functions.items()):
+        draw_excitation(G, h, e, mesh_orders[name], axes[2 * i:2 * i + 2].ravel(), name=name)
+    fig.suptitle(title)
     if path is not None:
         save(fig, path)
     return fig

@@ -46,10 +46,47 @@ class SpeedMapResult:
     model: str = "LTV"
     stability: dict | None = None
     solver: dict | None = None
+    units: tuple = ()
+    order_labels: tuple = ()
+    order_base: tuple = ()
+    order_rms: np.ndarray | None = None
+    mean: np.ndarray | None = None
+    unloading: np.ndarray | None = None
+    kinds: tuple = ()
+    static_loads: tuple = ()
+    period_revs: int = 1
 
     def rms_of(self, dof: str) -> np.ndarray:
-        """r.m.s. column of one DOF [m or rad]."""
+        """r.m.s. column of one output (DOF or any name of :mod:`gearbox.solve.outputs`)."""
         return self.rms[:, self.dofs.index(dof)]
+
+    def order_track(self, output: str, label: str) -> np.ndarray:
+        """r.m.s. of one tracked order of one output against speed [output unit]."""
+        return self.order_rms[:, self.dofs.index(output), self.order_labels.index(label)]
+
+    @property
+    def orders_per_rev(self) -> np.ndarray:
+        """Each tracked order in events per reference-gear revolution."""
+        return np.asarray(self.order_base, dtype=float) / self.period_revs
+
+    def unloaded(self) -> tuple:
+        """Mesh force outputs of meshes without a static load (contact loss not judged)."""
+        return tuple(n for n, k, W in zip(self.dofs, self.kinds, self.static_loads)
+                     if k == "mesh_force" and W == 0)
+
+    def contact_loss(self) -> dict:
+        """``{mesh force output: speeds [Hz]}`` where the dynamic mesh force takes away more
+        than the static load (:func:`gearbox.solve.outputs.unloading`): the teeth separate
+        there and the linear model no longer holds."""
+        out = {}
+        if self.unloading is None:
+            return out
+        for i, (kind, W) in enumerate(zip(self.kinds, self.static_loads)):
+            if kind == "mesh_force" and W != 0:
+                bad = self.unloading[:, i] > abs(W)
+                if bad.any():
+                    out[self.dofs[i]] = self.speeds_hz[bad]
+        return out
 
     @property
     def unstable_speeds_hz(self) -> np.ndarray:
@@ -81,7 +118,15 @@ class SpeedMapResult:
                 "max_multiplier": clean(self.max_multiplier),
                 "harmonic_sets": [list(s) for s in self.harmonic_sets],
                 "set_index": self.set_index.astype(int).tolist(), "stability": self.stability,
-                "solver": self.solver}
+                "solver": self.solver, "units": dict(zip(self.dofs, self.units)),
+                "orders": [{"label": lab, "base_order": int(k),
+                            "per_reference_rev": float(k) / self.period_revs}
+                           for lab, k in zip(self.order_labels, self.order_base)],
+                "order_rms": {d: {lab: self.order_track(d, lab).tolist()
+                                  for lab in self.order_labels} for d in self.dofs}
+                if self.order_rms is not None else {},
+                "static_load": dict(zip(self.dofs, self.static_loads)),
+                "contact_loss": {k: v.tolist() for k, v in self.contact_loss().items()}}
 
 
 def check_speeds(speeds) -> np.ndarray:
@@ -96,19 +141,31 @@ def check_speeds(speeds) -> np.ndarray:
 
 def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
                       stability: dict | None = None, progress=None,
-                      chunk: int = 200) -> SpeedMapResult:
-    """r.m.s. of each DOF against speed (:func:`harmonic_balance.response_rms`) and, with
-    ``stability`` (e.g. :data:`DEFAULT_STABILITY`), the Floquet multipliers of each LTV speed.
+                      chunk: int = 200, tx=None, tracked=None) -> SpeedMapResult:
+    """r.m.s. and order tracks of each output against speed (:mod:`gearbox.solve.order_tracks`)
+    and, with ``stability`` (e.g. :data:`DEFAULT_STABILITY`), the Floquet multipliers of each
+    LTV speed.
 
-    ``harmonics`` is a HarmonicSet, a sequence of orders, or a callable speed -> set.
+    ``dofs`` are output names (:mod:`gearbox.solve.outputs`: DOFs, ``<mesh>.dte``,
+    ``<mesh>.force``, and with ``tx`` bearing forces). ``harmonics`` is a HarmonicSet, a
+    sequence of orders, or a callable speed -> set. ``tracked``: ((label, base order), ...)
+    of the order tracks (default with ``tx``: :func:`order_tracks.named_orders`).
     ``progress(done, total)`` is called after each chunk of speeds.
     """
+    from .order_tracks import named_orders, output_map
+    from .outputs import define_outputs
+    from .periodic import prepare
     speeds = check_speeds(speeds_hz)
-    dofs = tuple(dofs)
-    unknown = [d for d in dofs if d not in system.dof_names]
-    if unknown or not dofs:
-        raise SpecError([Problem("dof", "unknown DOF (known: " + ", ".join(system.dof_names)
-                                 + ")", d) for d in unknown or ["<none>"]])
+    dofs = (dofs,) if isinstance(dofs, str) else tuple(dofs)
+    solved = system.time_averaged() if model == "LTI" else system
+    outputs = define_outputs(tx, solved, dofs)
+    if tracked is None:
+        tracked = named_orders(tx, system=solved) if tx is not None else ()
+    prep = prepare(solved)
+    n_tr = len(tracked)
+    order_rms = np.zeros((speeds.size, len(dofs), n_tr))
+    mean = np.zeros((speeds.size, len(dofs)))
+    unload = np.full((speeds.size, len(dofs)), np.nan)
     if callable(harmonics) and not isinstance(harmonics, hb.HarmonicSet):
         per_speed = [harmonics(s) for s in speeds]
     else:
@@ -139,11 +196,13 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
         for key in np.unique(index[js]):
             sel = js[index[js] == key]
             H = hb.HarmonicSet.from_orders(sets[int(key)])
-            for c, d in enumerate(dofs):
-                stats = {}
-                rms[sel, c] = hb.response_rms(system, speeds[sel], H, d, model=model,
-                                           statistics=stats)
-                _merge_statistics(solver, stats)
+            stats = {}
+            got = output_map(prep, speeds[sel], H.orders, outputs, system.period_revs,
+                             [k for _, k in tracked], tolerance=hb.SPEED_MAP_TOLERANCE,
+                             statistics=stats)
+            _merge_statistics(solver, stats)
+            rms[sel], order_rms[sel], mean[sel], unload[sel] = (
+                got["rms"], got["orders"], got["mean"], got["unloading"])
         if scanner is not None:
             for j in js:
                 mmax[j] = scanner.max_multiplier(float(speeds[j]))
@@ -151,7 +210,13 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
         if progress is not None:
             progress(int(js[-1]) + 1, speeds.size)
     return SpeedMapResult(speeds, rms, dofs, tuple(tuple(s) for s in sets), index, stable, mmax,
-                          model, stability if scanner is not None else None, solver)
+                          model, stability if scanner is not None else None, solver,
+                          units=tuple(o.unit for o in outputs),
+                          order_labels=tuple(lab for lab, _ in tracked),
+                          order_base=tuple(int(k) for _, k in tracked), order_rms=order_rms,
+                          mean=mean, unloading=unload, kinds=tuple(o.kind for o in outputs),
+                          static_loads=tuple(o.static_load for o in outputs),
+                          period_revs=system.period_revs)
 
 
 def _merge_statistics(total: dict, stats: dict) -> None:
@@ -166,17 +231,18 @@ def _merge_statistics(total: dict, stats: dict) -> None:
 
 def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
               mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
-              stability: bool = True, progress=None, system=None) -> SpeedMapResult:
-    """Speed map of a train under model settings (LTI or LTV, a paper case or its own
-    excitation), with the paper's harmonic set plus every excitation order by default, and
-    Floquet flags for LTV."""
+              stability: bool = True, progress=None, system=None,
+              tracked=None) -> SpeedMapResult:
+    """Speed map of outputs of a train under model settings (LTI or LTV, a paper case or its
+    own excitation), with the paper's harmonic set plus every excitation order by default,
+    Floquet flags for LTV, and order tracks of the mesh and shaft orders."""
     sys_ = system if system is not None else build(tx, settings)
     H = harmonics if harmonics is not None else paper_harmonic_set(
         tx, mesh_harmonics, shaft_harmonics, system=sys_, include_excitation=True)
     dofs = (dofs,) if isinstance(dofs, str) else tuple(dofs)
     return speed_map_of_system(sys_, speeds_hz, H, dofs, model=settings.model,
                              stability=dict(DEFAULT_STABILITY) if stability else None,
-                             progress=progress)
+                             progress=progress, tx=tx, tracked=tracked)
 
 
 def steady_state(tx: Transmission, settings: ModelSettings, speed_hz: float, *,

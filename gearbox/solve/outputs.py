@@ -1,0 +1,419 @@
+"""Named outputs of a train: DOFs, mesh DTE and force, bearing forces into the housing.
+
+Every output is a linear map of the state and the excitation with angle-periodic coefficients,
+
+    y(theta, t) = sum_j c_j(theta) r_j . q^(p_j)(t) + d(theta),
+
+``r_j`` a constant row over the DOFs, ``p_j`` the time derivative (0 or 1), ``c_j`` and ``d``
+:class:`~gearbox.core.fourier.FourierSeries` over the common period. So the harmonics of an
+output follow exactly from those of the response: Y_n = sum_j sum_m c_j,m (i (n-m) w0)^p r_j
+Q_(n-m) + d_n, a finite convolution (no sampling, no aliasing). Names:
+
+- ``<gear>.<x|y|z|theta_x|theta_y|theta_z>``: a DOF [m, rad];
+- ``<mesh>.dte``: dynamic transmission error w0 q - e at the contact-line centre [m];
+- ``<mesh>.force``: dynamic mesh force a0 (w0 q - e) + a1 w1 q + c_d (a0 w0 q' + a1 w1 q') [N],
+  the formula of the time steppers (:func:`gearbox.transient.stepper.mesh_outputs`);
+- ``<shaft>.bearing<k>.force_<x|y|z>``: force of bearing k (description order) into the housing,
+  along global X, Y, Z [N]: the bearing spring times the shaft's displacement at the bearing.
+
+Bearing forces. "fe" shafts: the bearing-node displacements of the massless Euler shaft follow
+from its gear-node displacements by the same static condensation that gives the shaft matrix
+(:func:`gearbox.model.assembly.shaft_fe_condensed`); the shaft's ``stiffness_scale`` factors are
+not applied to them (they calibrate terms of the condensed matrix, which has no bearing nodes).
+"paper" shafts (eq. 19 in series with eq. 17, one gear between two bearings): the support force
+K_sb q of the gear is split between the two bearings by the statics of the shaft (lever rule),
+the axial force in proportion to the bearings' axial stiffnesses. Either way the bearing forces
+of a static load sum to the support reaction. Pure numerics: no I/O.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.errors import Problem, SpecError
+from ..core.fourier import FourierSeries
+from ..model.assembly import beam_element, gear_dofs, shaft_matrix
+from ..model.description import Shaft, Transmission
+from ..model.system import LTVSystem
+
+__all__ = ["OutputTerm", "Output", "OutputHarmonics", "output_names", "define_outputs",
+           "steady_outputs", "evaluate_outputs",
+           "output_harmonics", "bearing_force_rows"]
+
+_AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True, eq=False)
+class OutputTerm:
+    """c(theta) * (row . q^(derivative)): one term of an output."""
+
+    coefficient: FourierSeries
+    row: np.ndarray
+    derivative: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class Output:
+    """A named output y = sum of terms + offset(theta).
+
+    Attributes
+    ----------
+    name, unit : str
+    terms : tuple of OutputTerm
+    offset : FourierSeries
+        The excitation's direct part d(theta) (e.g. -e for the DTE, -a0 e for the force).
+    kind : str
+        "dof", "dte", "mesh_force" or "bearing_force".
+    static_load : float
+        Mesh forces: the static load W = mean of a0 e [N] the loaded STE stands for (docs/
+        excitation.md, "Load"); the contact force is W + y(t). 0 for other outputs.
+    """
+
+    name: str
+    unit: str
+    terms: tuple
+    offset: FourierSeries
+    kind: str = "dof"
+    static_load: float = 0.0
+
+
+def output_names(tx: Transmission | None, system: LTVSystem) -> tuple:
+    """Every output name a train offers, DOFs first (no bearing forces without ``tx``)."""
+    names = list(system.dof_names)
+    for m in system.meshes:
+        names += [f"{m.name}.dte", f"{m.name}.force"]
+    for s in (tx.shafts if tx is not None else ()):
+        for k in range(len(s.bearings)):
+            names += [f"{s.name}.bearing{k}.force_{a}" for a in _AXES]
+    return tuple(names)
+
+
+def define_outputs(tx: Transmission | None, system: LTVSystem, names) -> tuple:
+    """The :class:`Output` of each name (see the module docstring).
+
+    ``system`` is the system the response is solved with (the time-averaged one for the LTI
+    model), so the mesh force uses the same stiffness as the response. Unknown names raise one
+    SpecError naming every offender and the known names.
+    """
+    names = [names] if isinstance(names, str) else list(names)
+    known = output_names(tx, system)
+    bad = [n for n in names if n not in known]
+    if bad or not names:
+        raise SpecError([Problem("out", "unknown output (known: " + ", ".join(known) + ")", n)
+                         for n in bad or ["<none>"]])
+    N, n = system.period_revs, system.n_dof
+    one = FourierSeries.constant(1.0, N)
+    zero = FourierSeries.zero(N)
+    meshes = {m.name: m for m in system.meshes}
+    bearings = {}
+    out = []
+    for name in names:
+        if name in system.dof_names:
+            row = np.zeros(n)
+            row[system.dof_names.index(name)] = 1.0
+            unit = "rad" if ".theta_" in name else "m"
+            out.append(Output(name, unit, (OutputTerm(one, row),), zero, "dof"))
+            continue
+        head, _, tail = name.rpartition(".")
+        if head in meshes and tail in ("dte", "force"):
+            m = meshes[head]
+            w0, w1 = m.W[0], m.W[1]
+            if tail == "dte":
+                out.append(Output(name, "m", (OutputTerm(one, w0),), -m.ste, "dte"))
+            else:
+                terms = (OutputTerm(m.a0, w0), OutputTerm(m.a1, w1),
+                         OutputTerm(m.a0.scaled(m.damping), w0, 1),
+                         OutputTerm(m.a1.scaled(m.damping), w1, 1))
+                out.append(Output(name, "N", tuple(t for t in terms if t.coefficient.orders.size
+                                                   and np.any(t.coefficient.coefficients != 0)),
+                                  -(m.a0 * m.ste), "mesh_force", _static_load(m)))
+            continue
+        shaft, bearing, comp = name.split(".")
+        if shaft not in bearings:
+            bearings[shaft] = bearing_force_rows(tx, next(s for s in tx.shafts
+                                                          if s.name == shaft))
+        row = bearings[shaft][int(bearing[len("bearing"):])][_AXES.index(comp[-1])]
+        out.append(Output(name, "N", (OutputTerm(one, row),), zero, "bearing_force"))
+    return tuple(out)
+
+
+def _static_load(mesh) -> float:
+    """Mean of a0 e [N]; 0 when it is rounding of an STE of zero mean (relative 1e-12)."""
+    W = float((mesh.a0 * mesh.ste).mean)
+    scale = abs(mesh.a0.mean) * float(np.sum(np.abs(mesh.ste.coefficients)))
+    return W if abs(W) > 1e-12 * scale else 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# bearing forces
+# ---------------------------------------------------------------------------------------------
+def bearing_force_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
+    """Rows B (n_bearings, 3, n_dof): force of each bearing of ``shaft`` into the housing along
+    global X, Y, Z is B[k] q [N] (see the module docstring)."""
+    n = 6 * len(tx.gears)
+    if shaft.model == "paper":
+        return _paper_rows(tx, shaft, n)
+    pos = sorted({s.position for s in shaft.gears} | {b.position for b in shaft.bearings})
+    node = {z: k for k, z in enumerate(pos)}
+    nn = 6 * len(pos)
+    K = np.zeros((nn, nn))
+    E, A, I = shaft.youngs_modulus, shaft.section_area, shaft.section_second_moment
+    GJ = shaft.shear_modulus * shaft.polar_second_moment if shaft.torsion else 0.0
+    for k in range(len(pos) - 1):
+        idx = np.arange(6 * k, 6 * k + 12)
+        K[np.ix_(idx, idx)] += beam_element(pos[k + 1] - pos[k], E, A, I, GJ)
+    for b in shaft.bearings:
+        j = 6 * node[b.position]
+        K[j:j + 3, j:j + 3] += np.diag(b.stiffness)
+    masters = np.concatenate([np.arange(6 * node[s.position], 6 * node[s.position] + 6)
+                              for s in shaft.gears])
+    others = np.setdiff1d(np.arange(nn), masters)
+    if not shaft.torsion:
+        others = others[others % 6 != 5]
+    # node displacements u = T q_masters (massless shaft: no force on the other nodes)
+    T = np.zeros((nn, masters.size))
+    T[masters, np.arange(masters.size)] = 1.0
+    if others.size:
+        T[others] = -np.linalg.solve(K[np.ix_(others, others)], K[np.ix_(others, masters)])
+    gdofs = np.concatenate([gear_dofs(tx, s.gear) for s in shaft.gears])
+    rows = np.zeros((len(shaft.bearings), 3, n))
+    for k, b in enumerate(shaft.bearings):
+        j = 6 * node[b.position]
+        rows[k][:, gdofs] = np.diag(b.stiffness) @ T[j:j + 3]
+    return rows
+
+
+def _paper_rows(tx: Transmission, shaft: Shaft, n: int) -> np.ndarray:
+    """Lever-rule split of the gear's support force onto the two bearings ("paper" shafts)."""
+    seat = shaft.gears[0]
+    order = sorted(range(len(shaft.bearings)), key=lambda k: shaft.bearings[k].position)
+    k1, k2 = order[0], order[-1]
+    b1, b2 = shaft.bearings[k1], shaft.bearings[k2]
+    a, b = seat.position - b1.position, b2.position - seat.position
+    gears, Ks = shaft_matrix(shaft)
+    P = np.zeros((6, n))                  # force and moment the gear puts on the shaft: K_s q
+    P[:, gear_dofs(tx, seat.gear)] = Ks
+    L = a + b
+    rows = np.zeros((len(shaft.bearings), 3, n))
+    # equilibrium of the massless shaft about the gear centre, bearings at z = -a and z = +b:
+    # R1 + R2 = P_f,  sum z_k e_z x R_k = P_m  ->  x: -a R1x + b R2x = My;  y: a R1y - b R2y = Mx
+    rows[k1, 0] = (b * P[0] - P[4]) / L
+    rows[k2, 0] = (a * P[0] + P[4]) / L
+    rows[k1, 1] = (b * P[1] + P[3]) / L
+    rows[k2, 1] = (a * P[1] - P[3]) / L
+    kz1, kz2 = b1.stiffness[2], b2.stiffness[2]
+    if kz1 + kz2 > 0:
+        rows[k1, 2] = kz1 / (kz1 + kz2) * P[2]
+        rows[k2, 2] = kz2 / (kz1 + kz2) * P[2]
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# harmonics of outputs
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class OutputHarmonics:
+    """Periodic steady state of outputs: y(t) = Y_0 + 2 Re sum_{k>0} Y_k exp(i k w0 t).
+
+    Attributes
+    ----------
+    names, units : tuple of str
+    orders : ndarray of int (n_k,)
+        Base orders, ascending, first 0 (order k = k / period_revs per reference revolution).
+    Y : ndarray of complex (n_out, n_k)
+    speed_hz : float
+    period_revs : int
+    kinds : tuple of str
+    """
+
+    names: tuple
+    units: tuple
+    orders: np.ndarray
+    Y: np.ndarray
+    speed_hz: float
+    period_revs: int
+    kinds: tuple = ()
+    static_loads: tuple = ()
+
+    @property
+    def harmonics(self) -> np.ndarray:
+        """The base orders (the name a :class:`SteadyState` uses, so drawings take either)."""
+        return self.orders
+
+    @property
+    def dof_names(self) -> tuple:
+        return self.names
+
+    def _index(self, name) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise SpecError([Problem("out", "not among the computed outputs ("
+                                     + ", ".join(self.names) + ")", name)]) from None
+
+    @property
+    def frequencies_hz(self) -> np.ndarray:
+        return self.orders * self.speed_hz / self.period_revs
+
+    def rms(self, name=None):
+        """r.m.s. of the dynamic part (orders > 0) of one output, or of all (array)."""
+        ms = 2.0 * np.sum(np.abs(self.Y[:, self.orders > 0]) ** 2, axis=1)
+        return np.sqrt(ms) if name is None else float(np.sqrt(ms[self._index(name)]))
+
+    def mean(self, name) -> float:
+        return float(self.Y[self._index(name), 0].real) if self.orders[0] == 0 else 0.0
+
+    def spectrum(self, name):
+        """(frequencies [Hz], single-sided peak amplitudes): |Y_0| at 0 Hz, 2 |Y_k| above."""
+        amp = np.where(self.orders == 0, 1.0, 2.0) * np.abs(self.Y[self._index(name)])
+        return self.frequencies_hz, amp
+
+    def time_history(self, t=None, *, points_per_period: int = 1024):
+        """(t [s], y (n_out, n_t)); default one common period."""
+        if t is None:
+            T = self.period_revs / self.speed_hz
+            t = np.arange(int(points_per_period)) * T / int(points_per_period)
+        t = np.asarray(t, dtype=float)
+        w0 = 2.0 * np.pi * self.speed_hz / self.period_revs
+        weight = np.where(self.orders == 0, 1.0, 2.0)
+        return t, np.real((self.Y * weight) @ np.exp(1j * np.multiply.outer(self.orders * w0, t)))
+
+    def contact_loss(self) -> dict:
+        """``{mesh force output: (static load [N], largest unloading [N])}`` of every mesh
+        whose dynamic force takes away more than its static load W somewhere in the period:
+        the contact force W + y(t) changes sign, the teeth separate and the linear model no
+        longer holds there."""
+        out = {}
+        for i, kind in enumerate(self.kinds):
+            if kind == "mesh_force" and self.static_loads[i] != 0:
+                W = self.static_loads[i]
+                unload = unloading(self.Y[i:i + 1], self.orders, W)[0]
+                if unload > abs(W):
+                    out[self.names[i]] = (abs(W), float(unload))
+        return out
+
+    def unloaded(self) -> tuple:
+        """Mesh force outputs of meshes without a static load (an STE of zero mean, e.g. the
+        paper's cases): contact loss is not judged there."""
+        return tuple(n for n, k, W in zip(self.names, self.kinds, self.static_loads)
+                     if k == "mesh_force" and W == 0)
+
+
+def _two_sided_series(fs: FourierSeries):
+    k = fs.orders
+    c = fs.coefficients
+    pos = k > 0
+    return np.concatenate([-k[pos][::-1], k]), np.concatenate([np.conj(c[pos][::-1]), c])
+
+
+def convolve_outputs(outputs, hs: np.ndarray, X: np.ndarray, w0: np.ndarray):
+    """Two-sided harmonics of outputs from the two-sided harmonics of the response rows.
+
+    Parameters
+    ----------
+    outputs : sequence of Output
+    hs : ndarray of int (n_h,)
+        Two-sided base orders of the response.
+    X : ndarray of complex (n_s, n_rows, n_h)
+        Harmonics of ``rows . q`` for every term row of every output, in output/term order.
+    w0 : ndarray (n_s,)
+        Base angular frequency of each speed [rad/s].
+
+    Returns
+    -------
+    orders : ndarray of int, two-sided, ascending
+    Y : ndarray of complex (n_s, n_out, n_orders)
+    """
+    all_k = [hs]
+    for o in outputs:
+        for t in o.terms:
+            ck, _ = _two_sided_series(t.coefficient)
+            all_k.append((hs[:, None] + ck[None, :]).ravel())
+        dk, _ = _two_sided_series(o.offset)
+        all_k.append(dk)
+    orders = np.unique(np.concatenate(all_k))
+    orders = np.unique(np.concatenate([orders, -orders]))
+    Y = np.zeros((X.shape[0], len(outputs), orders.size), dtype=complex)
+    r = 0
+    for i, o in enumerate(outputs):
+        for t in o.terms:
+            x = X[:, r] * (1j * w0[:, None] * hs[None, :]) ** t.derivative
+            r += 1
+            ck, cc = _two_sided_series(t.coefficient)
+            for m, c in zip(ck, cc):
+                if c != 0:
+                    Y[:, i, np.searchsorted(orders, hs + m)] += c * x
+        dk, dc = _two_sided_series(o.offset)
+        if dk.size:
+            Y[:, i, np.searchsorted(orders, dk)] += dc
+    return orders, Y
+
+
+def term_rows(outputs) -> np.ndarray:
+    """All term rows of the outputs stacked, (n_rows, n_dof), in the order convolve expects."""
+    return np.array([t.row for o in outputs for t in o.terms])
+
+
+def output_harmonics(steady, outputs) -> OutputHarmonics:
+    """Exact harmonics of outputs of a :class:`~gearbox.solve.harmonic_sets.SteadyState`."""
+    H, Q = steady.harmonics, steady.Q
+    hs = np.concatenate([-H[:0:-1], H]) if H.size > 1 else H
+    Qs = np.concatenate([np.conj(Q[:, :0:-1]), Q], axis=1) if H.size > 1 else Q
+    X = (term_rows(outputs) @ Qs)[None]
+    orders, Y = convolve_outputs(outputs, hs, X, np.array([steady.base_angular_frequency]))
+    keep = orders >= 0
+    return OutputHarmonics(tuple(o.name for o in outputs), tuple(o.unit for o in outputs),
+                           orders[keep], Y[0][:, keep], steady.speed_hz, steady.period_revs,
+                           tuple(o.kind for o in outputs),
+                           tuple(o.static_load for o in outputs))
+
+
+def unloading(Y: np.ndarray, orders: np.ndarray, static_load: float) -> np.ndarray:
+    """Largest unloading -sign(W) y(t) over the period of outputs with one-sided harmonics Y
+    (n, n_k) [N]; contact is lost where it exceeds |W|.
+
+    Bounded above by -sign(W) Y_0 + sum 2 |Y_k| (returned where that bound stays below |W|);
+    where it reaches |W| the time history is sampled (16 points per cycle of the highest
+    order) for the value itself.
+    """
+    Y = np.atleast_2d(Y)
+    sgn = 1.0 if static_load >= 0 else -1.0
+    mean = np.real(Y[:, 0]) if orders[0] == 0 else np.zeros(Y.shape[0])
+    dyn = orders > 0
+    out = -sgn * mean + 2.0 * np.sum(np.abs(Y[:, dyn]), axis=1)
+    look = np.flatnonzero(out > abs(static_load))
+    if look.size and np.any(dyn):
+        # the time history on a fine grid by one inverse FFT per output (orders are integers)
+        kmax = int(orders[dyn].max())
+        n_t = max(256, 16 * kmax)
+        spec = np.zeros((look.size, n_t // 2 + 1), dtype=complex)
+        spec[:, orders[orders >= 0]] = Y[np.ix_(look, np.flatnonzero(orders >= 0))]
+        y = np.fft.irfft(spec, n=n_t, axis=1) * n_t      # c_0 + 2 Re sum c_k e^{i k phi}
+        out[look] = -np.min(sgn * y, axis=1)
+    return out
+
+
+def steady_outputs(tx: Transmission | None, system: LTVSystem, steady, names) -> OutputHarmonics:
+    """Harmonics of named outputs of a steady state of ``system`` (the mesh stiffness of the
+    outputs is averaged, as the response's, when the steady state is of the LTI model)."""
+    solved = system.time_averaged() if getattr(steady, "model", "LTV") == "LTI" else system
+    return output_harmonics(steady, define_outputs(tx, solved, names))
+
+
+def evaluate_outputs(outputs, theta, q, qdot) -> np.ndarray:
+    """Outputs in the time domain from states: y (n_out, n_t).
+
+    ``theta`` (n_t,) reference angle [rad]; ``q``, ``qdot`` (n_dof, n_t) displacements and
+    velocities. The same linear maps as the harmonics, for transients and checks.
+    """
+    theta = np.atleast_1d(np.asarray(theta, dtype=float))
+    q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
+    y = np.zeros((len(outputs), theta.size))
+    for i, o in enumerate(outputs):
+        for t in o.terms:
+            x = t.row @ (q if t.derivative == 0 else qdot)
+            y[i] += t.coefficient(theta) * x
+        if o.offset.orders.size:
+            y[i] += o.offset(theta)
+    return y
