@@ -60,17 +60,38 @@ def _transient(run: Run, out: Path) -> list[Path]:
 
     fig = new_figure((10, 3 * max(1, len(meshes))))
     axes = fig.subplots(len(meshes) or 1, 2, squeeze=False)
-    # skip the start-up transient: spectra of the second half of the run
-    half = len(t) // 2
-    for i, m in enumerate(meshes):
-        for j, (key, unit, scale) in enumerate((("dte", "µm", 1e6), ("force", "N", 1.0))):
-            f, a = amplitude_spectrum(t[half:], cols[f"{m}.{key}"][half:] * scale)
-            ax = axes[i, j]
-            if f.size:
-                ax.semilogy(f[1:], np.maximum(a[1:], 1e-300), lw=0.8)
-            ax.set_xlabel("frequency [Hz]")
-            ax.set_ylabel(f"{m} {key} amplitude [{unit}]")
-    fig.suptitle("amplitude spectra (second half of the run, Hann window)")
+    speed = cols.get("speed_hz")
+    varying = speed is not None and np.ptp(speed) > 1e-6 * max(np.max(np.abs(speed)), 1e-300)
+    if varying and np.all(speed > 0):
+        # a run-up is not stationary in time: order spectra by angle-domain resampling
+        from ..core.order_tracking import order_map
+        for i, m in enumerate(meshes):
+            for j, (key, unit, scale) in enumerate((("dte", "µm", 1e6), ("force", "N", 1.0))):
+                ax = axes[i, j]
+                try:
+                    ws, orders, amp = order_map(t, speed, cols[f"{m}.{key}"] * scale,
+                                                revs_per_window=4.0, samples_per_rev=256)
+                except ValueError:
+                    ws = np.zeros(0)
+                if ws.size:
+                    level = 20 * np.log10(np.maximum(amp.T, np.nanmax(amp) * 1e-5))
+                    im = ax.pcolormesh(ws, orders, level, shading="nearest", cmap="viridis")
+                    fig.colorbar(im, ax=ax, label=f"dB re 1 {unit}")
+                ax.set_xlabel("reference speed [Hz]")
+                ax.set_ylabel(f"{m} {key}: order")
+        fig.suptitle("order maps (angle-domain resampling, 4-revolution Hann windows)")
+    else:
+        # skip the start-up transient: spectra of the second half of the run
+        half = len(t) // 2
+        for i, m in enumerate(meshes):
+            for j, (key, unit, scale) in enumerate((("dte", "µm", 1e6), ("force", "N", 1.0))):
+                f, a = amplitude_spectrum(t[half:], cols[f"{m}.{key}"][half:] * scale)
+                ax = axes[i, j]
+                if f.size:
+                    _log_lines(ax, f[1:], a[1:])
+                ax.set_xlabel("frequency [Hz]")
+                ax.set_ylabel(f"{m} {key} amplitude [{unit}]")
+        fig.suptitle("amplitude spectra (second half of the run, Hann window)")
     fig.tight_layout()
     path = out / "spectra.png"
     fig.savefig(path, dpi=110)
@@ -78,24 +99,47 @@ def _transient(run: Run, out: Path) -> list[Path]:
     return written
 
 
+def _log_lines(ax, x, y, style="-", **kw):
+    """y against x on a log y axis without its zeros and rounding (values below 1e-10 of the
+    largest), which would stretch the axis over hundreds of decades."""
+    y = np.asarray(y, dtype=float)
+    top = np.nanmax(y, initial=0.0)
+    if not top > 0:
+        return
+    ax.semilogy(x, np.where(y > 1e-10 * top, y, np.nan), style, **kw)
+    ax.set_ylim(bottom=max(np.nanmin(np.where(y > 1e-10 * top, y, np.nan)), 1e-10 * top) / 2)
+
+
 def _steady_state(run: Run, out: Path) -> list[Path]:
+    """Time histories and spectra of the largest DOFs, translations [m] and rotations [rad] on
+    separate axes."""
     st = run.steady_state()
     rms = st.rms()
-    top = [int(i) for i in np.argsort(-rms)[:4] if rms[i] > 0] or [0]
-    fig = new_figure((9, 7))
-    a1, a2 = fig.subplots(2, 1)
+    groups = [("translations", "m", [i for i, d in enumerate(st.dof_names) if ".theta_" not in d]),
+              ("rotations", "rad", [i for i, d in enumerate(st.dof_names) if ".theta_" in d])]
+    # the largest four of each kind; DOFs below 1e-6 of the largest are rounding (a spur pair
+    # has no axial response), drawn they would stretch the log axis over tens of decades
+    groups = [(name, unit, [i for i in sorted(idx, key=lambda i: -rms[i])[:4]
+                            if rms[i] > 1e-6 * max(rms[idx])])
+              for name, unit, idx in groups if any(rms[i] > 0 for i in idx)] \
+        or [("translations", "m", [0])]
+    fig = new_figure((11, 3.4 * len(groups)))
+    axes = fig.subplots(len(groups), 2, squeeze=False)
     t, q = st.time_history(points_per_period=512)
-    for i in top:
-        a1.plot(t, q[i] - q[i].mean(), lw=0.8, label=st.dof_names[i])
-    a1.set_xlabel("t [s] (one period)")
-    a1.set_ylabel("q - mean [m, rad]")
-    a1.legend(fontsize=7)
-    for i in top:
-        f, amp = st.spectrum(i)
-        a2.semilogy(f[1:], np.maximum(amp[1:], 1e-300), "o", ms=3, label=st.dof_names[i])
-    a2.set_xlabel("frequency [Hz]")
-    a2.set_ylabel("amplitude [m, rad]")
-    a2.legend(fontsize=7)
+    for (name, unit, idx), (a1, a2) in zip(groups, axes):
+        for i in idx:
+            if rms[i] > 0:
+                a1.plot(t, q[i] - q[i].mean(), lw=0.8, label=st.dof_names[i])
+        a1.set_xlabel("t [s] (one period)")
+        a1.set_ylabel(f"{name}: q - mean [{unit}]")
+        a1.legend(fontsize=7)
+        for i in idx:
+            if rms[i] > 0:
+                f, amp = st.spectrum(i)
+                _log_lines(a2, f[1:], amp[1:], "o", ms=3, label=st.dof_names[i])
+        a2.set_xlabel("frequency [Hz]")
+        a2.set_ylabel(f"{name}: amplitude [{unit}]")
+        a2.legend(fontsize=7)
     fig.suptitle(f"steady state at {st.speed_hz:g} Hz, {len(st.harmonics)} harmonics")
     fig.tight_layout()
     path = out / "steady_state.png"

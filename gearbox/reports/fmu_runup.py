@@ -84,26 +84,21 @@ def _force_rms(steady, system) -> float:
     return float(force.std())
 
 
-def order_map(t, speed, signal, window_s: float = 0.04, max_order: float = 120.0):
-    """Waterfall of a run-up: amplitude of ``signal`` by order (frequency / speed) and speed.
+def order_map(t, speed, signal, revs_per_window: float = 4.0, max_order: float = 120.0):
+    """Waterfall of a run-up by computed order tracking: amplitude of ``signal`` by order and
+    speed (:func:`gearbox.core.order_tracking.order_map`).
 
-    Hann windows of ``window_s`` with 50 % overlap; returns (window speeds [Hz], orders,
-    amplitude (n_windows, n_orders)) on a common order grid (linear interpolation per window).
+    The signal is resampled at equal steps of pinion angle (the integral of ``speed``) and
+    analysed in Hann windows of ``revs_per_window`` revolutions with 50 % overlap, so an
+    order is a sharp line (resolution 1 / revs_per_window) at every speed, where time windows
+    smear it (0.05 revolutions in 10 ms at 5 Hz). Orders are kept up to ``max_order`` or the
+    time-domain Nyquist limit at the top speed, whichever is lower. Returns (window speeds
+    [Hz], orders, amplitude (n_windows, n_orders)).
     """
-    dt = t[1] - t[0]
-    n = int(round(window_s / dt))
-    hop = n // 2
-    w = np.hanning(n)
-    orders = np.linspace(0.0, max_order, 481)
-    speeds, rows = [], []
-    for a in range(1, len(t) - n, hop):
-        x = signal[a:a + n] - signal[a:a + n].mean()
-        spec = 2.0 * np.abs(np.fft.rfft(x * w)) / w.sum()
-        f = np.fft.rfftfreq(n, dt)
-        s = speed[a:a + n].mean()
-        speeds.append(s)
-        rows.append(np.interp(orders * s, f, spec, right=0.0))
-    return np.array(speeds), orders, np.array(rows)
+    from ..core.order_tracking import order_map as angle_order_map
+    top = 0.5 / (t[1] - t[0]) / float(np.max(speed))
+    return angle_order_map(t, speed, signal, revs_per_window=revs_per_window,
+                           samples_per_rev=256, max_order=min(max_order, 0.999 * top))
 
 
 def _plot(speed, rms, steady, waterfall, path, show):
@@ -120,7 +115,7 @@ def _plot(speed, rms, steady, waterfall, path, show):
     fig.colorbar(mesh, ax=ax2, label="mesh force amplitude [dB re 1 N]")
     ax2.set_xlabel("pinion speed [Hz]")
     ax2.set_ylabel("order (multiples of the pinion speed)")
-    ax2.set_title("order map (waterfall) of the run-up")
+    ax2.set_title("order map of the run-up (angle-domain resampling)")
     ax.semilogy(speed, rms, label="FMU run-up (10 ms windows)")
     ax.semilogy(speed, steady, "--", label="harmonic balance, steady state")
     ax.set_xlabel("pinion speed [Hz]")
