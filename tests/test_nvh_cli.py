@@ -93,3 +93,36 @@ def test_simulate_cli_starts_and_summarises_outputs(tmp_path):
     r = gearbox("simulate", "config1", "--speed", "10", "--duration", "0.001", "--step", "1e-4",
                 "--log", "/nonexistent/run.mcap")
     assert r.returncode == 2 and "folder does not exist" in r.stderr
+
+
+def test_mode_labels_name_the_element_that_stores_the_strain_energy():
+    from conftest import pair_dict
+    from gearbox.model.validation import transmission_from_dict
+    from gearbox.solve.modes import modal_analysis
+    # configuration 1: the 655 Hz torsion mode has 72 % of its strain energy in the mesh
+    r = modal_analysis(load("config1"))
+    m = r.modes[1]
+    assert m.kind == "torsion" and m.label.startswith("mesh mode (mesh)")
+    # stiff shafts on soft bearings: the bending modes are bearing modes; the strain energy
+    # split into shafts + bearings is the support's
+    soft = transmission_from_dict(pair_dict(shaft_d=0.08, bearing=(1e7, 1e7, 1e7)))
+    r = modal_analysis(soft)
+    bending = [m for m in r.modes if m.kind.startswith("bending")]
+    assert bending and all(m.label.startswith("bearing mode") for m in bending)
+    for m in r.modes[r.rigid_modes:]:
+        assert sum(m.strain_shares.values()) == pytest.approx(1.0)
+        assert m.strain_shares["shafts"] >= -1e-9 and m.strain_shares["bearings"] >= 0
+        assert all(0 <= v <= 1 + 1e-12 for v in m.mesh_loa_shares.values())
+
+
+def test_modes_cli_writes_shapes(tmp_path):
+    r = gearbox("modes", "config1", "--json", "--csv", tmp_path / "m.csv", "--plot",
+                tmp_path / "m.png")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(r.stdout)
+    shape = data["modes"][1]["shape"]
+    assert set(shape) == set(data["dof_names"])
+    rows = (tmp_path / "m.csv").read_text().splitlines()
+    assert rows[0].startswith("dof [unit],mode 1 [0 Hz]") and rows[2].startswith("pinion.x [m/")
+    assert float(rows[2].split(",")[2]) == pytest.approx(shape["pinion.x"])
+    assert (tmp_path / "m.png").stat().st_size > 10_000

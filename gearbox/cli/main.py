@@ -35,12 +35,36 @@ def cmd_check(args) -> int:
 
 def cmd_modes(args) -> int:
     from ..solve.modes import format_table, modal_analysis
+    from .progress import check_output_paths
+    check_output_paths(csv=args.csv, plot=args.plot)
     result = modal_analysis(_load(args.spec))
     if args.json:
         print(json.dumps(result.as_dict(), indent=1))
     else:
         print(format_table(result))
+    if args.csv:
+        _write_shapes_csv(args.csv, result)
+        print(f"written {args.csv}", file=sys.stderr if args.json else sys.stdout)
+    if args.plot:
+        from ..plot.results import plot_mode_shapes
+        plot_mode_shapes(result, args.shape_modes, Path(args.plot))
+        print(f"written {args.plot}", file=sys.stderr if args.json else sys.stdout)
     return 0
+
+
+def _write_shapes_csv(path, result) -> None:
+    """One row per DOF (with its unit), one column per mode: mass-normalised shapes; the two
+    header rows give each mode's frequency and label."""
+    import numpy as np
+    unit = {False: "m/sqrt(kg)", True: "rad/sqrt(kg m^2)"}
+    lines = ["dof [unit]," + ",".join(f"mode {m.index} [{m.frequency_hz:.6g} Hz]"
+                                       for m in result.modes),
+             "label," + ",".join(f'"{m.label}"' for m in result.modes)]
+    shapes = result.shapes
+    for i, d in enumerate(result.dof_names):
+        lines.append(f"{d} [{unit['.theta_' in d]}]," + ",".join(repr(float(v))
+                                                                 for v in shapes[i]))
+    Path(path).write_text("\n".join(lines) + "\n")
 
 
 def cmd_paper(args) -> int:
@@ -65,7 +89,12 @@ def _register_core(sub):
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("modes", help="natural frequencies and mode types (eq. 30)")
     p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
-    p.add_argument("--json", action="store_true", help="print a JSON object")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON object (with the mode shapes by DOF name)")
+    p.add_argument("--csv", help="write the mode shapes as CSV (DOFs x modes)")
+    p.add_argument("--plot", help="write a PNG of the frequencies and mode shapes")
+    p.add_argument("--shape-modes", type=lambda s: [int(v) for v in s.split(",")],
+                   help="modes drawn by --plot, e.g. 2,3,5 (default: the first eight elastic)")
     p.set_defaults(func=cmd_modes)
     p = sub.add_parser("paper", help="reproduce the paper's tables and figures into a folder")
     p.add_argument("--out", default="out", help="output folder (default: out)")

@@ -15,7 +15,8 @@ import numpy as np
 
 __all__ = ["new_figure", "draw_modes", "draw_steady_state", "draw_speed_map", "plot_fig5",
            "plot_modes_table", "plot_speed_maps", "plot_response", "save", "add_speed_axes",
-           "draw_order_tracks", "plot_order_tracks", "draw_excitation", "plot_excitation"]
+           "draw_order_tracks", "plot_order_tracks", "draw_excitation", "plot_excitation",
+           "draw_mode_shape", "plot_mode_shapes"]
 
 MODE_COLOURS = {"rigid": "0.6", "torsion": "C0", "bending_along_loa": "C1",
                 "bending_normal_loa": "C2", "rocking": "C3", "axial": "C4"}
@@ -386,6 +387,73 @@ def plot_excitation(functions: dict, mesh_orders: dict, path=None, title: str = 
     for i, (name, (G, h, e)) in enumerate(functions.items()):
         draw_excitation(G, h, e, mesh_orders[name], axes[2 * i:2 * i + 2].ravel(), name=name)
     fig.suptitle(title)
+    if path is not None:
+        save(fig, path)
+    return fig
+
+
+# ---------------------------------------------------------------------------------------------
+# mode shapes
+# ---------------------------------------------------------------------------------------------
+_DOF_COLOURS = {"x": "C0", "y": "C1", "z": "C4", "theta_x": "C3", "theta_y": "C5",
+                "theta_z": "C2"}
+
+
+def draw_mode_shape(result, mode, ax=None):
+    """One mode shape as bars by gear and DOF, translations and rotations each scaled to
+    their own largest component (a mass-normalised shape mixes m/sqrt(kg) and
+    rad/sqrt(kg m^2)); ``mode`` is the 1-based mode index. Returns the axes."""
+    ax = _axes(ax)
+    m = result.modes[int(mode) - 1]
+    names = list(result.dof_names)
+    v = np.asarray(m.shape, dtype=float)
+    rot = np.array([".theta_" in n for n in names])
+    scaled = v.copy()
+    for sel in (rot, ~rot):
+        top = np.abs(v[sel]).max(initial=0.0)
+        if top > 0:
+            scaled[sel] = v[sel] / top
+    gears = list(dict.fromkeys(n.split(".")[0] for n in names))
+    width = 0.8 / 6
+    for j, lab in enumerate(("x", "y", "z", "theta_x", "theta_y", "theta_z")):
+        vals = [scaled[names.index(f"{g}.{lab}")] for g in gears]
+        ax.bar(np.arange(len(gears)) + (j - 2.5) * width, vals, width, color=_DOF_COLOURS[lab],
+               label=lab)
+    ax.set_xticks(np.arange(len(gears)), gears, fontsize=8)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_ylim(-1.1, 1.1)
+    label = m.label.replace(" motion, ", ", ").replace(" of the strain energy", " of strain")
+    ax.set_title(f"mode {m.index}: {m.frequency_hz:.1f} Hz\n{label}", fontsize=7)
+    ax.set_ylabel("component / largest of its kind", fontsize=8)
+    ax.grid(True, axis="y", alpha=0.3)
+    return ax
+
+
+def plot_mode_shapes(result, modes=None, path=None):
+    """Natural frequencies (:func:`draw_modes`) and the shapes of ``modes`` (1-based; default
+    the first eight elastic modes), three per row. Returns the figure."""
+    if modes is None:
+        modes = [m.index for m in result.modes if m.kind != "rigid"][:8]
+    modes = list(modes)
+    cols = 3
+    rows = 1 + -(-len(modes) // cols)
+    fig = new_figure((12, 2.9 * rows + 0.5))
+    grid = fig.add_gridspec(rows, cols)
+    draw_modes(result, fig.add_subplot(grid[0, :]))
+    handles = labels = None
+    for k, idx in enumerate(modes):
+        ax = fig.add_subplot(grid[1 + k // cols, k % cols])
+        draw_mode_shape(result, idx, ax)
+        if k == 0:
+            handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        if len(modes) % cols:        # a free slot in the last row holds the DOF legend
+            k = len(modes)
+            spare = fig.add_subplot(grid[1 + k // cols, k % cols])
+            spare.axis("off")
+            spare.legend(handles, labels, loc="center", ncol=2, title="DOF")
+        else:
+            fig.axes[1].legend(handles, labels, fontsize=6, ncol=6, loc="upper center")
     if path is not None:
         save(fig, path)
     return fig

@@ -5,7 +5,14 @@ each torsionally independent train, unsupported axial motion) come out as exact 
 the null space of K, found by :func:`gearbox.model.modal.modal_split` (the split every analysis
 uses); an indefinite K is an error, never a rigid mode. Each mode is
 classified by its kinetic-energy shares (torsion, bending along / normal to the line of action,
-rocking, axial) and by the strain-energy share of each mesh and of the shafts.
+rocking, axial) and by the strain-energy share of each mesh, of the shafts and of the bearings;
+its ``label`` names the element that stores most of the strain energy when one does (a mode
+with 76 % of its strain energy in a mesh is a mesh mode, whatever its motion looks like).
+
+"Along / normal to the line of action" of a gear is taken from its first mesh; an idler with
+two lines of action has one direction per mesh, so each mode also carries, per mesh, the
+kinetic-energy share of its two gears' motion along that mesh's line of action
+(``mesh_loa_shares``), which is unambiguous.
 """
 from __future__ import annotations
 
@@ -39,10 +46,16 @@ class Mode:
     kinetic_shares: dict
     strain_shares: dict
     shape: np.ndarray = field(repr=False)
+    label: str = ""
+    mesh_loa_shares: dict = field(default_factory=dict)
 
-    def as_dict(self) -> dict:
-        return {"index": self.index, "frequency_hz": self.frequency_hz, "kind": self.kind,
-                "kinetic_shares": self.kinetic_shares, "strain_shares": self.strain_shares}
+    def as_dict(self, dof_names=None) -> dict:
+        out = {"index": self.index, "frequency_hz": self.frequency_hz, "kind": self.kind,
+               "label": self.label, "kinetic_shares": self.kinetic_shares,
+               "strain_shares": self.strain_shares, "mesh_loa_shares": self.mesh_loa_shares}
+        if dof_names is not None:
+            out["shape"] = dict(zip(dof_names, self.shape.tolist()))
+        return out
 
 
 @dataclass(frozen=True)
@@ -68,9 +81,19 @@ class ModalResult:
         from ..plot.results import draw_modes
         return draw_modes(self, ax)
 
-    def as_dict(self) -> dict:
+    def as_dict(self, shapes: bool = True) -> dict:
+        """Frequencies, classification and (``shapes``) the mass-normalised shapes by DOF name
+        [m/sqrt(kg), rad/sqrt(kg m^2)]."""
+        names = list(self.dof_names) if shapes else None
         return {"frequencies_hz": self.frequencies_hz.tolist(), "rigid_modes": self.rigid_modes,
-                "dof_names": list(self.dof_names), "modes": [m.as_dict() for m in self.modes]}
+                "dof_names": list(self.dof_names),
+                "modes": [m.as_dict(names) for m in self.modes]}
+
+    def plot_shapes(self, modes=None, path=None):
+        """Bar charts of mode shapes by gear and DOF
+        (:func:`gearbox.plot.results.plot_mode_shapes`); returns the figure."""
+        from ..plot.results import plot_mode_shapes
+        return plot_mode_shapes(self, modes, path)
 
 
 def _loa_directions(tx: Transmission) -> dict[str, np.ndarray]:
@@ -99,7 +122,9 @@ def modal_analysis(tx: Transmission) -> ModalResult:
     for name, (W, S) in Ws.items():
         Wp = W @ phi
         energies[f"mesh:{name}"] = ((S @ Wp) * Wp).sum(0)
-    energies["shafts"] = ((Ksb @ phi) * phi).sum(0)
+    support = ((Ksb @ phi) * phi).sum(0)
+    energies["bearings"] = _bearing_energy(tx, phi)
+    energies["shafts"] = support - energies["bearings"]
     total_U = ((K @ phi) * phi).sum(0)
     # kinetic-energy shares, vectorised over modes: (gear, dof, mode)
     ng = len(tx.gears)
@@ -114,6 +139,7 @@ def modal_analysis(tx: Transmission) -> ModalResult:
               "rocking": (m6[:, 3, None] * P[:, 3] ** 2 + m6[:, 4, None] * P[:, 4] ** 2).sum(0),
               "axial": (m6[:, 2, None] * P[:, 2] ** 2).sum(0)}
     total_T = sum(ke_all.values())
+    per_mesh = _mesh_loa_energy(tx, P, m6)
     modes = []
     for k in range(lam.size):
         ke = {kind: float(ke_all[kind][k] / total_T[k]) for kind in KINDS}
@@ -122,17 +148,65 @@ def modal_analysis(tx: Transmission) -> ModalResult:
         kind = "rigid" if rigid else max(ke, key=ke.get)
         f = 0.0 if rigid else float(np.sqrt(lam[k]) / (2 * np.pi))
         modes.append(Mode(index=k + 1, frequency_hz=f, kind=kind, kinetic_shares=ke,
-                          strain_shares=se, shape=phi[:, k].copy()))
+                          strain_shares=se, shape=phi[:, k].copy(), label=_label(kind, se),
+                          mesh_loa_shares={n: float(v[k] / total_T[k])
+                                           for n, v in per_mesh.items()}))
     return ModalResult(modes=tuple(modes), dof_names=dof_names(tx), rigid_modes=n_rigid)
+
+
+def _bearing_energy(tx: Transmission, phi: np.ndarray) -> np.ndarray:
+    """Strain energy (as q^T K q) of every bearing spring in each mode: R^2 / k of the bearing
+    forces R (:func:`gearbox.solve.outputs.bearing_force_rows`) in each stiff direction."""
+    from .outputs import bearing_force_rows
+    total = np.zeros(phi.shape[1])
+    for s in tx.shafts:
+        rows = bearing_force_rows(tx, s)
+        for b, R in zip(s.bearings, rows):
+            for d in range(3):
+                if b.stiffness[d] > 0:
+                    total += (R[d] @ phi) ** 2 / b.stiffness[d]
+    return total
+
+
+def _mesh_loa_energy(tx: Transmission, P: np.ndarray, m6: np.ndarray) -> dict:
+    """Kinetic energy of each mesh's two gears moving along that mesh's in-plane line of
+    action, (mode,) per mesh."""
+    out = {}
+    for m in tx.meshes:
+        l = mesh_geometry(tx, m).l
+        d = l[:2] / np.linalg.norm(l[:2])
+        e = 0.0
+        for g in m.gears:
+            i = tx.gear_names.index(g)
+            e = e + m6[i, 0] * (d[0] * P[i, 0] + d[1] * P[i, 1]) ** 2
+        out[m.name] = e
+    return out
+
+
+def _label(kind: str, strain: dict) -> str:
+    """The mode's name: the element holding at least half of the strain energy ("mesh mode
+    (m1)", "shaft mode", "bearing mode", else "mixed mode"), then the dominant motion."""
+    if kind == "rigid":
+        return "rigid"
+    name, share = max(strain.items(), key=lambda kv: kv[1]) if strain else ("", 0.0)
+    motion = kind.replace("_", " ")
+    if share < 0.5:
+        return f"mixed mode: {motion} motion"
+    where = (f"mesh mode ({name[len('mesh:'):]})" if name.startswith("mesh:")
+             else {"shafts": "shaft mode", "bearings": "bearing mode"}.get(name, name))
+    return f"{where}: {motion} motion, {share:.0%} of the strain energy"
 
 
 def format_table(result: ModalResult) -> str:
     """Plain-text table: index, frequency, kind, largest kinetic and strain shares."""
-    lines = [f"{'mode':>4} {'f [Hz]':>10}  {'kind':<19} {'KE share':>8}  strain energy"]
+    lines = [f"{'mode':>4} {'f [Hz]':>10}  {'motion (kinetic energy)':<19} {'KE share':>8}  "
+             f"strain energy"]
     for m in result.modes:
         share = m.kinetic_shares.get(m.kind, 1.0) if m.kind != "rigid" else 1.0
         se = ", ".join(f"{k} {v:.0%}" for k, v in sorted(m.strain_shares.items(),
                                                          key=lambda kv: -kv[1]) if v >= 0.05)
-        lines.append(f"{m.index:>4} {m.frequency_hz:>10.1f}  {m.kind:<19} {share:>8.0%}  {se}")
+        tag = f"  -> {m.label.split(':')[0]}" if m.kind != "rigid" else ""
+        lines.append(f"{m.index:>4} {m.frequency_hz:>10.1f}  {m.kind:<19} {share:>8.0%}  "
+                     f"{se}{tag}")
     lines.append(f"rigid modes: {result.rigid_modes}")
     return "\n".join(lines)
