@@ -126,3 +126,12 @@ def test_modes_cli_writes_shapes(tmp_path):
     assert rows[0].startswith("dof [unit],mode 1 [0 Hz]") and rows[2].startswith("pinion.x [m/")
     assert float(rows[2].split(",")[2]) == pytest.approx(shape["pinion.x"])
     assert (tmp_path / "m.png").stat().st_size > 10_000
+
+
+def test_progress_bar_only_on_request_when_not_a_terminal(tmp_path):
+    r = gearbox("speedmap", "config1", "--case", "I", "--from", "50", "--to", "60",
+                "--points", "3", "--no-stability")
+    assert r.returncode == 0 and "speed map [" not in r.stderr
+    r = gearbox("speedmap", "config1", "--case", "I", "--from", "50", "--to", "60",
+                "--points", "3", "--no-stability", "--progress")
+    assert r.returncode == 0 and "LTV speed map [" in r.stderr and "3/3" in r.stderr

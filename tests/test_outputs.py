@@ -195,3 +195,13 @@ def test_cli_outputs_csv_units_and_paths_checked_first(tmp_path):
     assert r.returncode == 2 and "folder does not exist" in r.stderr
     r = gearbox("speedmap", "config1", "--json", tmp_path)
     assert r.returncode == 2 and "is a folder" in r.stderr
+
+
+def test_an_ste_of_zero_mean_carries_no_static_load():
+    # case III: e only at the mesh order, Gamma periodic: a0 e has a small mean from their
+    # correlation, which is no load; contact loss is then not judged
+    tx = load("config1")
+    system = build(tx, ModelSettings(case="III"))
+    out = define_outputs(tx, system, ["mesh.force"])[0]
+    assert (system.meshes[0].a0 * system.meshes[0].ste).mean != 0
+    assert out.static_load == 0.0

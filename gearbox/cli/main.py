@@ -78,7 +78,9 @@ def cmd_paper(args) -> int:
 def cmd_demo(args) -> int:
     """The README's main job, end to end on the embedded default (configuration 1)."""
     from ..reports import demo
-    demo.run(Path(args.out), quick=args.quick)
+    from .progress import Progress
+    demo.run(Path(args.out), quick=args.quick,
+             progress=Progress.for_args("demo stages", args))
     return 0
 
 
@@ -103,6 +105,7 @@ def _register_core(sub):
     p = sub.add_parser("demo", help="main job end to end on the embedded default (config1)")
     p.add_argument("--out", default="out", help="output folder (default: out)")
     p.add_argument("--quick", action="store_true", help="fewer points, shorter runs")
+    p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     p.set_defaults(func=cmd_demo)
 
 

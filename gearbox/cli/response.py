@@ -148,7 +148,7 @@ def _warn_contact_loss(model, r) -> None:
               f"{bad.size} speeds ({bad[0]:.4g}-{bad[-1]:.4g} Hz): the teeth lose contact there "
               "and the linear model does not hold", file=sys.stderr)
     for name in r.unloaded():
-        print(f"note: {model} {name}: no static load in the excitation (mean mesh force 0), "
+        print(f"note: {model} {name}: no static load in the excitation (its STE has zero mean), "
               "so contact loss is not judged", file=sys.stderr)
 
 

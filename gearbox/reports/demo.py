@@ -15,15 +15,21 @@ from . import paper as paper_report
 from . import response as response_report
 
 
-def run(out: Path, quick: bool = False) -> dict:
+def run(out: Path, quick: bool = False, progress=None) -> dict:
+    """Run the three stages into ``out``; ``progress(done, 3)`` is called after each."""
     out = Path(out)
     written = {}
+    tick = progress or (lambda done, total: None)
+    tick(0, 3)
     print("== modes: the paper's Tables 2-4 and Fig. 5 ==")
     written.update(paper_report.run(out / "modes", quick=quick))
+    tick(1, 3)
     print("\n== forced response: Figs. 10-13 and 16-17, Table 6 (logged to MCAP) ==")
     written.update(response_report.run(out / "response", quick=quick))
+    tick(2, 3)
     print("\n== FMU: build Gearbox.fmu, run-up through it under fmpy ==")
     written.update(fmu_stage(out / "fmu", quick=quick))
+    tick(3, 3)
     print(f"\nall results in {out.resolve()}")
     return written
 

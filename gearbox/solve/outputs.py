@@ -67,7 +67,8 @@ class Output:
         "dof", "dte", "mesh_force" or "bearing_force".
     static_load : float
         Mesh forces: the static load W = mean of a0 e [N] the loaded STE stands for (docs/
-        excitation.md, "Load"); the contact force is W + y(t). 0 for other outputs.
+        excitation.md, "Load"); the contact force is W + y(t). 0 for other outputs and for an
+        STE of zero mean (no load given).
     """
 
     name: str
@@ -139,10 +140,14 @@ def define_outputs(tx: Transmission | None, system: LTVSystem, names) -> tuple:
 
 
 def _static_load(mesh) -> float:
-    """Mean of a0 e [N]; 0 when it is rounding of an STE of zero mean (relative 1e-12)."""
-    W = float((mesh.a0 * mesh.ste).mean)
-    scale = abs(mesh.a0.mean) * float(np.sum(np.abs(mesh.ste.coefficients)))
-    return W if abs(W) > 1e-12 * scale else 0.0
+    """Mean of a0 e [N] when the STE has a mean (a loaded STE); 0 for an STE of zero mean
+    (an unloaded transmission error, e.g. the paper's cases: its correlation with the contact
+    length gives a0 e a small mean that is no load)."""
+    e = mesh.ste
+    scale = float(np.sum(np.abs(e.coefficients)))
+    if not abs(e.mean) > 1e-9 * scale:
+        return 0.0
+    return float((mesh.a0 * e).mean)
 
 
 # ---------------------------------------------------------------------------------------------
