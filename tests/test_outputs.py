@@ -205,3 +205,13 @@ def test_an_ste_of_zero_mean_carries_no_static_load():
     out = define_outputs(tx, system, ["mesh.force"])[0]
     assert (system.meshes[0].a0 * system.meshes[0].ste).mean != 0
     assert out.static_load == 0.0
+
+
+def test_a_logged_map_of_outputs_replays_bit_for_bit(tmp_path):
+    log = tmp_path / "map.mcap"
+    r = gearbox("speedmap", "config1", "--case", "I", "--from", "50", "--to", "200",
+                "--points", "3", "--no-stability", "--out", "mesh.force,input.bearing0.force_y",
+                "--log", log)
+    assert r.returncode == 0, r.stderr
+    r = gearbox("replay", log)
+    assert r.returncode == 0, r.stdout + r.stderr

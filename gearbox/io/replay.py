@@ -266,8 +266,10 @@ def _replay_speed_map(run: Run, system):
     lookup = {float(s): sets[int(i)] for s, i in zip(speeds, cols["harmonic_set"])}
     harmonics = sets[0] if len(sets) == 1 else (lambda s: lookup[float(s)])
     stability = solver.get("stability")
+    # the description too: bearing-force outputs need the shafts' geometry
+    tx = parse_text(run.description, run.description_label or DESCRIPTION_ATTACHMENT)
     result = speed_map_of_system(system, speeds, harmonics, solver["dofs"], model=solver["model"],
-                               stability=stability)
+                               stability=stability, tx=tx)
     replayed = np.column_stack([result.speeds_hz, result.rms, result.set_index, result.stable,
                                 result.max_multiplier])
     return len(speeds), [compare_arrays(TOPIC_SPEED_MAP_POINTS, data.field_names, data.values,
