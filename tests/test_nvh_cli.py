@@ -135,3 +135,15 @@ def test_progress_bar_only_on_request_when_not_a_terminal(tmp_path):
     r = gearbox("speedmap", "config1", "--case", "I", "--from", "50", "--to", "60",
                 "--points", "3", "--no-stability", "--progress")
     assert r.returncode == 0 and "LTV speed map [" in r.stderr and "3/3" in r.stderr
+
+
+def test_fmu_names_come_from_the_description(tmp_path):
+    import re
+    import zipfile
+    from gearbox.fmi.build import build_fmu, model_identifier
+    assert model_identifier() == "Gearbox"
+    assert model_identifier("config2") == "Gearbox_config2"
+    fmu = build_fmu(tmp_path, "examples/helical_pair.toml")
+    assert fmu.name == "Gearbox_helical_pair.fmu"
+    xml = zipfile.ZipFile(fmu).read("modelDescription.xml").decode()
+    assert re.search(r'modelIdentifier="Gearbox_helical_pair"', xml)

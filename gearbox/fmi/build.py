@@ -29,7 +29,7 @@ from ..io.description_file import description_text, parse_text, text_hash
 from ..core.errors import GearboxError, Problem, SpecError
 
 __all__ = ["GEARBOX_FMU_SCRIPT", "MODULE_NAME", "BUILD_INFO", "DESCRIPTION_FILE", "build_fmu",
-           "fmu_sha256", "write_build_info"]
+           "fmu_sha256", "write_build_info", "model_identifier"]
 
 # fmu_src/ of the source tree, installed as the package data ``gearbox.fmi.sources``
 SOURCES = Path(importlib.util.find_spec("gearbox.fmi.sources").submodule_search_locations[0])
@@ -101,9 +101,22 @@ def write_build_info(folder, description: str | Path = DEFAULT_DESCRIPTION) -> d
     return info
 
 
+def model_identifier(description: str | Path = DEFAULT_DESCRIPTION) -> str:
+    """The FMU's modelIdentifier (and file name) for a description: ``Gearbox`` for the
+    embedded default, ``Gearbox_<name>`` (the description's ``name``, made a C identifier)
+    otherwise, so FMUs of different trains do not collide in one system simulation."""
+    import re
+    text, label = description_text(description)
+    if label == DEFAULT_DESCRIPTION:
+        return "Gearbox"
+    name = re.sub(r"\W", "_", parse_text(text, label).name or Path(label).stem, flags=re.ASCII)
+    return f"Gearbox_{name}".rstrip("_")
+
+
 def build_fmu(dest="dist", description: str | Path = DEFAULT_DESCRIPTION,
               timeout: float = 180.0) -> Path:
-    """Build ``Gearbox.fmu`` for a transmission description.
+    """Build ``<model identifier>.fmu`` (:func:`model_identifier`: ``Gearbox.fmu`` for the
+    embedded default) for a transmission description.
 
     Parameters
     ----------
@@ -140,6 +153,11 @@ def build_fmu(dest="dist", description: str | Path = DEFAULT_DESCRIPTION,
         stage = Path(work)
         script = stage / f"{MODULE_NAME}.py"
         shutil.copy2(GEARBOX_FMU_SCRIPT, script)
+        ident = model_identifier(description)
+        if ident != "Gearbox":
+            # pythonfmu names the FMU and its modelIdentifier after the slave class
+            script.write_text(script.read_text(encoding="utf-8").replace(
+                "class Gearbox(Fmi2Slave):", f"class {ident}(Fmi2Slave):"), encoding="utf-8")
         shutil.copytree(package, stage / "gearbox",
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
         write_build_info(stage, description)
@@ -159,7 +177,7 @@ def build_fmu(dest="dist", description: str | Path = DEFAULT_DESCRIPTION,
     if completed.returncode != 0:
         tail = "\n".join((completed.stdout + completed.stderr).strip().splitlines()[-30:])
         raise GearboxError(f"building the gearbox FMU failed:\n{tail}")
-    fmu = dest / "Gearbox.fmu"
+    fmu = dest / f"{ident}.fmu"
     if not fmu.is_file():
         raise GearboxError(f"the build printed no FMU at {fmu}:\n{completed.stdout}")
     return fmu
