@@ -194,8 +194,9 @@ def draw_steady_state(steady, dof: str, axes=None, verify=None):
         x = x[steady.dof_names.index(dof)] if np.ndim(x) == 2 else x
         X = np.fft.rfft(x - x.mean()) / x.size * 2
         fo = np.fft.rfftfreq(x.size, t[1] - t[0]) / steady.speed_hz
-        big = np.abs(X) > 1e-6 * np.abs(X).max()
-        a1.semilogy(fo[big][1:], np.abs(X)[big][1:], "+", label="time integration")
+        # the mean bin is not a harmonic; every other bin above 1e-6 of the largest is
+        big = (np.abs(X) > 1e-6 * np.abs(X).max()) & (fo > 0)
+        a1.semilogy(fo[big], np.abs(X)[big], "+", label="time integration")
     a1.set_xlabel("order (multiples of the reference-gear speed)")
     unit = _unit_of(steady, dof)
     a1.set_ylabel(f"amplitude of {dof} [{unit}]")
@@ -203,6 +204,9 @@ def draw_steady_state(steady, dof: str, axes=None, verify=None):
     a1.legend(fontsize=8)
     # two reference revolutions, 40 points per cycle of the highest harmonic
     revs = 2.0
+    if verify is not None:
+        # the span of the time integration, so the two curves can be compared by eye
+        revs = min(revs, max(steady.speed_hz * float(verify[0][-1] - verify[0][0]), 1e-3))
     per_rev = max(steady.harmonics.max() / steady.period_revs, 1.0)
     n = int(min(200_000, max(400, 40 * per_rev * revs)))
     t_hb = np.linspace(0.0, revs / steady.speed_hz, n)
