@@ -29,10 +29,16 @@ class Mode:
     kinetic_shares: dict
     strain_shares: dict
     shape: np.ndarray = field(repr=False)
+    label: str = ""
+    mesh_loa_shares: dict = field(default_factory=dict)
 
-    def as_dict(self) -> dict:
-        return {"index": self.index, "frequency_hz": self.frequency_hz, "kind": self.kind,
-                "kinetic_shares": self.kinetic_shares, "strain_shares": self.strain_shares}
+    def as_dict(self, dof_names=None) -> dict:
+        out = {"index": self.index, "frequency_hz": self.frequency_hz, "kind": self.kind,
+               "label": self.label, "kinetic_shares": self.kinetic_shares,
+               "strain_shares": self.strain_shares, "mesh_loa_shares": self.mesh_loa_shares}
+        if dof_names is not None:
+            out["shape"] = dict(zip(dof_names, self.shape.tolist()))
+        return out
 
 
 @dataclass(frozen=True)
@@ -58,6 +64,16 @@ class ModalResult:
         from ..plot.results import draw_modes
         return draw_modes(self, ax)
 
-    def as_dict(self) -> dict:
+    def as_dict(self, shapes: bool = True) -> dict:
+        """Frequencies, classification and (``shapes``) the mass-normalised shapes by DOF name
+        [m/sqrt(kg), rad/sqrt(kg m^2)]."""
+        names = list(self.dof_names) if shapes else None
         return {"frequencies_hz": self.frequencies_hz.tolist(), "rigid_modes": self.rigid_modes,
-                "dof_names": list(self.dof_names), "modes": [m.as_dict() for m in self.modes]}
+                "dof_names": list(self.dof_names),
+                "modes": [m.as_dict(names) for m in self.modes]}
+
+    def plot_shapes(self, modes=None, path=None):
+        """Bar charts of mode shapes by gear and DOF
+        (:func:`gearbox.plot.results.plot_mode_shapes`); returns the figure."""
+        from ..plot.results import plot_mode_shapes
+        return plot_mode_shapes(self, modes, path)
