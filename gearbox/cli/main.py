@@ -87,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     from . import log, response
     response.register(sub)
     log.register(sub)
+    from . import study
+    study.register(sub)
     return parser
 
 
