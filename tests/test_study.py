@@ -60,7 +60,7 @@ dofs = ["pinion.y"]
 frequencies = 3
 """
 
-COMPARED_OUT = ("compute_s", "batch")
+COMPARED_OUT = ("compute_s", "cpu_s", "batch")
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +104,9 @@ def test_cluster_is_local_processes_on_loopback(client):
     assert len(set(pids.values())) == 2 and os.getpid() not in pids.values()
     env = client.run(lambda: os.environ.get("OPENBLAS_NUM_THREADS"))
     assert set(env.values()) == {"1"}
+    import dask
+    prof = client.run(lambda: dask.config.get("distributed.worker.profile.enabled"))
+    assert set(prof.values()) == {False}
 
 
 def test_cluster_equals_serial_bit_for_bit_and_failures_are_recorded(client, tmp_path):

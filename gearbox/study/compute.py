@@ -174,15 +174,16 @@ def empty_columns(ctx: Context, n: int) -> dict:
 
 def run_batch(ctx: Context, batch: int, samples, values) -> dict:
     """Compute a batch of samples; returns {column: array or list} including ``sample``,
-    ``batch``, ``status``, ``reason``, ``compute_s`` and the parameter values."""
+    ``batch``, ``status``, ``reason``, ``compute_s`` (wall) and ``cpu_s`` (CPU time of the
+    computing thread) [s] and the parameter values."""
     pin_threads()
     samples = np.asarray(samples, dtype=np.int64)
     values = np.asarray(values, dtype=float).reshape(len(samples), len(ctx.parameters))
     cols = empty_columns(ctx, len(samples))
     status, reason = [""] * len(samples), [""] * len(samples)
-    seconds = np.empty(len(samples))
+    seconds, cpu = np.empty(len(samples)), np.empty(len(samples))
     for i, row in enumerate(values):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             out, status[i], reason[i] = evaluate(ctx, row)
             for name, v in out.items():
@@ -194,7 +195,7 @@ def run_batch(ctx: Context, batch: int, samples, values) -> dict:
             status[i], reason[i] = "solver", str(err)
         except Exception as err:  # noqa: BLE001 - one bad sample must not stop the study
             status[i], reason[i] = "error", f"{type(err).__name__}: {err}"
-        seconds[i] = time.perf_counter() - t0
+        seconds[i], cpu[i] = time.perf_counter() - t0, time.thread_time() - c0
     return {"sample": samples, "batch": np.full(len(samples), batch, dtype=np.int64),
-            "status": status, "reason": reason, "compute_s": seconds,
+            "status": status, "reason": reason, "compute_s": seconds, "cpu_s": cpu,
             "values": values, **cols}

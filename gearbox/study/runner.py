@@ -64,20 +64,32 @@ def batches_of(todo: np.ndarray, size: int) -> list:
     return [todo[i:i + size] for i in range(0, todo.size, size)]
 
 
+MAX_BATCHES = 400
+
+
 def default_batch_size(n: int, workers: int) -> int:
     """About four batches per worker (load balance against the last, slowest batch), at most
-    64 samples a batch (bounded loss when a run is killed)."""
-    return max(1, min(64, math.ceil(n / (4 * max(workers, 1)))))
+    64 samples a batch (bounded loss when a run is killed), but no more than
+    :data:`MAX_BATCHES` batches: the client writes every part file (10-30 ms each here), which
+    would otherwise become the bottleneck of a large cluster (benchmarks/bench_study.py)."""
+    per_worker = math.ceil(n / (4 * max(workers, 1)))
+    return max(1, min(64, per_worker), math.ceil(n / MAX_BATCHES))
 
 
 def local_cluster(workers: int | None = None):
     """A LocalCluster of one single-threaded worker process per core, loopback only."""
+    import dask
     from dask.distributed import LocalCluster
     n = workers or os.cpu_count() or 1
     env = {v: "1" for v in compute.THREAD_VARIABLES}
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                        host="127.0.0.1", scheduler_port=0, dashboard_address="127.0.0.1:0",
-                        protocol="tcp", env=env, silence_logs=logging.ERROR)
+    # the workers' statistical profiler samples every thread's stack every 10 ms under the
+    # GIL: it cost about 7 % of a worker's CPU time on configuration 1 speed maps, for a
+    # dashboard view a study does not need
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                            host="127.0.0.1", scheduler_port=0,
+                            dashboard_address="127.0.0.1:0", protocol="tcp", env=env,
+                            silence_logs=logging.ERROR)
 
 
 def connect(scheduler: str | None, workers: int | None = None):

@@ -34,7 +34,7 @@ PARTS = "parts"
 RESULTS = "results.parquet"
 LOGS = "logs"
 FIXED = (("sample", "int64"), ("batch", "int64"), ("status", "string"), ("reason", "string"),
-         ("compute_s", "float64"))
+         ("compute_s", "float64"), ("cpu_s", "float64"))
 
 
 def versions() -> dict:
