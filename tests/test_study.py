@@ -135,18 +135,27 @@ def test_cluster_equals_serial_bit_for_bit_and_failures_are_recorded(client, tmp
     assert (dask_df.loc[valid & (cl < 0.002), "unstable_points"] == 0).all()
     assert set(status.values()) <= {"ok", "invalid", "unstable"}
     # a sample row is the serial computation of the same description, independent of the study
+    from gearbox.model.settings import ModelSettings
     from gearbox.solve.speed_map import speed_map
-    from gearbox.study.compute import context_of, evaluate
+    from gearbox.study import paths
+    from gearbox.model.validation import transmission_from_dict
     row = ok.iloc[0]
-    out, st, _ = evaluate(context_of(study), [row[p] for p in study.input_columns])
-    assert st == "ok" and out["f1_hz"] == row["f1_hz"]
-    del speed_map
+    data = paths.with_values(study.base, {tuple(paths.parse(p)): row[p]
+                                          for p in study.input_columns})
+    r = speed_map(transmission_from_dict(data), ModelSettings(), np.linspace(30.0, 900.0, 12),
+                  ["pinion.y"], mesh_harmonics=2, shaft_harmonics=1)
+    peak = np.nanmax(np.where(r.stable != 0.0, r.rms[:, 0], np.nan))
+    assert peak == row["peak_rms:pinion.y"]
 
 
-def test_results_file_metadata_and_log(client, tmp_path):
+def test_results_file_metadata_and_log(client, tmp_path, monkeypatch):
     study = small_study(tmp_path)
     out = tmp_path / "run"
-    df = api.run(study, out, client=client, batch_size=4)
+    # an existing cluster named by the environment variable (as --scheduler would)
+    monkeypatch.setenv("GEARBOX_DASK_SCHEDULER", client.scheduler.address)
+    df = api.run(study, out, batch_size=4)
+    assert client.scheduler.address.startswith("tcp://127.0.0.1:")
+    assert len(client.nthreads()) == 2           # the cluster outlived the study's client
     import pyarrow.parquet as pq
     meta = pq.read_schema(out / "results.parquet").metadata
     assert meta[b"gearbox.study"].decode() == SMALL
@@ -157,7 +166,7 @@ def test_results_file_metadata_and_log(client, tmp_path):
     again = api.results(out)
     assert_same(df, again)
     log = read_log(out / "logs" / "run-001.mcap")
-    assert log.status == "ok" and log.run["kind"] == "study"
+    assert log.status == "ok" and log.run["kind"] == "study" and log.run["workers"] == "2"
     assert log.description == BASE.read_text()
     assert log.attachments["study.toml"][1].decode() == SMALL
     batches = log.topics[TOPIC_BATCHES]

@@ -24,13 +24,19 @@ def cmd_study(args) -> int:
         raise SpecError([Problem("study", "takes one study file (or: gearbox study plot DIR)",
                                  args.folder)])
     from ..study import api
+    problems = []
     if args.out is None:
-        raise SpecError([Problem("--out", "is required: the folder of the results", None)])
+        problems.append(Problem("--out", "is required: the folder of the results", None))
     if args.workers is not None and args.workers < 1:
-        raise SpecError([Problem("--workers", "must be >= 1", args.workers)])
+        problems.append(Problem("--workers", "must be >= 1", args.workers))
     if args.batch_size is not None and args.batch_size < 1:
-        raise SpecError([Problem("--batch-size", "must be >= 1", args.batch_size)])
-    study = api.read(args.study)
+        problems.append(Problem("--batch-size", "must be >= 1", args.batch_size))
+    try:
+        study = api.read(args.study)
+    except SpecError as err:
+        raise SpecError(problems + err.problems) from None
+    if problems:
+        raise SpecError(problems)
     df = api.run(study, args.out, scheduler=args.scheduler, resume=args.resume,
                  serial=args.serial, workers=args.workers, batch_size=args.batch_size,
                  progress=args.progress or sys.stderr.isatty(), echo=_say)
@@ -76,7 +82,7 @@ def register(sub):
     p.add_argument("--serial", action="store_true", help="compute in this process, no Dask")
     p.add_argument("--workers", type=int, help="local cluster size (default: every core)")
     p.add_argument("--batch-size", type=int, help="samples per task (default: about four "
-                   "batches per worker, at most 64)")
+                   "batches per worker, at most 64, at most 400 batches)")
     p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     p.add_argument("--result", action="append", help="plot: only this result (repeatable)")
     p.set_defaults(func=cmd_study)

@@ -11,9 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-UNITS = {"_hz": "Hz", "rms": "m or rad"}
-
-
 def _ranks(x: np.ndarray) -> np.ndarray:
     from scipy.stats import rankdata
     return rankdata(x)
