@@ -31,7 +31,18 @@ def sensitivity(df, inputs, result: str) -> list:
 
 
 def _log_scale(y: np.ndarray) -> bool:
-    return y.size > 1 and bool(np.all(y > 0)) and y.max() > 100 * y.min()
+    """Log axes when the results span more than two decades (values below 1e-9 of the
+    largest, numerical zeros such as the axial response of a spur pair, do not count)."""
+    if y.size < 2 or not np.all(y >= 0) or y.max() <= 0:
+        return False
+    v = y[y > 1e-9 * y.max()]
+    return v.size > 1 and v.max() > 100 * v.min()
+
+
+def _floor(y: np.ndarray) -> float:
+    """Lower limit of a log axis: numerical zeros are drawn at the bottom edge."""
+    v = y[y > 1e-9 * y.max()]
+    return float(v.min()) / 2
 
 
 def _short(name: str) -> str:
@@ -48,16 +59,18 @@ def plot_result(df, inputs, result: str, path: Path, title: str = "") -> Path:
     status = df["status"].to_numpy()
     y = df[result].to_numpy(float)
     good = (status == "ok") & np.isfinite(y)
+    log = _log_scale(y[good])
+    shown = np.maximum(y, _floor(y[good])) if log else y
     for ax, name in zip(axes, inputs):
         x = df[name].to_numpy(float)
-        ax.scatter(x[good], y[good], s=10, alpha=0.7, label="ok")
+        ax.scatter(x[good], shown[good], s=10, alpha=0.7, label="ok")
         bad = ~good
         if bad.any():
-            lo = np.nanmin(y[good]) if good.any() else 0.0
+            lo = np.nanmin(shown[good]) if good.any() else 0.0
             ax.scatter(x[bad], np.full(bad.sum(), lo), marker="x", color="C3", s=18,
                        label=f"failed/unstable ({bad.sum()})")
             ax.legend(fontsize=7)
-        if _log_scale(y[good]):
+        if log:
             ax.set_yscale("log")
         ax.set_xlabel(_short(name), fontsize=8)
         ax.set_ylabel(result, fontsize=8)
@@ -65,21 +78,28 @@ def plot_result(df, inputs, result: str, path: Path, title: str = "") -> Path:
     ax = axes[n]
     if good.any():
         bins = min(30, max(5, int(np.sqrt(good.sum()))))
-        if _log_scale(y[good]):
-            # results spanning decades (a resonance hit in a few samples): log-spaced bins
-            bins = np.geomspace(y[good].min(), y[good].max(), bins + 1)
+        yy = y[good]
+        if _log_scale(yy):
+            # results spanning decades (a resonance hit in a few samples): log-spaced bins,
+            # numerical zeros counted in the first bin
+            lo = _floor(yy)
+            bins = np.geomspace(lo, yy.max(), bins + 1)
+            yy = np.maximum(yy, lo)
             ax.set_xscale("log")
-        ax.hist(y[good], bins=bins, color="C0", alpha=0.8)
+        ax.hist(yy, bins=bins, color="C0", alpha=0.8)
     ax.set_xlabel(result, fontsize=8)
     ax.set_ylabel("samples")
     ax.set_title(f"{good.sum()} of {len(y)} samples", fontsize=9)
     ax = axes[n + 1]
     ranking = sensitivity(df, inputs, result)
     names = [_short(k) for k, _ in ranking][::-1]
-    rho = [0.0 if not np.isfinite(v) else v for _, v in ranking][::-1]
+    raw = [v for _, v in ranking][::-1]
+    rho = [0.0 if not np.isfinite(v) else v for v in raw]
     ax.barh(range(len(names)), np.abs(rho), color=["C2" if v >= 0 else "C1" for v in rho])
-    for k, v in enumerate(rho):
-        ax.text(min(abs(v), 0.85) + 0.02, k, f"{v:+.2f}", va="center", fontsize=7)
+    for k, (v, r) in enumerate(zip(rho, raw)):
+        # NaN: the input or the result does not vary over the successful samples
+        ax.text(min(abs(v), 0.85) + 0.02, k, f"{v:+.2f}" if np.isfinite(r) else "constant",
+                va="center", fontsize=7)
     ax.set_yticks(range(len(names)), names, fontsize=7)
     ax.set_xlim(0, 1)
     ax.set_xlabel("|Spearman rank correlation| (green +, orange −)", fontsize=8)
