@@ -116,13 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"gearbox {VERSION}")
     sub = parser.add_subparsers(dest="command", required=True)
     _register_core(sub)
-    # sub-commands defined next to the features they drive (steady states and maps, logs)
-    from . import excitation, log, response
-    response.register(sub)
-    excitation.register(sub)
-    log.register(sub)
-    from . import campbell
-    campbell.register(sub)
+    # sub-commands defined next to the features they drive
+    from . import campbell, excitation, log, response, study
+    for module in (response, excitation, log, campbell, study):
+        module.register(sub)
     return parser
 
 
