@@ -28,7 +28,7 @@ import struct
 import time
 import traceback
 from pathlib import Path
-from xml.etree.ElementTree import SubElement
+from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
@@ -93,6 +93,7 @@ class Gearbox(Fmi2Slave):
         self._failures = 0
         self._out_buffer = None     # float64 array the outputs are written into, then listed
         self._output_index, self._input_index = {}, {}   # value reference -> position
+        self._units = {}                                   # variable name -> SI unit
         inputs = iter(range(len(self._torque) + len(self._ste) + 1))
         outputs = iter(range(len(self._out)))
         for var in fv.fmu_variables(self._gears, self._meshes, self._build["label"]):
@@ -116,6 +117,8 @@ class Gearbox(Fmi2Slave):
             scalar = kind(var.name, causality=_CAUSALITY[var.causality],
                           variability=variability, description=text, **extra)
             self.register_variable(scalar)
+            if var.unit and var.type == "Real":
+                self._units[var.name] = var.unit
             if index is not None and var.type == "Real":
                 table = self._output_index if var.causality == "output" else self._input_index
                 table[scalar.value_reference] = index
@@ -527,12 +530,21 @@ class Gearbox(Fmi2Slave):
                     f"{p['model']}, method {p['method']}", "info")
 
     def _guid(self):
+        """The FMU's GUID: from modelDescription.xml where the host unpacked it next to
+        resources/, else from the native layer's configuration (resources/gearbox_fmi2.cfg),
+        which every built FMU carries; "" for the build-time instance."""
         try:
             import xml.etree.ElementTree as ET
-            root = ET.parse(self._resources.parent / "modelDescription.xml").getroot()
-            return root.get("guid", "")
-        except Exception:  # noqa: BLE001 - the build-time instance has no model description yet
+            return ET.parse(self._resources.parent / "modelDescription.xml").getroot().get(
+                "guid", "")
+        except Exception:  # noqa: BLE001 - not unpacked next to resources/ by every host
+            pass
+        try:
+            text = (self._resources / "gearbox_fmi2.cfg").read_text(encoding="utf-8")
+        except OSError:
             return ""
+        return next((line[5:].strip() for line in text.splitlines()
+                     if line.startswith("guid=")), "")
 
     def _event(self, message, level):
         try:
@@ -564,6 +576,20 @@ class Gearbox(Fmi2Slave):
     def to_xml(self, model_options=None):
         # pythonfmu writes no ModelStructure/InitialUnknowns, which fmpy validate requires
         root = super().to_xml(model_options if model_options is not None else {})
+        # nor units: declare each SI unit once (UnitDefinitions comes right after CoSimulation
+        # in the FMI 2.0 schema) and name it on each Real variable that has one
+        units = sorted(set(self._units.values()))
+        if units:
+            definitions = Element("UnitDefinitions")
+            for unit in units:
+                SubElement(definitions, "Unit", attrib={"name": unit})
+            position = list(root).index(root.find("CoSimulation")) + 1
+            root.insert(position, definitions)
+            for scalar in root.find("ModelVariables"):
+                real = scalar.find("Real")
+                unit = self._units.get(scalar.get("name"))
+                if real is not None and unit:
+                    real.set("unit", unit)
         structure = root.find("ModelStructure")
         initial_unknowns = SubElement(structure, "InitialUnknowns")
         for index, variable in enumerate(self.vars.values(), start=1):

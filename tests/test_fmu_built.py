@@ -49,6 +49,28 @@ def test_validates_and_declares_its_capabilities(fmus):
     assert len(description.initialUnknowns) == len(outputs)
 
 
+def test_model_description_declares_the_si_units(fmus):
+    from fmpy import read_model_description
+    description = read_model_description(str(fmus["gearbox"]))
+    units = {v.name: v.unit for v in description.modelVariables}
+    assert {units["pinion.x"], units["pinion.theta_z"], units["mesh.force"],
+            units["pinion.y_dot"], units["speed"]} == {"m", "rad", "N", "m/s", "Hz"}
+    declared = {u.name for u in description.unitDefinitions}
+    assert {u for u in units.values() if u} <= declared
+
+
+def test_an_fmpy_run_logs_the_fmu_guid(fmus, tmp_path):
+    from fmpy import read_model_description
+
+    from gearbox.io.run_read import load_run
+    log = tmp_path / "guid.mcap"
+    run_with_fmpy({"gearbox": fmus["gearbox"]}, [], {("gearbox", "speed"): 30.0,
+                                                    ("gearbox", "log_path"): str(log)},
+                  [("gearbox", "theta")], 1e-4, 1e-3)
+    guid = read_model_description(str(fmus["gearbox"])).guid
+    assert guid and load_run(log).run_metadata["fmu.guid"] == guid
+
+
 RUN_UP = {("drive", "speed_waveform"): 1, ("drive", "speed_offset"): 20.0,
           ("drive", "speed_amplitude"): 20.0, ("drive", "speed_duration"): 0.1,
           ("drive", "torque_waveform"): 3, ("drive", "torque_amplitude"): 0.05,
