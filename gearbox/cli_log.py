@@ -29,6 +29,8 @@ def cmd_log_recover(args) -> int:
           f"(scan stopped: {r['stopped_because']})")
     for topic, n in sorted(r["messages_per_topic"].items()):
         print(f"  {topic}: {n:,}")
+    for repair in r["repairs"]:
+        print(f"  repair: {repair}")
     return 0
 
 

@@ -17,8 +17,8 @@ from mcap import records as _rec
 from mcap.opcode import Opcode
 
 from .errors import LogError
-from .logfile import (_check_gearbox, _decompress, _float_width, _footer, _library, _open,
-                      _read_at, _scan, _summary, _walk_chunk)
+from .logfile import (_check_gearbox, _decompress, _float_width, _footer, _open, _scan,
+                      _verified, _walk_chunk)
 from .mcapio import McapFile
 from .recorder import FIELDS_KEY, RUN_END_METADATA, RUN_METADATA
 
@@ -29,11 +29,16 @@ def _scan_contents(f, path, on_chunk=None) -> dict:
     """Everything a data-section scan finds; ``on_chunk(found, body, chunk, index)`` is called
     for each complete chunk that passes its CRC check, with the findings up to that chunk."""
     found = {"library": "?", "schemas": {}, "channels": {}, "metadata": {}, "attachments": {},
-             "counts": {}, "spans": {}, "chunks": 0, "valid_bytes": 8, "stopped_because": ""}
+             "counts": {}, "spans": {}, "chunks": 0, "valid_bytes": 8, "stopped_because": "",
+             "repairs": []}
     for kind, offset, record, body in _scan(f, path):
         if kind == "end":
             found["valid_bytes"], found["stopped_because"] = offset, record
             break
+        if kind == "bad_attachment":
+            found["repairs"].append(f"attachment record at byte {offset} {record}: dropped")
+            found["valid_bytes"] = offset + 9 + len(body)
+            continue
         if kind == "header":
             found["library"] = record.library
         elif kind in ("schema", "channel"):
@@ -50,7 +55,12 @@ def _scan_contents(f, path, on_chunk=None) -> dict:
                 break
             widths = {cid: w for cid, c in found["channels"].items()
                       if (w := _float_width(c)) is not None}
-            index = _walk_chunk(data, widths, path)
+            try:
+                index = _walk_chunk(data, widths, path)
+            except LogError as exc:
+                found["valid_bytes"], found["stopped_because"] = offset, \
+                    f"chunk at byte {offset}: {str(exc).removeprefix(f'{path}: ')}"
+                break
             for cid, (times, _) in index.items():
                 found["counts"][cid] = found["counts"].get(cid, 0) + len(times)
                 t0, t1 = found["spans"].get(cid, (times.min(), times.max()))
@@ -77,43 +87,46 @@ def log_info(path) -> dict:
     f, size = _open(path)
     with f:
         footer = _footer(f, size)
-        summary = None if footer is None else _summary(f, size, footer, path)
         info = {"path": os.fspath(path), "size_bytes": size, "complete": footer is not None,
-                "indexed": summary is not None}
-        if summary is not None:
-            metadata = {}
-            for index in summary["metadata"]:
-                record = _read_at(f, index.offset, index.length, _rec.Metadata, path)
-                metadata[record.name] = dict(record.metadata)
-            attachments = {a.name: {"media_type": a.media_type, "size_bytes": a.data_size}
-                           for a in summary["attachments"]}
-            stats = summary["statistics"]
-            counts = dict(stats.channel_message_counts) if stats else {}
-            spans = {}
-            for chunk_index in summary["chunks"]:
-                for cid, index_offset in chunk_index.message_index_offsets.items():
-                    f.seek(index_offset + 11)
-                    (nbytes,) = struct.unpack("<I", f.read(4))
-                    times = np.frombuffer(f.read(nbytes), "<u8")[::2]
-                    if len(times):
-                        t0, t1 = spans.get(cid, (times.min(), times.max()))
-                        spans[cid] = (min(t0, times.min()), max(t1, times.max()))
-            channels, schemas = summary["channels"], summary["schemas"]
-            info.update(library=_library(f, path), chunks=len(summary["chunks"]))
+                "indexed": bool(footer is not None and footer.summary_start), "verified": False,
+                "problems": []}
+        walk = None
+        if info["indexed"]:
+            try:
+                summary, walk = _verified(f, size, path)
+            except LogError as exc:
+                info["problems"].append(str(exc))
+        if walk is not None:
+            info["verified"] = True
+            metadata = {r.name: dict(r.metadata) for _, _, r in walk["metadata"]}
+            attachments = {r.name: {"media_type": r.media_type, "size_bytes": len(r.data)}
+                           for _, _, r in walk["attachments"]}
+            counts, spans = walk["counts"], {}
+            for cid, (times, _) in walk["parts"].items():
+                if times:
+                    spans[cid] = (min(int(t.min()) for t in times if len(t)),
+                                  max(int(t.max()) for t in times if len(t)))
+            channels, schemas = walk["channels"], walk["schemas"]
+            library = walk["header"].library if walk["header"] is not None else "?"
+            info.update(library=library, chunks=len(walk["chunks"]))
         else:
             found = _scan_contents(f, path)
             metadata, counts, spans = found["metadata"], found["counts"], found["spans"]
             channels, schemas = found["channels"], found["schemas"]
             attachments = {n: {"media_type": a.media_type, "size_bytes": len(a.data)}
                            for n, a in found["attachments"].items()}
+            info["problems"] += found["repairs"]
             info.update(library=found["library"], chunks=found["chunks"],
                         salvageable_bytes=found["valid_bytes"],
                         stopped_because=found["stopped_because"])
     topics = {}
     for cid, channel in sorted(channels.items()):
         schema = schemas.get(channel.schema_id)
-        fields = json.loads(channel.metadata[FIELDS_KEY]) if FIELDS_KEY in channel.metadata \
-            else None
+        try:
+            fields = json.loads(channel.metadata[FIELDS_KEY]) if FIELDS_KEY in \
+                channel.metadata else None
+        except ValueError:
+            fields = None
         span = spans.get(cid)
         topics[channel.topic] = {"messages": int(counts.get(cid, 0)), "fields": fields,
                                  "schema": schema.name if schema else "",
@@ -147,9 +160,16 @@ def format_info(info: dict) -> str:
             f", t = {t['start_ns'] * 1e-9:.9g} .. {t['end_ns'] * 1e-9:.9g} s"
         width = "" if t["fields"] is None else f", {len(t['fields'])} fields"
         lines.append(f"    {topic}: {t['messages']:,} messages{width}{span} [{t['schema']}]")
-    if not info["complete"]:
+    if info["verified"]:
+        lines.append("  verified: every CRC (chunks, attachments, data section, summary), record "
+                     "length, message index and count checked")
+    for problem in info["problems"]:
+        lines.append(f"  PROBLEM: {problem}")
+    if "salvageable_bytes" in info:
         lines.append(f"  salvageable: {info['salvageable_bytes']:,} bytes "
-                     f"(scan stopped: {info['stopped_because']}); run `gearbox log recover`")
+                     f"(scan stopped: {info['stopped_because']}); repair: `gearbox log recover "
+                     f"{info['path']} FIXED.mcap` keeps every complete chunk that passes its CRC "
+                     "check up to there")
     return "\n".join(lines)
 
 
@@ -166,7 +186,8 @@ def recover(src, dst) -> dict:
     dict
         ``chunks``, ``messages``, ``messages_per_topic``, ``end_time_ns`` (last message time,
         None if none), ``bytes_total``, ``bytes_salvaged``, ``stopped_because``,
-        ``original_status`` (run-end status found in ``src``, usually None).
+        ``original_status`` (run-end status found in ``src``, usually None), ``repairs``
+        (what was dropped, e.g. an attachment that fails its CRC check).
     """
     src, dst = os.fspath(src), os.fspath(dst)
     if os.path.abspath(src) == os.path.abspath(dst):
@@ -222,7 +243,8 @@ def recover(src, dst) -> dict:
                 "status": "recovered", "recovered_from": os.path.basename(src),
                 "original_status": original or "", "message_count": str(out.message_count),
                 "end_time_ns": "" if end_time is None else str(end_time),
-                "stopped_because": found["stopped_because"]})
+                "stopped_because": found["stopped_because"],
+                "repairs": "; ".join(found["repairs"])})
             counts = {found["channels"][cid].topic: n for cid, n in out.message_counts.items()}
             out.finish()
         except BaseException:
@@ -233,4 +255,4 @@ def recover(src, dst) -> dict:
     return {"chunks": found["chunks"], "messages": sum(counts.values()),
             "messages_per_topic": counts, "end_time_ns": end_time, "bytes_total": size,
             "bytes_salvaged": found["valid_bytes"], "stopped_because": found["stopped_because"],
-            "original_status": original}
+            "original_status": original, "repairs": found["repairs"]}

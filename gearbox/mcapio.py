@@ -112,6 +112,7 @@ class McapFile:
         self.chunk_size = int(chunk_size)
         self._file = open(path, "wb", buffering=0)
         self.offset = 0
+        self.data_crc = 0          # CRC-32 of every byte written so far (the data section's)
         self._schemas: list = []
         self._channels: dict[int, object] = {}
         self._chunk_indexes: list = []
@@ -128,6 +129,7 @@ class McapFile:
     def _write(self, data) -> None:
         view = memoryview(data).cast("B")
         self.offset += view.nbytes
+        self.data_crc = zlib.crc32(view, self.data_crc)
         while view.nbytes:
             n = self._file.write(view)
             view = view[n:]
@@ -137,17 +139,23 @@ class McapFile:
         if not hasattr(os, "writev"):
             self._write(b"".join(parts))
             return
-        total = sum(memoryview(p).nbytes for p in parts)
+        total, crc = 0, self.data_crc
+        for p in parts:
+            total += memoryview(p).nbytes
+            crc = zlib.crc32(p, crc)
         n = os.writev(self._file.fileno(), parts)
         if n == total:
             self.offset += total
+            self.data_crc = crc
             return
         self.offset += n   # a partial write (signal, full disk): write the rest in order
         for part in parts:
             view = memoryview(part).cast("B")
             if n >= view.nbytes:
+                self.data_crc = zlib.crc32(view, self.data_crc)
                 n -= view.nbytes
                 continue
+            self.data_crc = zlib.crc32(view[:n], self.data_crc)
             self._write(view[n:])
             n = 0
 
@@ -314,7 +322,8 @@ class McapFile:
     def finish(self) -> None:
         """Close the data section, write the indexed summary and the footer, close the file."""
         self.finalize_chunk()
-        self._write(_record_bytes(_rec.DataEnd(data_section_crc=0)))
+        # the data section's CRC covers every byte before the DataEnd record, magic included
+        self._write(_record_bytes(_rec.DataEnd(data_section_crc=self.data_crc)))
         summary_start = self.offset
         groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, list(self._channels.values())),
                   (Opcode.STATISTICS, [_rec.Statistics(

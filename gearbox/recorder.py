@@ -61,7 +61,10 @@ RUN_METADATA = "run"
 RUN_END_METADATA = "run_end"
 DESCRIPTION_ATTACHMENT = "description.toml"
 DESCRIPTION_MEDIA_TYPE = "application/toml"
-LOG_FORMAT = "gearbox-mcap/1"
+LOG_FORMAT = "gearbox-mcap/2"
+# Formats this gearbox reads: /1 wrote no data-section CRC and put steady-state and speed-map
+# points at log time = harmonic order / point index (docs/logging.md).
+READ_FORMATS = ("gearbox-mcap/1", "gearbox-mcap/2")
 # Channel metadata keys: the original field names (JSON list) and the payload layout.
 FIELDS_KEY = "gearbox.fields"
 LAYOUT_KEY = "gearbox.layout"

@@ -130,7 +130,7 @@ def test_metadata_attachments_and_description_hash(tmp_path):
         rec.finish("ok", extra={"points": 1})
     log = read_log(path)
     run = log.run
-    assert run["kind"] == "speed_map" and run["format"] == "gearbox-mcap/1"
+    assert run["kind"] == "speed_map" and run["format"] == "gearbox-mcap/2"
     assert float(run["solver.tolerance"]) == 1e-9 and run["speeds"] == "40"
     assert run["note"] == "ünïcode" and run["description_sha256"] == sha256_hex(
         DESCRIPTION.encode())
@@ -139,12 +139,23 @@ def test_metadata_attachments_and_description_hash(tmp_path):
     assert log.attachments["description.toml"] == ("application/toml", DESCRIPTION.encode())
     assert log.metadata["run_end"]["points"] == "1" and log.status == "ok"
 
-    # Alter one byte of the attached description: the recorded hash no longer matches.
+    # Alter one byte of the attached description: its record's CRC no longer matches.
     raw = path.read_bytes()
     at = raw.index(b"teeth = 49")
     path.write_bytes(raw[:at] + b"teeth = 48" + raw[at + 10:])
-    with pytest.raises(LogError, match="does not match the SHA-256"):
+    with pytest.raises(LogError, match=r"Attachment record at byte \d+: fails its CRC"):
         read_log(path)
+
+
+def test_a_description_that_does_not_match_its_hash_is_refused(tmp_path, monkeypatch):
+    # every CRC consistent (the writer itself recorded a wrong hash): the SHA-256 check remains
+    import gearbox.recorder as recorder
+    monkeypatch.setattr(recorder, "sha256_hex", lambda data: "0" * 64)
+    with Recorder(tmp_path / "h.mcap", kind="test", description_toml=DESCRIPTION):
+        pass
+    monkeypatch.undo()
+    with pytest.raises(LogError, match="does not match the SHA-256"):
+        read_log(tmp_path / "h.mcap")
 
 
 def test_four_threads_lose_nothing(tmp_path):

@@ -143,10 +143,18 @@ def test_cli_info_plot_and_replay(simulated, tmp_path):
     assert r.returncode == 0 and "bit-identical: yes" in r.stdout
 
 
-def _tampered(src, dst):
+def _edited(src, dst):
     data = src.read_bytes()
     sha = load_run(src).description_sha256.encode()
     dst.write_bytes(data.replace(sha, b"0" * len(sha), 1))
+
+
+def _tampered(_, dst):
+    # every CRC consistent, the recorded hash wrong: the SHA-256 check itself must catch it
+    from unittest import mock
+    with mock.patch("gearbox.recorder.sha256_hex", lambda data: "0" * 64):
+        simulate(dst, TEXT, speed_hz=30.0, duration_s=3e-4, step_s=1e-4,
+                 model_settings=SETTINGS)
 
 
 def _foreign(_, dst):
@@ -167,12 +175,13 @@ def _unknown_kind(_, dst):
 
 @pytest.mark.parametrize("make,message", [
     (_tampered, "does not match the SHA-256"),
+    (_edited, "the data section fails its CRC check"),
     (lambda src, dst: dst.write_bytes(src.read_bytes()[:len(src.read_bytes()) * 2 // 3]),
      "gearbox log recover"),
     (_foreign, "not a gearbox log"),
     (_unknown_kind, "kind 'wind_turbine'"),
     (lambda src, dst: dst.write_text("hello"), "not an MCAP file"),
-], ids=["tampered-hash", "truncated", "foreign-mcap", "unknown-kind", "not-mcap"])
+], ids=["tampered-hash", "edited-hash", "truncated", "foreign-mcap", "unknown-kind", "not-mcap"])
 def test_bad_logs_give_clear_cli_errors(simulated, tmp_path, make, message):
     bad = tmp_path / "bad.mcap"
     make(simulated, bad)
