@@ -9,7 +9,10 @@ speed-map logs are recomputed from the recorded harmonic sets and compared. With
 gearbox version on the same machine a replay is expected to be bit-identical.
 
 A recovered (salvaged) log is replayed on the part that survived: every topic is compared on
-the points it holds.
+the points it holds. A log is untrusted input (:mod:`gearbox.replaycheck`): its settings are
+validated and the work they ask for bounded before any work starts, excitation tables are
+taken only from its own attachments, and every topic must have the layout and, for a finished
+run, the number of points its run_end record states.
 
 Pure library code: reads the log with :mod:`gearbox.runlog`, writes nothing but temporary
 copies of attached excitation tables.
@@ -27,7 +30,10 @@ from .description_io import parse_text, text_hash
 from .errors import LogError, SpecError
 from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
                        TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS)
-from .runlog import STATE_ATTACHMENT, STE_MODES
+from .replaycheck import (check_description_files, check_fast_work, check_harmonics,
+                          check_inputs, check_solver, check_speeds)
+from .runlog import (STATE_ATTACHMENT, STATS_FIELDS, STE_MODES, input_fields, output_fields,
+                     state_fields)
 from .runread import Run, load_run
 
 __all__ = ["replay", "replay_run", "ReplayReport", "TopicComparison", "compare_arrays"]
@@ -128,12 +134,10 @@ def _build_system(run: Run, tmp: str):
     if run.description_sha256 and text_hash(run.description) != run.description_sha256:
         raise LogError(f"{run.path}: the attached description does not match the SHA-256 "
                        "recorded for the run; the log was altered after it was written")
-    for name, (_, data) in run.attachments.items():
-        if name in (DESCRIPTION_ATTACHMENT, STATE_ATTACHMENT):
-            continue
+    for name, data in check_description_files(run).items():
         target = Path(tmp, name).resolve()
         if Path(tmp).resolve() not in target.parents:
-            raise LogError(f"{run.path}: attachment name {name!r} points outside its folder")
+            raise LogError(f"{run.path}: attachment name {name[:60]!r} points outside its folder")
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_bytes(data)
     try:
@@ -142,6 +146,30 @@ def _build_system(run: Run, tmp: str):
     except SpecError as err:
         raise LogError(f"{run.path}: the logged description and settings no longer build a "
                        "model with this gearbox: " + "; ".join(map(str, err.problems))) from None
+
+
+def _check_layout(run: Run, topic: str, expected, n: int | None) -> None:
+    """A logged topic has the expected fields and, when ``n`` is given, exactly n messages
+    (a recovered log: at most n)."""
+    data = run.topic(topic)
+    if list(data.field_names) != list(expected):
+        raise LogError(f"{run.path}: {topic} has fields {list(data.field_names)[:8]}..., the "
+                       f"replayed model gives {list(expected)[:8]}...; the log does not match")
+    if n is not None and (len(data) > n or (len(data) != n and run.status != "recovered")):
+        raise LogError(f"{run.path}: {topic} holds {len(data)} messages, the run "
+                       f"{'recorded' if run.status != 'recovered' else 'has at most'} {n} "
+                       "points; the log is incomplete or altered")
+
+
+def _points(run: Run):
+    """The run_end record's point count (None when absent or a recovered log)."""
+    if run.status == "recovered" or "points" not in run.run_end:
+        return None
+    try:
+        return int(run.run_end["points"])
+    except ValueError:
+        raise LogError(f"{run.path}: run_end points is not an integer: "
+                       f"{run.run_end['points'][:20]!r}") from None
 
 
 def _check_names(run: Run, key: str, actual) -> None:
@@ -154,17 +182,23 @@ def _check_names(run: Run, key: str, actual) -> None:
 def _replay_transient(run: Run, system):
     from .stepper import StepInputs, Stepper
 
-    solver = run.solver
+    solver = check_solver(run)
     if solver.get("mode", "transient") != "transient":
-        raise LogError(f"{run.path}: a run in {solver['mode']!r} mode is not a time "
+        raise LogError(f"{run.path}: a run in {str(solver['mode'])[:30]!r} mode is not a time "
                        "integration; only transient-mode FMU runs can be replayed")
     if "method" not in solver or "options" not in solver:
         raise LogError(f"{run.path}: the solver settings lack the method or its options")
+    if not isinstance(solver["method"], str) or not isinstance(solver["options"], dict):
+        raise LogError(f"{run.path}: solver_settings: the method must be a name and the options "
+                       "a JSON object")
     try:
         stepper = Stepper.create(system, solver["method"], **solver["options"])
     except SpecError as err:
         raise LogError(f"{run.path}: the logged method and options are not accepted by this "
                        "gearbox: " + "; ".join(map(str, err.problems))) from None
+    except (TypeError, ValueError) as exc:
+        raise LogError(f"{run.path}: the logged method and options are not accepted by this "
+                       f"gearbox ({type(exc).__name__})") from None
     if STATE_ATTACHMENT not in run.attachments:
         raise LogError(f"{run.path}: no {STATE_ATTACHMENT} attachment (initial stepper state)")
     try:
@@ -172,6 +206,9 @@ def _replay_transient(run: Run, system):
     except SpecError as err:
         raise LogError(f"{run.path}: the initial stepper state does not fit the rebuilt model: "
                        + "; ".join(map(str, err.problems))) from None
+    except Exception as exc:  # noqa: BLE001 - any content of a log is untrusted
+        raise LogError(f"{run.path}: {STATE_ATTACHMENT} is corrupt or of another version "
+                       f"({type(exc).__name__})") from None
     for key, actual in (("dof_names", stepper.dof_names), ("gear_names", stepper.gear_names),
                         ("mesh_names", stepper.mesh_names)):
         _check_names(run, key, actual)
@@ -181,7 +218,16 @@ def _replay_transient(run: Run, system):
     if n == 0:
         raise LogError(f"{run.path}: no communication points survived in this log")
     ng, nm, nd = len(stepper.gear_names), len(stepper.mesh_names), len(stepper.dof_names)
+    points = _points(run)
+    if points is not None and points != n:
+        raise LogError(f"{run.path}: {TOPIC_INPUTS} holds {n} messages, the run_end record "
+                       f"{points} points; the log is incomplete or altered")
+    _check_layout(run, TOPIC_INPUTS, input_fields(stepper.gear_names, stepper.mesh_names), None)
+    _check_layout(run, TOPIC_OUTPUTS, output_fields(stepper.dof_names, stepper.mesh_names), n)
+    _check_layout(run, TOPIC_STATE, state_fields(stepper.dof_names), n)
+    _check_layout(run, TOPIC_SOLVER_STATS, STATS_FIELDS, n)
     v = inputs.values
+    check_inputs(run, v, ng, nm)
     t = v[:, 0]
     if n > 1 and not np.all(np.diff(t) > 0):
         k = int(np.argmax(np.diff(t) <= 0)) + 1
@@ -191,6 +237,15 @@ def _replay_transient(run: Run, system):
     if t[0] != stepper.t:
         raise LogError(f"{run.path}: point 0 is at t = {t[0]!r} s but the initial state at "
                        f"{stepper.t!r} s")
+    state0 = logged[TOPIC_STATE].values[:1, 1:]
+    o = stepper.outputs()
+    if len(state0) and state0.tobytes() != np.concatenate([o.displacement,
+                                                           o.velocity]).tobytes():
+        raise LogError(f"{run.path}: {STATE_ATTACHMENT} does not hold the state logged at point "
+                       "0 of /gear/state; the log is altered")
+    logged_steps = logged[TOPIC_SOLVER_STATS].values[:, 1]
+    if hasattr(stepper, "substeps"):
+        check_fast_work(run, stepper, v, logged_steps)
     out = np.empty((n, 3 + nd + 2 * nm))
     state = np.empty((n, 1 + 2 * nd))
     stats = np.empty((n, len(STATS_COMPARED)))
@@ -201,6 +256,10 @@ def _replay_transient(run: Run, system):
             end = None if math.isnan(row[2]) else float(row[2])
             stepper.advance(float(row[0]), StepInputs(float(row[1]), row[3:3 + ng],
                                                       row[3 + ng:3 + ng + nm], mode, end))
+            if k < len(logged_steps) and stepper.steps > 1.1 * logged_steps[k] + 100:
+                raise LogError(f"{run.path}: the replay took {stepper.steps} steps by point "
+                               f"{k}, the log records {logged_steps[k]:.0f}; stopped (the log "
+                               "does not describe this run)")
         o = stepper.outputs()
         out[k, :3] = (o.t, o.theta, o.speed_hz)
         out[k, 3:3 + nd] = o.displacement
@@ -225,14 +284,25 @@ def _replay_transient(run: Run, system):
 def _replay_steady_state(run: Run, system):
     from . import harmonic_balance as hb
 
-    solver = run.solver
+    solver = check_solver(run)
+    function = solver.get("function")
     fn = {"solve": hb.solve, "solve_full": hb.solve_full,
-          "lti_response": hb.lti_response}.get(solver.get("function"))
+          "lti_response": hb.lti_response}.get(function if isinstance(function, str) else None)
     if fn is None or "speed_hz" not in solver or "harmonics" not in solver:
         raise LogError(f"{run.path}: the steady-state solver settings lack function, speed_hz "
                        "or harmonics")
     _check_names(run, "dof_names", system.dof_names)
-    st = fn(system, float(solver["speed_hz"]), hb.HarmonicSet.from_orders(solver["harmonics"]))
+    speed = solver["speed_hz"]
+    if isinstance(speed, bool) or not isinstance(speed, (int, float)):
+        raise LogError(f"{run.path}: solver_settings.speed_hz must be a number, got "
+                       f"{str(speed)[:40]!r}")
+    check_speeds(run, speed, "solver_settings.speed_hz")
+    orders = check_harmonics(run, solver["harmonics"], "solver_settings.harmonics")
+    try:
+        st = fn(system, float(speed), hb.HarmonicSet.from_orders(orders))
+    except SpecError as err:
+        raise LogError(f"{run.path}: the logged steady-state settings are not accepted: "
+                       + "; ".join(map(str, err.problems))) from None
     data = run.topic(TOPIC_STEADY_STATE_HARMONICS)
     replayed = np.empty((len(st.harmonics), 2 + 2 * st.Q.shape[0]))
     replayed[:, 0], replayed[:, 1] = st.harmonics, st.frequencies_hz
@@ -244,7 +314,11 @@ def _replay_steady_state(run: Run, system):
                                   replayed)]
     end = run.run_end
     if "residual_norm" in end:
-        logged = np.array([[float(end["residual_norm"]), float(end["error_estimate"])]])
+        try:
+            logged = np.array([[float(end["residual_norm"]), float(end["error_estimate"])]])
+        except (KeyError, ValueError):
+            raise LogError(f"{run.path}: run_end residual_norm / error_estimate are not "
+                           "numbers") from None
         comparisons.append(compare_arrays("run_end (diagnostics)", ("residual_norm",
                                           "error_estimate"), logged,
                                           np.array([[st.residual_norm, st.error_estimate]])))
@@ -254,21 +328,62 @@ def _replay_steady_state(run: Run, system):
 def _replay_speed_map(run: Run, system):
     from .speedmaps import compute_speed_map
 
-    solver = run.solver
+    solver = check_solver(run)
     if not all(k in solver for k in ("dofs", "harmonic_sets", "model")):
         raise LogError(f"{run.path}: the speed-map solver settings lack dofs, harmonic_sets or "
                        "model")
     data = run.topic(TOPIC_SPEED_MAP_POINTS)
     cols = run.columns(TOPIC_SPEED_MAP_POINTS)
+    dofs, model, stability = solver["dofs"], solver["model"], solver.get("stability")
+    if not isinstance(dofs, list) or not dofs or not all(isinstance(d, str) for d in dofs):
+        raise LogError(f"{run.path}: solver_settings.dofs must be a non-empty list of DOF "
+                       f"names, got {str(dofs)[:60]!r}")
+    if model not in ("LTV", "LTI"):
+        raise LogError(f"{run.path}: solver_settings.model must be 'LTV' or 'LTI', got "
+                       f"{str(model)[:20]!r}")
+    if stability is not None and not isinstance(stability, dict):
+        raise LogError(f"{run.path}: solver_settings.stability must be null or an object")
+    if not isinstance(solver["harmonic_sets"], list) or not solver["harmonic_sets"]:
+        raise LogError(f"{run.path}: solver_settings.harmonic_sets must be a non-empty list")
+    sets = [tuple(check_harmonics(run, s, f"solver_settings.harmonic_sets[{i}]"))
+            for i, s in enumerate(solver["harmonic_sets"])]
+    expected = ["speed_hz"] + [f"{d}.rms" for d in dofs] + ["harmonic_set", "stable",
+                                                             "max_multiplier"]
+    names = [f for f in data.field_names if f != "point"]
+    if names != expected:
+        raise LogError(f"{run.path}: {TOPIC_SPEED_MAP_POINTS} has fields "
+                       f"{list(data.field_names)[:8]}, the solver settings give {expected[:8]}")
     speeds = cols["speed_hz"]
-    sets = [tuple(s) for s in solver["harmonic_sets"]]
-    lookup = {float(s): sets[int(i)] for s, i in zip(speeds, cols["harmonic_set"])}
+    if not len(speeds):
+        raise LogError(f"{run.path}: the speed map holds no points")
+    check_speeds(run, speeds, f"{TOPIC_SPEED_MAP_POINTS}.speed_hz")
+    index = cols["harmonic_set"]
+    bad = ~np.isin(index, np.arange(len(sets)))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise LogError(f"{run.path}: {TOPIC_SPEED_MAP_POINTS}.harmonic_set of point {k} must be "
+                       f"an index 0 .. {len(sets) - 1} into harmonic_sets, got {index[k]!r}")
+    if "point" in cols and not np.array_equal(cols["point"], np.arange(len(speeds))):
+        raise LogError(f"{run.path}: {TOPIC_SPEED_MAP_POINTS}.point must count 0, 1, 2, ...")
+    lookup = {}
+    for s_, i in zip(speeds.tolist(), index.tolist()):
+        if lookup.setdefault(s_, sets[int(i)]) != sets[int(i)]:
+            raise LogError(f"{run.path}: speed {s_!r} Hz is logged with two harmonic sets")
     harmonics = sets[0] if len(sets) == 1 else (lambda s: lookup[float(s)])
-    stability = solver.get("stability")
-    result = compute_speed_map(system, speeds, harmonics, solver["dofs"], model=solver["model"],
-                               stability=stability)
-    replayed = np.column_stack([result.speeds_hz, result.rms, result.set_index, result.stable,
-                                result.max_multiplier])
+    try:
+        result = compute_speed_map(system, speeds, harmonics, dofs, model=model,
+                                   stability=stability)
+    except SpecError as err:
+        raise LogError(f"{run.path}: the logged speed-map settings are not accepted: "
+                       + "; ".join(map(str, err.problems))) from None
+    except (TypeError, ValueError, KeyError) as exc:
+        raise LogError(f"{run.path}: the logged speed-map settings are not accepted "
+                       f"({type(exc).__name__})") from None
+    replayed = {"point": np.arange(len(speeds), dtype=float), "speed_hz": result.speeds_hz,
+                "harmonic_set": result.set_index, "stable": result.stable,
+                "max_multiplier": result.max_multiplier,
+                **{f"{d}.rms": result.rms[:, j] for j, d in enumerate(dofs)}}
+    replayed = np.column_stack([replayed[f] for f in data.field_names])
     return len(speeds), [compare_arrays(TOPIC_SPEED_MAP_POINTS, data.field_names, data.values,
                                         replayed)]
 

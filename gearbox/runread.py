@@ -82,7 +82,7 @@ class Run:
             return json.loads(self.run_metadata[key])
         except KeyError:
             raise LogError(f"{self.path}: the run metadata has no {key!r}") from None
-        except ValueError:
+        except (ValueError, RecursionError):
             raise LogError(f"{self.path}: run metadata {key!r} is not valid JSON") from None
 
     def steady_state(self):
@@ -99,6 +99,31 @@ class Run:
                            int(end.get("period_revs", 1)), dofs,
                            float(end.get("residual_norm", "nan")),
                            float(end.get("error_estimate", "nan")), end.get("model", "LTV"))
+
+
+#: the topics of a time integration, one message per communication point each
+_POINT_TOPICS = ("/gear/inputs", "/gear/outputs", "/gear/state", "/solver/stats")
+
+
+def _check_points(path, kind: str, log) -> None:
+    """The run's own end record against the data: a finished time integration has ``points``
+    messages on each of its four topics, a steady state or speed map ``points`` on its one
+    (the count is absent from a recovered log and from logs of format /1 for the latter)."""
+    end = log.metadata.get("run_end", {})
+    if log.status == "recovered" or "points" not in end:
+        return
+    try:
+        points = int(end["points"])
+    except ValueError:
+        raise LogError(f"{path}: run_end points is not an integer: {end['points'][:20]!r}") \
+            from None
+    topics = _POINT_TOPICS if kind in ("transient", "fmu") else \
+        (TOPIC_STEADY_STATE_HARMONICS,) if kind == "steady_state" else ("/speed_map/points",)
+    for topic in topics:
+        n = len(log.topics[topic]) if topic in log.topics else 0
+        if n != points:
+            raise LogError(f"{path}: {topic} holds {n} messages, the run_end record says "
+                           f"{points} points; the log is incomplete or altered")
 
 
 def load_run(path) -> Run:
@@ -123,8 +148,11 @@ def load_run(path) -> Run:
                            "interpreted (written by another tool or an older gearbox?)")
         try:
             loaded[key] = json.loads(run[key])
-        except ValueError:
+        except (ValueError, RecursionError):
             raise LogError(f"{path}: run metadata {key!r} is not valid JSON") from None
+        if not isinstance(loaded[key], dict):
+            raise LogError(f"{path}: run metadata {key!r} must be a JSON object, got "
+                           f"{type(loaded[key]).__name__}")
     try:
         settings = ModelSettings(**loaded["model_settings"])
     except TypeError as exc:
@@ -135,6 +163,7 @@ def load_run(path) -> Run:
     if log.description is None:
         raise LogError(f"{path}: the log has no attached description; the model cannot be "
                        "rebuilt")
+    _check_points(path, kind, log)
     return Run(path=os.fspath(path), kind=kind, status=log.status,
                version=run.get("gearbox_version", "?"), model_settings=settings,
                solver=loaded["solver_settings"], description=log.description,
