@@ -459,11 +459,14 @@ class Gearbox(Fmi2Slave):
                          "fmu.resources_sha256": _resources_sha256(self._resources),
                          "fmu.build_description_label": self._build["label"],
                          "fmu.speed_interpolation": "hold"})
+        created = self.__dict__.setdefault("_created_logs", set())   # paths this instance wrote
         self._recorder = TransientLog(
             p["log_path"], stepper=self._stepper, description_text=self._description_text,
             model_settings=self._settings, communication_step_s=None,
             description_label=self._description_label, base_dir=self._base_dir, kind="fmu",
-            solver_extra={"mode": p["mode"]}, metadata=metadata)
+            solver_extra={"mode": p["mode"]}, metadata=metadata,
+            overwrite=bool(p["log_overwrite"]) or p["log_path"] in created, follow_symlinks=False)
+        created.add(p["log_path"])
         self._event(f"initialised: {self._description_label}, mode {p['mode']}, model "
                     f"{p['model']}, method {p['method']}", "info")
 

@@ -68,6 +68,9 @@ PARAMETERS = (
      "steady_state: shaft harmonics n_s of eq. 38 (raise it when the excitation has shaft "
      "orders; the cost grows fast)"),
     ("log_path", "String", "", "", "MCAP log of the run ('' = no log)"),
+    ("log_overwrite", "Boolean", False, "",
+     "replace an existing file at log_path that this instance did not create (a symbolic "
+     "link at log_path is never followed)"),
 )
 
 

@@ -8,9 +8,11 @@ Also holds the naming rules shared by writer and reader (IDL identifiers of fiel
 """
 from __future__ import annotations
 
+import errno
 import functools
 import os
 import re
+import stat
 import struct
 import zlib
 
@@ -85,6 +87,36 @@ def _message_dtype(width: int) -> np.dtype:
                      ("cdr", "<u4"), ("values", "<f8", (width,))])
 
 
+def open_output(path, *, overwrite: bool = True, follow_symlinks: bool = True):
+    """An unbuffered binary file for writing a log at ``path``.
+
+    ``overwrite=False``: the file must not exist (``O_CREAT | O_EXCL``, which also refuses a
+    symbolic link, even a dangling one). ``follow_symlinks=False``: a symbolic link at
+    ``path`` is refused (``O_NOFOLLOW``), and an existing file is replaced only when it is a
+    regular file (checked on the opened descriptor, before truncating it; opened without
+    blocking, so a FIFO is refused rather than waited on). Raises OSError.
+    """
+    if overwrite and follow_symlinks:
+        return open(path, "wb", buffering=0)
+    flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_CLOEXEC", 0)
+    if not overwrite:
+        flags |= os.O_EXCL
+    if not follow_symlinks:
+        flags |= getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+    fd = os.open(path, flags, 0o666)
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise OSError(errno.EINVAL, "not a regular file")
+        if not follow_symlinks and hasattr(os, "O_NONBLOCK"):
+            os.set_blocking(fd, True)
+        os.ftruncate(fd, 0)
+    except BaseException:
+        os.close(fd)
+        raise
+    return os.fdopen(fd, "wb", buffering=0)
+
+
 def _record_bytes(record) -> bytes:
     builder = RecordBuilder()
     record.write(builder)
@@ -99,7 +131,8 @@ class McapFile:
     as soon as they are registered, so a salvage pass knows every channel.
     """
 
-    def __init__(self, path, *, compression: str, chunk_size: int, library: str):
+    def __init__(self, path, *, compression: str, chunk_size: int, library: str,
+                 overwrite: bool = True, follow_symlinks: bool = True):
         if compression == "zstd" and _zstd is None:
             compression = "none"  # documented fallback: zstandard is an optional dependency
         if compression == "lz4" and _lz4 is None:
@@ -110,7 +143,7 @@ class McapFile:
         # level 3 takes 1.4 x (benchmarks/bench_logging.py).
         self._zstd = _zstd.ZstdCompressor(level=-3) if compression == "zstd" else None
         self.chunk_size = int(chunk_size)
-        self._file = open(path, "wb", buffering=0)
+        self._file = open_output(path, overwrite=overwrite, follow_symlinks=follow_symlinks)
         self.offset = 0
         self.data_crc = 0          # CRC-32 of every byte written so far (the data section's)
         self._schemas: list = []

@@ -19,9 +19,12 @@ are encoded with their message index and chunk by numpy. The files are plain MCA
 Crash safety: the header, run metadata and description are written and flushed before the
 first message; the file is unbuffered at the Python level and every write hands a whole record
 to the operating system; the open chunk and the row buffers are flushed at least once per
-``flush_interval_s`` of wall time (checked on every write with ``time.monotonic``). A process
-killed with SIGKILL therefore loses at most the data of the last interval; ``gearbox.logsalvage
-.recover`` rewrites the complete chunks into a finished, indexed file.
+``flush_interval_s`` of wall time: checked on every write with ``time.monotonic``, and by a
+flush thread that does not depend on the next write (it wakes every quarter interval and
+flushes, under the recorder's lock, whatever has waited half an interval), so a writer that
+stalls between two writes still has its data on disk in time. A process killed with SIGKILL
+therefore loses at most the data of the last interval (``benchmarks/bench_crash_loss.py``);
+``gearbox.logsalvage.recover`` rewrites the complete chunks into a finished, indexed file.
 
 This module only writes; it must not import the model or solver modules.
 """
@@ -281,12 +284,21 @@ class Recorder:
         Uncompressed chunk size [bytes] at which a chunk is closed.
     buffer_rows : int
         Rows buffered per channel before they are encoded.
+    flush_thread : bool
+        Run the flush thread that keeps the crash-loss bound when the writer stalls.
+    overwrite : bool
+        Replace an existing file at ``path`` (default). False: refuse to (``O_EXCL``).
+    follow_symlinks : bool
+        False: refuse a symbolic link at ``path`` instead of writing where it points
+        (``O_NOFOLLOW``); an existing file is replaced only when it is a regular file.
     """
 
     def __init__(self, path, *, kind: str, metadata: Mapping | None = None,
                  description_toml: str | None = None, attachments: Mapping | None = None,
                  fmu_path=None, flush_interval_s: float = 1.0, fsync: bool = False,
-                 compression: str = "zstd", chunk_size: int = 1 << 20, buffer_rows: int = 512):
+                 compression: str = "zstd", chunk_size: int = 1 << 20, buffer_rows: int = 512,
+                 flush_thread: bool = True, overwrite: bool = True,
+                 follow_symlinks: bool = True):
         from . import __version__
 
         problems: list = []
@@ -341,8 +353,17 @@ class Recorder:
             import mcap
             library = f"gearbox/{__version__} mcap-python/{getattr(mcap, '__version__', '?')}"
             self._file = McapFile(self.path, compression=compression, chunk_size=chunk_size,
-                                  library=library)
+                                  library=library, overwrite=overwrite,
+                                  follow_symlinks=follow_symlinks)
         except OSError as exc:
+            import errno
+            if exc.errno == errno.EEXIST:
+                raise LogError(f"cannot create log {self.path!r}: the file exists and this run "
+                               "did not create it; refusing to overwrite it (ask for it: "
+                               "overwrite=True, the FMU's log_overwrite parameter)") from None
+            if exc.errno == errno.ELOOP or (not follow_symlinks and os.path.islink(self.path)):
+                raise LogError(f"cannot create log {self.path!r}: it is a symbolic link, which "
+                               "the log does not follow") from None
             raise LogError(f"cannot create log {self.path!r}: {exc.strerror}") from None
         header = {"format": LOG_FORMAT, "gearbox_version": __version__, "kind": kind,
                   "started_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
@@ -362,6 +383,37 @@ class Recorder:
         for name, (media_type, data) in files.items():
             self._file.add_attachment(name, media_type, bytes(data), created)
         self._flush_locked()  # a crash before the first chunk still leaves a readable run
+        self._flush_hooks: list = []
+        self._stop = threading.Event()
+        self._flusher = None
+        if flush_thread:
+            self._flusher = threading.Thread(target=self._flush_loop, daemon=True,
+                                             name="gearbox-log-flush")
+            self._flusher.start()
+
+    def add_flush_hook(self, hook) -> None:
+        """``hook()`` is called by the flush thread before each timed flush, without the
+        recorder's lock held, to hand over rows kept outside the recorder (it may write)."""
+        self._flush_hooks.append(hook)
+
+    def _flush_loop(self) -> None:
+        """The flush deadline that does not wait for the next write: every quarter interval,
+        flush what has waited at least half an interval since the last flush."""
+        tick, due = self.flush_interval_s / 4, self.flush_interval_s / 2
+        try:
+            while not self._stop.wait(tick):
+                if time.monotonic() < self._next_flush - self.flush_interval_s + due:
+                    continue
+                for hook in self._flush_hooks:
+                    hook()
+                with self._lock:
+                    if self._finished:
+                        return
+                    file = self._file
+                    if file._chunk_bytes or any(c._count for c in self._channels.values()):
+                        self._flush_locked()
+        except Exception:  # noqa: BLE001 - a closed or failing log: the writer reports it
+            return
 
     # -- channels ---------------------------------------------------------------------------
     def add_channel(self, topic: str, field_names) -> Channel:
@@ -473,6 +525,7 @@ class Recorder:
         end = _validate_metadata("extra", extra, problems)
         if problems:
             raise SpecError(problems)
+        self._stop_flusher()
         with self._lock:
             self._check_open()
             self._finished = True
@@ -490,6 +543,11 @@ class Recorder:
             except BaseException:
                 self._file.abandon()
                 raise
+
+    def _stop_flusher(self) -> None:
+        self._stop.set()
+        if self._flusher is not None and self._flusher is not threading.current_thread():
+            self._flusher.join()
 
     @property
     def finished(self) -> bool:

@@ -52,6 +52,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import threading
 import time
 import tomllib
 from dataclasses import dataclass
@@ -269,6 +270,10 @@ class TransientLog:
         self.points = 0
         self.t = t0
         self._wall_start = self._wall_last = time.perf_counter()
+        # Points kept here are handed to the recorder by record() or, when the caller stalls,
+        # by the recorder's flush thread (the deadline that does not wait for the next point).
+        self._lock = threading.RLock()
+        rec.add_flush_hook(self._timed_drain)
         rec.log(self._t0_ns, f"{kind} run: {description_label or 'description'}, method "
                 f"{stepper.method}, model {model_settings.model}")
         self.record(stepper.inputs, stepper)
@@ -301,6 +306,16 @@ class TransientLog:
         wall_time_s : float, optional
             Wall time of the interval [s]; default the time since the previous point.
         """
+        with self._lock:
+            self._record(inputs, stepper, outputs, wall_time_s)
+
+    def _timed_drain(self) -> None:
+        with self._lock:
+            if not self.recorder.finished:
+                self._drain()
+
+    def _record(self, inputs, stepper, outputs=None, wall_time_s: float | None = None) -> None:
+        """:meth:`record` with the lock held."""
         now = _perf_counter()
         points = self._points
         mesh = exact = None
@@ -453,20 +468,25 @@ class TransientLog:
 
     def flush(self) -> None:
         """Write every collected point to the file now (done at least every flush interval)."""
-        self._drain()
-        self.recorder.flush()
-        self._next_flush = _perf_counter() + self._flush_interval
+        with self._lock:
+            self._drain()
+            self.recorder.flush()
+            self._next_flush = _perf_counter() + self._flush_interval
 
     def event(self, message: str, level: str = "info") -> None:
         """A ``/sim/log`` event at the time of the last point."""
-        self._drain()
-        self.recorder.log(max(0, int(round(self.t * 1e9))), message, level=level)
+        with self._lock:
+            self._drain()
+            self.recorder.log(max(0, int(round(self.t * 1e9))), message, level=level)
 
     def finish(self, status: str = "ok", extra=None) -> None:
         """Write the run-end record (status, points, end time) and close the log."""
         if not self.recorder.finished:
-            self._drain()
-            self.recorder.finish(status, {"points": self.points, "end_time_s": self.t,
+            with self._lock:
+                self._drain()
+                points, t = self.points, self.t
+            # outside the lock: finish() joins the flush thread, which may wait for it
+            self.recorder.finish(status, {"points": points, "end_time_s": t,
                                           **dict(extra or {})})
 
     def __enter__(self) -> "TransientLog":
