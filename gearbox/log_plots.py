@@ -116,12 +116,21 @@ def _speed_map(run: Run, out: Path) -> list[Path]:
     from .plots import plot_speed_maps
     from .speedmaps import SpeedMapResult
 
-    cols = run.columns(TOPIC_SPEED_MAP_POINTS)
-    dofs = tuple(run.solver.get("dofs", []))
+    data = run.topic(TOPIC_SPEED_MAP_POINTS)
+    dofs = run.solver.get("dofs", [])
     model = run.solver.get("model", "LTV")
-    result = SpeedMapResult(cols["speed_hz"], np.column_stack([cols[f"{d}.rms"] for d in dofs]),
-                            dofs, tuple(tuple(h) for h in run.solver.get("harmonic_sets", [])),
-                            cols["harmonic_set"], cols["stable"], cols["max_multiplier"], model)
+    sets = run.solver.get("harmonic_sets", [])
+    if not (isinstance(dofs, list) and dofs and all(isinstance(d, str) for d in dofs)
+            and isinstance(sets, list) and all(isinstance(h, list) for h in sets)
+            and model in ("LTV", "LTI")):
+        from .errors import LogError
+        raise LogError(f"{run.path}: the speed-map solver settings (dofs, harmonic_sets, model) "
+                       "are not valid")
+    dofs = tuple(dofs)
+    result = SpeedMapResult(data.column("speed_hz"),     # column(): LogError if a field is gone
+                            np.column_stack([data.column(f"{d}.rms") for d in dofs]),
+                            dofs, tuple(tuple(h) for h in sets), data.column("harmonic_set"),
+                            data.column("stable"), data.column("max_multiplier"), model)
     path = out / "speed_map.png"
     plot_speed_maps({model: result}, path, f"speed map, {model} model")
     return [path]

@@ -98,6 +98,9 @@ def log_info(path) -> dict:
                 info["problems"].append(str(exc))
         if walk is not None:
             info["verified"] = True
+            if not walk["data_end"].data_section_crc:
+                info["problems"].append("no data-section CRC was written (logs of format "
+                                        "gearbox-mcap/1); every other check passed")
             metadata = {r.name: dict(r.metadata) for _, _, r in walk["metadata"]}
             attachments = {r.name: {"media_type": r.media_type, "size_bytes": len(r.data)}
                            for _, _, r in walk["attachments"]}

@@ -32,13 +32,18 @@ attachments
     stepper), ``interval_wall_time_s``, ``wall_time_s`` (since the log started).
 ``/sim/log``
     ``foxglove.Log`` events (start, end, failures).
-``/steady_state/harmonics``  (steady state; one message per base order, log time = the order)
+``/steady_state/harmonics``  (steady state; one message per base order)
     ``order``, ``frequency_hz``, then ``<dof>.re``, ``<dof>.im`` for every DOF: the complex
     coefficient Q_k of q(t) = Q_0 + 2 Re sum_k Q_k exp(i k w0 t) [m, rad].
-``/speed_map/points``  (speed map; one message per speed, log time = the point index)
-    ``speed_hz``, ``<dof>.rms`` per mapped DOF, ``harmonic_set`` (index into the solver
-    settings' ``harmonic_sets``), ``stable`` (1, 0, NaN = not computed), ``max_multiplier``
-    (max |Floquet multiplier|, NaN = not computed).
+``/speed_map/points``  (speed map; one message per speed)
+    ``point`` (0, 1, 2, ...), ``speed_hz``, ``<dof>.rms`` per mapped DOF, ``harmonic_set``
+    (index into the solver settings' ``harmonic_sets``), ``stable`` (1, 0, NaN = not
+    computed), ``max_multiplier`` (max |Floquet multiplier|, NaN = not computed).
+    These two are not time series: their log time is the run's wall clock (UTC nanoseconds
+    since 1970 when the result was logged) plus k ns for message k, so Foxglove shows them at
+    the moment of the run in their order; the order or point index is a field. (Logs of
+    format ``gearbox-mcap/1`` used the order or the point index itself as log time and had
+    no ``point`` field; they read and replay the same.)
 ``run_end`` metadata
     ``status`` (``ok``, ``error``, ``solver_error``, ``recovered``) and results such as
     ``residual_norm``.
@@ -559,6 +564,12 @@ def simulate(path, description_text: str, *, speed_hz: float, duration_s: float,
 # ---------------------------------------------------------------------------------------------
 # steady states and speed maps
 # ---------------------------------------------------------------------------------------------
+_WALL_LOG_TIME = "wall clock when logged (UTC ns since 1970) + k ns for message k"
+
+
+def _wall_times(n: int) -> np.ndarray:
+    """Log times of n results that are not a time series: the wall clock now, + k ns."""
+    return time.time_ns() + np.arange(n, dtype=np.int64)
 def log_steady_state(path, steady_state, *, description_text: str,
                      model_settings: ModelSettings, description_label: str = "",
                      function: str = "solve", base_dir=None, metadata=None,
@@ -581,14 +592,16 @@ def log_steady_state(path, steady_state, *, description_text: str,
     rows = np.empty((len(st.harmonics), len(fields)))
     rows[:, 0], rows[:, 1] = st.harmonics, st.frequencies_hz
     rows[:, 2::2], rows[:, 3::2] = st.Q.real.T, st.Q.imag.T
+    meta["log_time"] = _WALL_LOG_TIME
     with Recorder(path, kind="steady_state", metadata=meta, description_toml=description_text,
                   attachments=_referenced_files(description_text, base_dir),
                   **recorder_options) as rec:
         rec.add_channel(TOPIC_STEADY_STATE_HARMONICS, fields).write_many(
-            np.asarray(st.harmonics, dtype=np.int64), rows)
+            _wall_times(len(rows)), rows)
         rec.finish("ok", {"residual_norm": float(st.residual_norm),
                           "error_estimate": float(st.error_estimate), "model": st.model,
-                          "period_revs": int(st.period_revs), "speed_hz": float(st.speed_hz)})
+                          "period_revs": int(st.period_revs), "speed_hz": float(st.speed_hz),
+                          "points": len(rows)})
 
 
 def log_speed_map(path, result: SpeedMapResult, *, description_text: str,
@@ -609,11 +622,13 @@ def log_speed_map(path, result: SpeedMapResult, *, description_text: str,
               "stability": r.stability, "linear_solver": r.solver}
     meta = _common_metadata("speed_map", description_label, model_settings, solver, {},
                             metadata)
-    fields = (["speed_hz"] + [f"{d}.rms" for d in r.dofs]
+    fields = (["point", "speed_hz"] + [f"{d}.rms" for d in r.dofs]
               + ["harmonic_set", "stable", "max_multiplier"])
-    rows = np.column_stack([r.speeds_hz, r.rms, r.set_index, r.stable, r.max_multiplier])
+    rows = np.column_stack([np.arange(n, dtype=float), r.speeds_hz, r.rms, r.set_index,
+                            r.stable, r.max_multiplier])
+    meta["log_time"] = _WALL_LOG_TIME
     with Recorder(path, kind="speed_map", metadata=meta, description_toml=description_text,
                   attachments=_referenced_files(description_text, base_dir),
                   **recorder_options) as rec:
-        rec.add_channel(TOPIC_SPEED_MAP_POINTS, fields).write_many(np.arange(n, dtype=np.int64),
-                                                                   rows)
+        rec.add_channel(TOPIC_SPEED_MAP_POINTS, fields).write_many(_wall_times(n), rows)
+        rec.finish("ok", {"points": n})

@@ -8,6 +8,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -163,13 +164,21 @@ def test_steady_state_round_trip_is_exact(tmp_path, system):
     st = hb.solve(system, 31.0, H)
     assert st.rms("pinion.y") > 0 and st.residual_norm < 0.1  # a response, not zeros
     path = tmp_path / "ss.mcap"
+    before = time.time_ns()
     log_steady_state(path, st, description_text=TEXT, model_settings=SETTINGS,
                      description_label="embedded:config1")
+    after = time.time_ns()
     run = load_run(path)
     assert run.kind == "steady_state" and run.solver["harmonics"] == st.harmonics.tolist()
     assert run.solver["speed_hz"] == 31.0
     data = run.topic(TOPIC_STEADY_STATE_HARMONICS)
-    assert np.array_equal(data.times_ns, st.harmonics)
+    # not a time series: log time = the run's wall clock + k ns (Foxglove's timeline), the
+    # order is a field
+    t0 = int(data.times_ns[0])
+    assert before <= t0 <= after
+    assert np.array_equal(data.times_ns, t0 + np.arange(len(st.harmonics)))
+    assert np.array_equal(data.column("order"), st.harmonics)
+    assert run.run_end["points"] == str(len(st.harmonics))
     back = run.steady_state()
     assert np.array_equal(back.harmonics, st.harmonics)
     assert np.array_equal(bits(back.Q.real), bits(st.Q.real))
@@ -191,10 +200,14 @@ def test_speed_map_round_trip_is_exact(tmp_path, system):
     res = dataclasses.replace(res, stable=np.array([1.0, 0.0, np.nan]),
                               max_multiplier=np.array([0.99, 1.2, np.nan]))
     path = tmp_path / "map.mcap"
+    before = time.time_ns()
     log_speed_map(path, res, description_text=TEXT, model_settings=SETTINGS)
+    after = time.time_ns()
     run = load_run(path)
     cols = run.columns(TOPIC_SPEED_MAP_POINTS)
-    assert np.array_equal(run.topic(TOPIC_SPEED_MAP_POINTS).times_ns, [0, 1, 2])
+    times = run.topic(TOPIC_SPEED_MAP_POINTS).times_ns
+    assert before <= times[0] <= after and np.array_equal(times, times[0] + np.arange(3))
+    assert np.array_equal(cols["point"], [0, 1, 2])
     assert np.array_equal(bits(cols["speed_hz"]), bits(speeds))
     assert np.array_equal(bits(cols["pinion.theta_z.rms"]), bits(res.rms[:, 0]))
     assert np.array_equal(bits(cols["pinion.y.rms"]), bits(res.rms[:, 1]))
