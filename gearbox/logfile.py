@@ -409,13 +409,19 @@ def _scan(f, path):
     kinds = {Opcode.SCHEMA: _rec.Schema, Opcode.CHANNEL: _rec.Channel,
              Opcode.METADATA: _rec.Metadata, Opcode.ATTACHMENT: _rec.Attachment,
              Opcode.CHUNK: _rec.Chunk, Opcode.HEADER: _rec.Header}
+    crc = zlib.crc32(MAGIC)
     for offset, opcode, body in _records(f, 8):
         if opcode is None:
             yield "end", offset, body, None
             return
         if opcode == Opcode.DATA_END:
-            yield "end", offset, "end of data section", None
+            written = struct.unpack_from("<I", body, 0)[0] if len(body) >= 4 else 0
+            yield "end", offset, "end of data section" + (
+                "" if not written else " (its CRC verified)" if written == crc else
+                " (its CRC FAILS: a schema, channel, metadata or header record was altered)"), \
+                None
             return
+        crc = zlib.crc32(body, zlib.crc32(struct.pack("<BQ", opcode, len(body)), crc))
         if opcode == Opcode.ATTACHMENT:
             problem = _attachment_crc_problem(body, required=False)
             if problem:

@@ -198,6 +198,19 @@ def recover(src, dst) -> dict:
     f, size = _open(src)
     partial = dst + ".partial"
     with f:
+        notes = []
+        footer = _footer(f, size)
+        if footer is None:
+            notes.append("the source has no valid footer (interrupted, or its end damaged); "
+                         "the summary and index were rebuilt from the data section")
+        elif footer.summary_start:
+            try:                    # a finished log: say what its full verification found
+                _verified(f, size, src)
+            except LogError as exc:
+                notes.append("the source fails verification (" + str(exc).split(
+                    " (corrupt log)")[0].removeprefix(f"{src}: ") + "); salvaged every "
+                    "complete record up to the first chunk that fails its CRC check (metadata, "
+                    "schemas and channels carry no CRC of their own: check them)")
         head = next(_scan(f, src))
         library = head[2].library if head[0] == "header" else "?"
         out = McapFile(partial, compression="none", chunk_size=1 << 20,
@@ -207,8 +220,8 @@ def recover(src, dst) -> dict:
         def copy_records(found):
             """Write what the scan found so far and has not been written (before its chunk)."""
             if RUN_METADATA not in found["metadata"]:
-                if library.startswith("gearbox/") and found["stopped_because"] != \
-                        "end of data section":
+                if library.startswith("gearbox/") and not found["stopped_because"].startswith(
+                        "end of data section"):
                     raise LogError(f"{src}: nothing to salvage, the file ends "
                                    f"({found['stopped_because']}) before its run metadata")
                 raise LogError(f"{src} is not a gearbox log: no {RUN_METADATA!r} metadata "
@@ -239,6 +252,10 @@ def recover(src, dst) -> dict:
 
         try:
             found = _scan_contents(f, src, on_chunk)
+            found["repairs"][:0] = notes
+            if "CRC FAILS" in found["stopped_because"]:
+                found["repairs"].append("the data section's CRC fails: a schema, channel, "
+                                        "metadata or header record was altered; check them")
             copy_records(found)
             original = found["metadata"].get(RUN_END_METADATA, {}).get("status")
             end_time = out.end_time if out.message_count else None
