@@ -61,6 +61,12 @@ def _scan_contents(f, path, on_chunk=None) -> dict:
                 found["valid_bytes"], found["stopped_because"] = offset, \
                     f"chunk at byte {offset}: {str(exc).removeprefix(f'{path}: ')}"
                 break
+            unknown = sorted(set(index) - set(found["channels"]))
+            if unknown:
+                found["valid_bytes"], found["stopped_because"] = offset, (
+                    f"chunk at byte {offset} holds messages of channel {unknown[0]}, which no "
+                    "Channel record before it registers (corrupt log)")
+                break
             for cid, (times, _) in index.items():
                 found["counts"][cid] = found["counts"].get(cid, 0) + len(times)
                 t0, t1 = found["spans"].get(cid, (times.min(), times.max()))

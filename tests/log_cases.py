@@ -109,7 +109,9 @@ def corruptions(data: bytes, rng, flips_per_region: int = 3, zeroed: int = 10,
             out.append((f"high length byte: {label}", bytes(bad)))
     for _ in range(zeroed):
         i = int(rng.integers(0, len(data) - 1))
-        out.append(("zeroed 64 bytes", data[:i] + bytes(min(64, len(data) - i)) + data[i + 64:]))
+        bad = data[:i] + bytes(min(64, len(data) - i)) + data[i + 64:]
+        if bad != data:                             # (zeros over zeros change nothing)
+            out.append(("zeroed 64 bytes", bad))
     for _ in range(truncations):
         out.append(("truncated", data[:int(rng.integers(0, len(data)))]))
     return out
