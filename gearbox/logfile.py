@@ -8,9 +8,11 @@ scan, chunk walk) also serve :mod:`gearbox.logsalvage`, which summarises a log f
 (:func:`log_info`, :func:`format_info`) and salvages a killed run (:func:`recover`); those
 three are importable from this module too.
 
-Every problem a user can meet (not an MCAP file, a foreign MCAP, a truncated run, a corrupted
-chunk, a description that does not match its recorded hash) raises :class:`LogError` with a
-message that says what to do; no traceback from the ``mcap`` package leaks out.
+Every problem a user can meet (not a regular file, not an MCAP file, a foreign MCAP, a
+truncated run, any record that fails a check, a description that does not match its recorded
+hash) raises :class:`LogError` with a message that names the record and its byte offset and
+says what to do; no traceback from the ``mcap`` package leaks out. What :func:`read_log`
+verifies is listed in its docstring and in docs/logging.md.
 """
 from __future__ import annotations
 

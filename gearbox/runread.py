@@ -95,10 +95,18 @@ class Run:
         dofs = tuple(self.names("dof_names"))
         Q = data.values[:, 2::2].T + 1j * data.values[:, 3::2].T
         end = self.run_end
-        return SteadyState(data.values[:, 0].astype(np.int64), Q, float(self.solver["speed_hz"]),
-                           int(end.get("period_revs", 1)), dofs,
-                           float(end.get("residual_norm", "nan")),
-                           float(end.get("error_estimate", "nan")), end.get("model", "LTV"))
+        if list(data.field_names[:2]) != ["order", "frequency_hz"] or \
+                data.values.shape[1] != 2 + 2 * len(dofs):
+            raise LogError(f"{self.path}: {TOPIC_STEADY_STATE_HARMONICS} does not have the "
+                           "fields order, frequency_hz and re/im per DOF")
+        try:
+            return SteadyState(data.values[:, 0].astype(np.int64), Q,
+                               float(self.solver["speed_hz"]), int(end.get("period_revs", 1)),
+                               dofs, float(end.get("residual_norm", "nan")),
+                               float(end.get("error_estimate", "nan")), end.get("model", "LTV"))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise LogError(f"{self.path}: the steady-state settings or results of this log are "
+                           f"not valid ({type(exc).__name__})") from None
 
 
 #: the topics of a time integration, one message per communication point each
