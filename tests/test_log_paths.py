@@ -126,3 +126,27 @@ def test_fmu_log_path_neither_overwrites_nor_follows_links(tmp_path):
     assert slave.do_step(0.0, 1e-4)
     slave.terminate()
     assert read_log(fresh).status == "ok"
+
+
+def test_points_kept_by_a_transient_log_reach_the_file_while_the_run_stalls(tmp_path):
+    from gearbox.description_io import embedded_text, parse_text
+    from gearbox.model import ModelSettings, build
+    from gearbox.runlog import TransientLog
+    from gearbox.stepper import StepInputs, Stepper
+
+    text = embedded_text("config1")
+    stepper = Stepper.create(build(parse_text(text), ModelSettings()), "fast")
+    path = tmp_path / "t.mcap"
+    log = TransientLog(path, stepper=stepper, description_text=text,
+                       model_settings=ModelSettings(), communication_step_s=1e-4,
+                       flush_interval_s=0.2)
+    inputs = StepInputs(30.0)
+    for k in range(1, 21):                       # 21 points kept (a block is 256)
+        stepper.advance(k * 1e-4, inputs)
+        log.record(inputs, stepper)
+    deadline = time.monotonic() + 5
+    while log_info(path)["topics"].get("/gear/outputs", {}).get("messages", 0) < 21:
+        assert time.monotonic() < deadline, "kept points never reached the file"
+        time.sleep(0.02)
+    log.finish()
+    assert read_log(path).metadata["run_end"]["points"] == "21"
