@@ -277,7 +277,13 @@ class TransientLog:
         self._wall_start = self._wall_last = time.perf_counter()
         # Points kept here are handed to the recorder by record() or, when the caller stalls,
         # by the recorder's flush thread (the deadline that does not wait for the next point).
+        # record() takes the lock only when the flush thread asks for it (_drain_wanted): it
+        # marks its entry and exit in _in_record (odd = inside), the flush thread sets the
+        # flag under the lock and drains only when the writer is outside record(); with the
+        # GIL these steps are sequentially consistent, so one of the two always sees the other.
         self._lock = threading.RLock()
+        self._in_record = 0
+        self._drain_wanted = False
         rec.add_flush_hook(self._timed_drain)
         rec.log(self._t0_ns, f"{kind} run: {description_label or 'description'}, method "
                 f"{stepper.method}, model {model_settings.model}")
@@ -311,13 +317,26 @@ class TransientLog:
         wall_time_s : float, optional
             Wall time of the interval [s]; default the time since the previous point.
         """
-        with self._lock:
-            self._record(inputs, stepper, outputs, wall_time_s)
+        self._in_record += 1
+        try:
+            if self._drain_wanted:
+                with self._lock:
+                    self._record(inputs, stepper, outputs, wall_time_s)
+            else:
+                self._record(inputs, stepper, outputs, wall_time_s)
+        finally:
+            self._in_record += 1
 
     def _timed_drain(self) -> None:
+        """Called by the recorder's flush thread: hand over the kept points unless the writer
+        is inside record() right now (then it flushes them itself when due)."""
         with self._lock:
-            if not self.recorder.finished:
-                self._drain()
+            self._drain_wanted = True
+            try:
+                if not self._in_record & 1 and not self.recorder.finished:
+                    self._drain()
+            finally:
+                self._drain_wanted = False
 
     def _record(self, inputs, stepper, outputs=None, wall_time_s: float | None = None) -> None:
         """:meth:`record` with the lock held."""
