@@ -71,6 +71,9 @@ PARAMETERS = (
     ("start", "String", "rest", "",
      "transient initial state: rest, static (static deflection at the start angle) or steady "
      "(harmonic-balance steady state at the speed input at initialisation)"),
+    ("log_overwrite", "Boolean", False, "",
+     "replace an existing file at log_path that this instance did not create (a symbolic "
+     "link at log_path is never followed)"),
 )
 
 
