@@ -12,13 +12,11 @@ import json
 import os
 import struct
 
-import numpy as np
-from mcap import records as _rec
 from mcap.opcode import Opcode
 
 from ..core.errors import LogError
-from .log_reader import (_check_gearbox, _decompress, _float_width, _footer, _open, _scan,
-                      _verified, _walk_chunk)
+from .log_scan import (check_gearbox, decompress_chunk, float_width, open_log, read_footer,
+                       scan_data_section, verify_log, walk_chunk)
 from .mcap_records import McapFile
 from .recorder import FIELDS_KEY, RUN_END_METADATA, RUN_METADATA
 
@@ -31,7 +29,7 @@ def _scan_contents(f, path, on_chunk=None) -> dict:
     found = {"library": "?", "schemas": {}, "channels": {}, "metadata": {}, "attachments": {},
              "counts": {}, "spans": {}, "chunks": 0, "valid_bytes": 8, "stopped_because": "",
              "repairs": []}
-    for kind, offset, record, body in _scan(f, path):
+    for kind, offset, record, body in scan_data_section(f, path):
         if kind == "end":
             found["valid_bytes"], found["stopped_because"] = offset, record
             break
@@ -49,14 +47,14 @@ def _scan_contents(f, path, on_chunk=None) -> dict:
             found["attachments"][record.name] = record
         elif kind == "chunk":
             try:
-                data = _decompress(record, path, offset)
+                data = decompress_chunk(record, path, offset)
             except LogError as exc:
                 found["valid_bytes"], found["stopped_because"] = offset, str(exc)
                 break
             widths = {cid: w for cid, c in found["channels"].items()
-                      if (w := _float_width(c)) is not None}
+                      if (w := float_width(c)) is not None}
             try:
-                index = _walk_chunk(data, widths, path)
+                index = walk_chunk(data, widths, path)
             except LogError as exc:
                 found["valid_bytes"], found["stopped_because"] = offset, \
                     f"chunk at byte {offset}: {str(exc).removeprefix(f'{path}: ')}"
@@ -90,16 +88,16 @@ def log_info(path) -> dict:
         ``chunks``, ``topics`` ({topic: {messages, fields, schema, encoding, start_ns,
         end_ns}}) and, for an unfinished file, ``salvageable_bytes`` and ``stopped_because``.
     """
-    f, size = _open(path)
+    f, size = open_log(path)
     with f:
-        footer = _footer(f, size)
+        footer = read_footer(f, size)
         info = {"path": os.fspath(path), "size_bytes": size, "complete": footer is not None,
                 "indexed": bool(footer is not None and footer.summary_start), "verified": False,
                 "problems": []}
         walk = None
         if info["indexed"]:
             try:
-                summary, walk = _verified(f, size, path)
+                summary, walk = verify_log(f, size, path)
             except LogError as exc:
                 info["problems"].append(str(exc))
         if walk is not None:
@@ -201,23 +199,23 @@ def recover(src, dst) -> dict:
     src, dst = os.fspath(src), os.fspath(dst)
     if os.path.abspath(src) == os.path.abspath(dst):
         raise LogError("recover needs a new destination file; it never overwrites the source")
-    f, size = _open(src)
+    f, size = open_log(src)
     partial = dst + ".partial"
     with f:
         notes = []
-        footer = _footer(f, size)
+        footer = read_footer(f, size)
         if footer is None:
             notes.append("the source has no valid footer (interrupted, or its end damaged); "
                          "the summary and index were rebuilt from the data section")
         elif footer.summary_start:
             try:                    # a finished log: say what its full verification found
-                _verified(f, size, src)
+                verify_log(f, size, src)
             except LogError as exc:
                 notes.append("the source fails verification (" + str(exc).split(
                     " (corrupt log)")[0].removeprefix(f"{src}: ") + "); salvaged every "
                     "complete record up to the first chunk that fails its CRC check (metadata, "
                     "schemas and channels carry no CRC of their own: check them)")
-        head = next(_scan(f, src))
+        head = next(scan_data_section(f, src))
         library = head[2].library if head[0] == "header" else "?"
         out = McapFile(partial, compression="none", chunk_size=1 << 20,
                        library=f"{library} (recovered by gearbox)")
@@ -244,7 +242,7 @@ def recover(src, dst) -> dict:
             for name, record in found["metadata"].items():
                 if name not in done["metadata"] and name != RUN_END_METADATA:
                     if name == RUN_METADATA:
-                        _check_gearbox(record, src, library)
+                        check_gearbox(record, src, library)
                     out.add_metadata(name, record)
                     done["metadata"].add(name)
             for name, a in found["attachments"].items():

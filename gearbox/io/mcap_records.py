@@ -22,13 +22,13 @@ from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 
 try:  # zstandard is optional; without it chunks are stored uncompressed
-    import zstandard as _zstd
+    import zstandard as ZSTD
 except ImportError:  # pragma: no cover - depends on the environment
-    _zstd = None
+    ZSTD = None
 try:
-    import lz4.frame as _lz4
+    import lz4.frame as LZ4
 except ImportError:  # pragma: no cover
-    _lz4 = None
+    LZ4 = None
 
 CDR_HEADER = b"\x00\x01\x00\x00"  # CDR, little endian, no options
 MAGIC = b"\x89MCAP0\r\n"
@@ -133,15 +133,15 @@ class McapFile:
 
     def __init__(self, path, *, compression: str, chunk_size: int, library: str,
                  overwrite: bool = True, follow_symlinks: bool = True):
-        if compression == "zstd" and _zstd is None:
+        if compression == "zstd" and ZSTD is None:
             compression = "none"  # documented fallback: zstandard is an optional dependency
-        if compression == "lz4" and _lz4 is None:
+        if compression == "lz4" and LZ4 is None:
             compression = "none"
         self.compression = compression
         # Level -3 (zstd's fast mode): float signals barely compress; on a transient log of
         # configuration 1 it takes 0.55 x the time of level 1 for an 11 % larger file, and
         # level 3 takes 1.4 x (benchmarks/bench_logging.py).
-        self._zstd = _zstd.ZstdCompressor(level=-3) if compression == "zstd" else None
+        self.ZSTD = ZSTD.ZstdCompressor(level=-3) if compression == "zstd" else None
         self.chunk_size = int(chunk_size)
         self._file = open_output(path, overwrite=overwrite, follow_symlinks=follow_symlinks)
         self.offset = 0
@@ -297,9 +297,9 @@ class McapFile:
             return
         data = memoryview(self._buffer[:self._chunk_bytes])
         if self.compression == "zstd":
-            packed, name = self._zstd.compress(data), "zstd"
+            packed, name = self.ZSTD.compress(data), "zstd"
         elif self.compression == "lz4":
-            packed, name = _lz4.compress(data), "lz4"
+            packed, name = LZ4.compress(data), "lz4"
         else:
             packed, name = data, ""      # written before the buffer is reused
         # The Chunk record is packed here rather than by mcap.records: its serialiser copies
