@@ -235,6 +235,12 @@ def rotor_split(M: np.ndarray, K: np.ndarray, dof_names=None) -> ModalSplit:
     aphi = np.abs(phi)
     scale = ((np.abs(K) @ aphi) * aphi).sum(0)
     rigid = np.abs(U) < ENERGY_RIGID_TOL * np.maximum(scale, np.finfo(float).tiny)
+    # eigh's eigenvalues are exact only to about n eps max|lam| (its backward error): with
+    # a light node on a stiff bearing that is ~1 rad^2/s^2, and a rigid mode can come out that
+    # far below zero (how far depends on the BLAS's summation order, e.g. its thread count).
+    # K is positive semi-definite by construction, so such a mode is rigid, not indefinite.
+    rounding = 10.0 * lam.size * np.finfo(float).eps * float(np.abs(lam).max())
+    rigid |= (lam < 0) & (lam >= -rounding)
     bad = (lam < 0) & ~rigid
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
