@@ -99,8 +99,8 @@ class MeshGeometry:
     """Unit vectors and radii of one mesh (docs/model.md §2).
 
     e : centre line from gear i to gear j; t = z x e; l : transverse line of action;
-    p : direction of the contact normal (helical: tilted by the base helix angle);
-    q : direction of the contact line across the face. r_i, r_j : pitch radii [m] (the contact
+    p : direction of the contact normal, p = cos(beta_b) l - sin(beta_b) z;
+    q : direction of the contact line across the face, q = sin(beta_b) l + cos(beta_b) z. r_i, r_j : pitch radii [m] (the contact
     points u_i = r_i e + s q, u_j = -r_j e + s q); transverse pressure angle [rad];
     base helix angle [rad] (signed as gear i's helix).
     """
@@ -123,8 +123,11 @@ def mesh_geometry(tx: Transmission, mesh: Mesh) -> MeshGeometry:
     t = np.cross(Z_AXIS, e)
     phi = gi.transverse_pressure_angle
     l = math.cos(phi) * t + mesh.flank * math.sin(phi) * e
+    # beta_b > 0 is a right-hand gear i: its tooth trace at the pitch point runs along
+    # sin(beta) t + cos(beta) z, the contact line along sin(beta_b) l + cos(beta_b) z in the plane
+    # of action, and the contact normal is perpendicular to it (docs/description.md, "Hand").
     psi = gi.base_helix_angle
-    p = math.cos(psi) * l + math.sin(psi) * Z_AXIS
-    q = -math.sin(psi) * l + math.cos(psi) * Z_AXIS
+    p = math.cos(psi) * l - math.sin(psi) * Z_AXIS
+    q = math.sin(psi) * l + math.cos(psi) * Z_AXIS
     return MeshGeometry(e=e, t=t, l=l, p=p, q=q, r_i=gi.pitch_radius, r_j=gj.pitch_radius,
                         pressure_angle=phi, base_helix_angle=psi)
