@@ -218,7 +218,7 @@ class Gearbox(Fmi2Slave):
         if problems:
             raise SpecError([("parameters", "; ".join(problems), "")])
         text, label, base_dir = self._load_description()
-        tx = parse_text(text, label)
+        tx = parse_text(text, label, base_dir=base_dir)
         gears, meshes = list(tx.gear_names), [m.name for m in tx.meshes]
         if gears != self._gears or meshes != self._meshes:
             raise SpecError([("description", f"must have the gears {self._gears} and meshes "

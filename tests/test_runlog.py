@@ -217,7 +217,7 @@ def test_excitation_tables_travel_with_the_log(tmp_path):
         f"{a!r}, {e!r}" for a, e in zip(angle.tolist(), ste.tolist())) + "\n")
     text = TEXT + '\n[meshes.excitation]\nmodel = "table"\nfile = "ste.csv"\n' \
                   'max_mesh_order = 3\n'
-    system = build(parse_text(text), ModelSettings(), base_dir=str(tmp_path))
+    system = build(parse_text(text, base_dir=str(tmp_path)), ModelSettings())
     st = hb.solve(system, 30.0, hb.HarmonicSet.paper(3, 0, 27 * 34, [34, 27]))
     assert st.rms("pinion.y") > 0
     log_steady_state(tmp_path / "t.mcap", st, description_text=text,

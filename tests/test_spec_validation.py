@@ -39,8 +39,8 @@ def test_problem_names_rule_and_value(pair):
     d = copy.deepcopy(pair)
     d["gears"][0]["teeth"] = 3
     (p,) = problems_of(d)
-    assert p.path == "gears[0].teeth" and "must be >= 5" in p.rule and p.value == 3
-    assert "gears[0].teeth: must be >= 5, got 3" in str(SpecError([p]))
+    assert p.path == "gears[0].teeth" and "must be an integer >= 5" in p.rule and p.value == 3
+    assert "gears[0].teeth: must be an integer >= 5, got 3" in str(SpecError([p]))
 
 
 @pytest.mark.parametrize("mutate, path, words", [
@@ -88,7 +88,7 @@ def test_cli_bad_file_exits_2_without_traceback(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
-    assert "gears[0].teeth: must be >= 5, got 2" in r.stderr
+    assert "gears[0].teeth: must be an integer >= 5, got 2" in r.stderr
 
 
 def test_cli_toml_syntax_error(tmp_path):

@@ -41,7 +41,7 @@ class _Progress:
 def cmd_speedmap(args) -> int:
     from dataclasses import replace
 
-    from ..io.description_file import description_text, parse_text
+    from ..io.description_file import base_dir_of, description_text, parse_text
     from ..core.errors import Problem, SpecError
     from ..solve.speed_map import speed_map
 
@@ -112,13 +112,13 @@ def cmd_speedmap(args) -> int:
             path = Path(args.log) if len(results) == 1 else \
                 Path(args.log).with_name(f"{Path(args.log).stem}_{model}.mcap")
             log_speed_map(path, r, description_text=text, model_settings=replace(base, model=model),
-                          description_label=label)
+                          description_label=label, base_dir=base_dir_of(label))
             print(f"written {path}")
     return 0
 
 
 def cmd_response(args) -> int:
-    from ..io.description_file import description_text, parse_text
+    from ..io.description_file import base_dir_of, description_text, parse_text
     from ..model.settings import build
     from ..solve.speed_map import steady_state
 
@@ -166,7 +166,7 @@ def cmd_response(args) -> int:
     if args.log:
         from ..io.runlog import log_steady_state
         log_steady_state(args.log, st, description_text=text, model_settings=settings,
-                         description_label=label,
+                         description_label=label, base_dir=base_dir_of(label),
                          function="lti_response" if settings.model == "LTI" else "solve")
         print(f"written {args.log}")
     return 0

@@ -39,8 +39,10 @@ import os
 import numpy as np
 
 from ..core.errors import Problem, SpecError
-from .types import (DEFAULT_MAX_MESH_ORDER, FUNCTION_NAMES, ExcitationTable, FourierFunction,
-                         FourierTerm, GearErrors, GeometricExcitation, MeshExcitation)
+from ..core.fields import FieldReader
+from .types import (DEFAULT_MAX_MESH_ORDER, FUNCTION_NAMES, MAX_MESH_ORDER, MAX_SHAFT_ORDER,
+                    MAX_TABLE_POINTS, ExcitationTable, FourierFunction, FourierTerm, GearErrors,
+                    GeometricExcitation, MeshExcitation)
 
 _TOP = {"constant": {"model"},
         "fourier": {"model", *FUNCTION_NAMES},
@@ -53,124 +55,86 @@ _GEAR = {"runout", "runout_phase", "indexing", "modulation_depth"}
 _INDEX = {"shaft_order", "amplitude", "phase"}
 
 
-class _Reader:
-    """Typed look-ups that record a Problem and return a fallback instead of raising."""
-
-    def __init__(self):
-        self.problems = []
-
-    def table(self, d, path):
-        if not isinstance(d, dict):
-            self.problems.append(Problem(path, "must be a table", d))
-            return None
-        return d
-
-    def keys(self, d, allowed, path):
-        for k in d:
-            if k not in allowed:
-                self.problems.append(Problem(f"{path}.{k}", "unknown key (allowed: "
-                                             + ", ".join(sorted(allowed)) + ")", d[k]))
-
-    def number(self, d, key, path, default, rule="", ok=lambda v: True):
-        if key not in d:
-            return default
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                or not ok(v):
-            self.problems.append(Problem(f"{path}.{key}", "must be a finite number" + rule, v))
-            return default
-        return float(v)
-
-    def integer(self, d, key, path, default, minimum=None):
-        if key not in d:
-            return default
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, int) or (minimum is not None and v < minimum):
-            rule = "must be an integer" + ("" if minimum is None else f" >= {minimum}")
-            self.problems.append(Problem(f"{path}.{key}", rule, v))
-            return default
-        return v
-
-    def required(self, d, key, path):
-        if key not in d:
-            self.problems.append(Problem(f"{path}.{key}", "is required", None))
-            return False
-        return True
-
-    def items(self, d, key, path):
-        v = d.get(key, [])
-        if not isinstance(v, list):
-            self.problems.append(Problem(f"{path}.{key}", "must be a list of tables", v))
-            return []
-        return v
-
-
-def _fourier_function(r: _Reader, d, path) -> FourierFunction | None:
-    if r.table(d, path) is None:
+def _fourier_function(r: FieldReader, d, path) -> FourierFunction | None:
+    if r.table(d, path, {"mean", "terms"}) is None:
         return None
-    r.keys(d, {"mean", "terms"}, path)
-    mean = r.number(d, "mean", path, None, " [m]")
+    mean = r.number(d, "mean", path, default=None, unit="m")
     terms = []
-    for i, t in enumerate(r.items(d, "terms", path)):
+    for i, t in enumerate(r.array(d, "terms", path)):
         tp = f"{path}.terms[{i}]"
-        if r.table(t, tp) is None:
+        if r.table(t, tp, _TERM) is None:
             continue
-        r.keys(t, _TERM, tp)
-        r.required(t, "amplitude", tp)
-        amp = r.number(t, "amplitude", tp, 0.0, " >= 0 [m]", lambda v: v >= 0)
-        phase = r.number(t, "phase", tp, 0.0, " [rad]")
-        n = r.integer(t, "mesh_order", tp, 0, minimum=0)
-        m = r.integer(t, "shaft_order_i", tp, 0)
-        mj = r.integer(t, "shaft_order_j", tp, 0)
-        orders = [t.get(k, 0) for k in ("mesh_order", "shaft_order_i", "shaft_order_j")]
-        if all(o == 0 for o in orders):
-            r.problems.append(Problem(tp, "needs a non-zero mesh_order, shaft_order_i or "
-                                      "shaft_order_j (put constants in mean)", orders))
+        amp = r.number(t, "amplitude", tp, non_negative=True, unit="m")
+        phase = r.number(t, "phase", tp, default=0.0, unit="rad")
+        n = r.integer(t, "mesh_order", tp, default=0, minimum=0, maximum=MAX_MESH_ORDER)
+        m = r.integer(t, "shaft_order_i", tp, default=0, minimum=-MAX_SHAFT_ORDER,
+                      maximum=MAX_SHAFT_ORDER)
+        mj = r.integer(t, "shaft_order_j", tp, default=0, minimum=-MAX_SHAFT_ORDER,
+                       maximum=MAX_SHAFT_ORDER)
+        if None in (amp, phase, n, m, mj):
+            continue
+        if n == 0 and m == 0 and mj == 0:
+            r.bad(tp, "needs a non-zero mesh_order, shaft_order_i or shaft_order_j (put "
+                  "constants in mean)", [n, m, mj])
+            continue
         terms.append(FourierTerm(amp, phase, n, m, mj))
     return FourierFunction(mean, tuple(terms))
 
 
-def _gear_errors(r: _Reader, d, path) -> GearErrors:
-    if r.table(d, path) is None:
+def _gear_errors(r: FieldReader, d, path) -> GearErrors:
+    if r.table(d, path, _GEAR) is None:
         return GearErrors()
-    r.keys(d, _GEAR, path)
     indexing = []
-    for i, t in enumerate(r.items(d, "indexing", path)):
+    for i, t in enumerate(r.array(d, "indexing", path)):
         tp = f"{path}.indexing[{i}]"
-        if r.table(t, tp) is None:
+        if r.table(t, tp, _INDEX) is None:
             continue
-        r.keys(t, _INDEX, tp)
-        r.required(t, "amplitude", tp)
-        indexing.append((r.integer(t, "shaft_order", tp, 1, minimum=1),
-                         r.number(t, "amplitude", tp, 0.0, " >= 0 [m]", lambda v: v >= 0),
-                         r.number(t, "phase", tp, 0.0, " [rad]")))
-    depth = r.number(d, "modulation_depth", path, 0.0, " in [0, 1)", lambda v: 0 <= v < 1)
+        item = (r.integer(t, "shaft_order", tp, default=1, minimum=1, maximum=MAX_SHAFT_ORDER),
+                r.number(t, "amplitude", tp, non_negative=True, unit="m"),
+                r.number(t, "phase", tp, default=0.0, unit="rad"))
+        # a bad item is reported and kept with its fallbacks (so that modulation_depth, which
+        # needs an indexing error, is not reported on its account as well)
+        indexing.append(tuple(v if v is not None else f for v, f in zip(item, (1, 0.0, 0.0))))
+    depth = r.number(d, "modulation_depth", path, default=0.0, non_negative=True, below=1.0)
     if depth and not indexing:
-        r.problems.append(Problem(f"{path}.modulation_depth", "needs an indexing error to "
-                                  "follow", depth))
-    return GearErrors(r.number(d, "runout", path, 0.0, " >= 0 [m]", lambda v: v >= 0),
-                      r.number(d, "runout_phase", path, 0.0, " [rad]"), tuple(indexing), depth)
+        r.bad(f"{path}.modulation_depth", "needs an indexing error to follow", depth)
+    runout = r.number(d, "runout", path, default=0.0, non_negative=True, unit="m")
+    phase = r.number(d, "runout_phase", path, default=0.0, unit="rad")
+    return GearErrors(runout or 0.0, phase or 0.0, tuple(indexing), depth or 0.0)
 
 
-def _geometric(r: _Reader, d, path) -> GeometricExcitation:
-    nonneg = (" >= 0 [m]", lambda v: v >= 0)
+def _geometric(r: FieldReader, d, path) -> GeometricExcitation:
+    def length(key):
+        v = r.number(d, key, path, default=0.0, non_negative=True, unit="m")
+        return 0.0 if v is None else v
+
+    def angle(key):
+        v = r.number(d, key, path, default=0.0, unit="rad")
+        return 0.0 if v is None else v
+
     return GeometricExcitation(
-        max_mesh_order=r.integer(d, "max_mesh_order", path, DEFAULT_MAX_MESH_ORDER, minimum=1),
-        mesh_phase=r.number(d, "mesh_phase", path, 0.0, " [rad]"),
-        static_deflection=r.number(d, "static_deflection", path, 0.0, *nonneg),
-        tip_relief=r.number(d, "tip_relief", path, 0.0, *nonneg),
-        tip_relief_length=r.number(d, "tip_relief_length", path, None, " > 0 [base pitches]",
-                                   lambda v: v > 0),
-        profile_error=r.number(d, "profile_error", path, 0.0, *nonneg),
-        profile_error_phase=r.number(d, "profile_error_phase", path, 0.0, " [rad]"),
+        max_mesh_order=_max_order(r, d, path),
+        mesh_phase=angle("mesh_phase"),
+        static_deflection=length("static_deflection"),
+        tip_relief=length("tip_relief"),
+        tip_relief_length=r.number(d, "tip_relief_length", path, default=None, positive=True,
+                                   unit="base pitches"),
+        profile_error=length("profile_error"),
+        profile_error_phase=angle("profile_error_phase"),
         gear_i=_gear_errors(r, d.get("gear_i", {}), f"{path}.gear_i"),
         gear_j=_gear_errors(r, d.get("gear_j", {}), f"{path}.gear_j"))
 
 
-def _table(r: _Reader, d, path, base_dir) -> ExcitationTable | None:
+def _max_order(r: FieldReader, d, path) -> int:
+    v = r.integer(d, "max_mesh_order", path, default=DEFAULT_MAX_MESH_ORDER, minimum=1,
+                  maximum=MAX_MESH_ORDER)
+    return DEFAULT_MAX_MESH_ORDER if v is None else v
+
+
+def _table(r: FieldReader, d, path, base_dir) -> ExcitationTable | None:
     from .tables import table_array_problems
     inline = [k for k in ("angle", *FUNCTION_NAMES) if k in d]
-    max_order = r.integer(d, "max_mesh_order", path, DEFAULT_MAX_MESH_ORDER, minimum=1)
+    max_order = _max_order(r, d, path)
     if "file" in d and inline:
         r.problems.append(Problem(f"{path}.file", "give either file or inline arrays ("
                                   + ", ".join(inline) + "), not both", d["file"]))
@@ -182,12 +146,14 @@ def _table(r: _Reader, d, path, base_dir) -> ExcitationTable | None:
         if not isinstance(f, str) or not f:
             r.problems.append(Problem(f"{path}.file", "must be a file name", f))
             return None
+        if "\x00" in f:
+            r.problems.append(Problem(f"{path}.file", "must be a file name (no NUL character)", f))
+            return None
         mapping = d.get("columns")
         if mapping is not None:
-            if r.table(mapping, f"{path}.columns") is None:
-                return None
             before = len(r.problems)
-            r.keys(mapping, {"angle", *FUNCTION_NAMES}, f"{path}.columns")
+            if r.table(mapping, f"{path}.columns", {"angle", *FUNCTION_NAMES}) is None:
+                return None
             for k, v in mapping.items():
                 if not isinstance(v, str):
                     r.problems.append(Problem(f"{path}.columns.{k}", "must be a header name", v))
@@ -205,6 +171,11 @@ def _table(r: _Reader, d, path, base_dir) -> ExcitationTable | None:
             r.problems.append(Problem(f"{path}.angle", "is required (or give file)", None))
             return None
         data = {k: d[k] for k in inline}
+        for k, v in data.items():
+            if isinstance(v, list) and len(v) > MAX_TABLE_POINTS:
+                r.problems.append(Problem(f"{path}.{k}", f"must have at most {MAX_TABLE_POINTS} "
+                                          "points", len(v)))
+                return None
     angle = data.pop("angle", None)
     if angle is None:
         r.problems.append(Problem(f"{path}.file", "has no angle column", d.get("file")))
@@ -218,7 +189,8 @@ def _table(r: _Reader, d, path, base_dir) -> ExcitationTable | None:
                            max_order)
 
 
-def excitation_from_dict(d: dict, path: str = "excitation", base_dir: str | None = None):
+def excitation_from_dict(d: dict, path: str = "excitation", base_dir: str | None = None,
+                         reader: FieldReader | None = None):
     """Parse and validate the ``excitation`` table of one mesh.
 
     Parameters
@@ -229,6 +201,8 @@ def excitation_from_dict(d: dict, path: str = "excitation", base_dir: str | None
         Field path of the table, e.g. ``"meshes[0].excitation"``, prefixed to every problem.
     base_dir : str, optional
         Directory that a relative ``file`` is resolved against (the description's folder).
+    reader : FieldReader, optional
+        The reader of the enclosing description, whose problems these join.
 
     Returns
     -------
@@ -238,16 +212,16 @@ def excitation_from_dict(d: dict, path: str = "excitation", base_dir: str | None
         Every finding; checks that need the mesh kinematics (table span, Gamma > 0) are made by
         :func:`~gearbox.excitation.functions.validate_excitation`.
     """
-    r = _Reader()
+    r = FieldReader()
     if d is None:
         return MeshExcitation.constant(path), []
     if r.table(d, path) is None:
-        return None, r.problems
+        return _done(None, r, reader)
     model = d.get("model", "constant")
-    if model not in _TOP:
-        r.problems.append(Problem(f"{path}.model", "must be one of " + ", ".join(_TOP), model))
-        return None, r.problems
-    r.keys(d, _TOP[model], path)
+    if not isinstance(model, str) or model not in _TOP:
+        r.bad(f"{path}.model", "must be one of " + ", ".join(_TOP), model)
+        return _done(None, r, reader)
+    r.table(d, path, _TOP[model])
     exc = None
     if model == "constant":
         exc = MeshExcitation.constant(path)
@@ -264,4 +238,10 @@ def excitation_from_dict(d: dict, path: str = "excitation", base_dir: str | None
         cl = dict(exc.fourier).get("contact_length")
         if cl is not None and cl.mean is not None and cl.mean <= 0:
             r.problems.append(Problem(f"{path}.contact_length.mean", "must be > 0 [m]", cl.mean))
-    return (None if r.problems else exc), r.problems
+    return _done(None if r.problems else exc, r, reader)
+
+
+def _done(exc, r: FieldReader, reader: FieldReader | None):
+    if reader is not None:
+        reader.problems.extend(r.problems)
+    return exc, r.problems

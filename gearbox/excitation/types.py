@@ -49,18 +49,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import Problem, SpecError
+from ..core.fields import is_finite_number
 from ..core.fourier import FourierSeries
 
 FUNCTION_NAMES = ("contact_length", "offset", "ste")
 MODELS = ("constant", "fourier", "table", "geometric", "series")
 DEFAULT_MAX_MESH_ORDER = 10
 MIN_TABLE_POINTS = 4
+# Bounds that keep the work of one mesh finite and stated (docs/excitation.md, "Limits"): the
+# mesh functions are dense Fourier series up to max_mesh_order mesh orders over the common period.
+MAX_MESH_ORDER = 100
+MAX_SHAFT_ORDER = 1000
+MAX_TABLE_POINTS = 100_000
 
-
-
-def _finite(x) -> bool:
-    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) \
-        and math.isfinite(float(x))
+_finite = is_finite_number
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""Reading transmission descriptions from TOML files or text (I/O only; rules live in spec.py).
+"""Reading transmission descriptions from TOML files or text (I/O only; the rules live in
+:mod:`gearbox.model.validation`).
 
 The embedded default is the paper's configuration 1 (``gearbox/data/config1.toml``), so the
 CLI, the FMU and replays work without any file of the user's.
@@ -42,17 +43,34 @@ def description_text(source: str | Path) -> tuple[str, str]:
         raise SpecError([Problem("description", f"cannot read file: {err}", s)]) from None
 
 
-def parse_text(text: str, label: str = "<text>") -> Transmission:
-    """Validate a TOML text into a Transmission; TOML syntax errors name line and column."""
+def base_dir_of(label: str) -> str | None:
+    """The folder that relative excitation ``file`` names resolve against: the folder of the
+    description file ``label`` (None for embedded descriptions and texts: the working folder)."""
+    if label.startswith("embedded:") or label.startswith("<"):
+        return None
+    p = Path(label)
+    return str(p.resolve().parent) if p.is_file() else None
+
+
+def parse_text(text: str, label: str = "<text>", base_dir: str | None = None) -> Transmission:
+    """Validate a TOML text into a Transmission; TOML syntax errors name line and column.
+
+    Excitation tables (``file = ...``) are read here, relative to ``base_dir``, or, when it is
+    None, to the folder of the file ``label`` names (:func:`base_dir_of`).
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SpecError([Problem(label, "is not valid TOML", str(err))]) from None
-    return transmission_from_dict(data)
+    except (UnicodeError, ValueError) as err:          # e.g. lone surrogates
+        raise SpecError([Problem(label, "is not valid TOML text", str(err))]) from None
+    return transmission_from_dict(data, base_dir=base_dir if base_dir is not None
+                                  else base_dir_of(label))
 
 
 def load(source: str | Path = DEFAULT) -> Transmission:
-    """Load and validate a description from a path or an embedded name."""
+    """Load and validate a description from a path or an embedded name; excitation tables are
+    read relative to the description's folder."""
     text, label = description_text(source)
     return parse_text(text, label)
 

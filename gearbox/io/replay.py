@@ -137,7 +137,8 @@ def _build_system(run: Run, tmp: str):
         target.parent.mkdir(parents=True, exist_ok=True)
         target.write_bytes(data)
     try:
-        tx = parse_text(run.description, run.description_label or DESCRIPTION_ATTACHMENT)
+        tx = parse_text(run.description, run.description_label or DESCRIPTION_ATTACHMENT,
+                        base_dir=tmp)
         return build(tx, run.model_settings, base_dir=tmp)
     except SpecError as err:
         raise LogError(f"{run.path}: the logged description and settings no longer build a "

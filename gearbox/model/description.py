@@ -13,7 +13,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..excitation.types import MeshExcitation
+
 SHAFT_TERMS = ("bending", "rocking", "coupling", "axial", "torsion")
+# Bounds checked at load time (docs/description.md, "Limits"): beyond them a description is not
+# a gear train but a way to make the numerics overflow or the work grow without end.
+MAX_TEETH = 1000
+MAX_NAME_LENGTH = 200
 
 
 # ---------------------------------------------------------------------------------------------
@@ -223,8 +229,9 @@ class Mesh:
         +1 or -1: picks the line of action l = cos(a) t + flank sin(a) e (sense of torque).
     damping : float
         c_d, C_m = c_d K_m (eq. 21). [s]
-    excitation : dict
-        Position-varying contact length, offset and STE (see :mod:`gearbox.excitation.functions`).
+    excitation : MeshExcitation
+        Position-varying contact length, offset and STE, parsed and validated when the
+        description is loaded (:mod:`gearbox.excitation.schema`, docs/excitation.md).
     centre_distance : float or None
         Centre distance as built [m]; when given it must equal the sum of the operating pitch
         radii (the layout uses that sum).
@@ -238,8 +245,13 @@ class Mesh:
     offset: float = 0.0
     flank: int = 1
     damping: float = 1e-5
-    excitation: dict = field(default_factory=dict)
+    excitation: MeshExcitation = field(default_factory=MeshExcitation.constant)
     centre_distance: float | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.excitation, MeshExcitation):
+            raise TypeError("Mesh.excitation must be a MeshExcitation (parse a dict with "
+                            "gearbox.excitation.schema.excitation_from_dict)")
 
     @property
     def mean_stiffness(self) -> float:

@@ -20,8 +20,7 @@ from dataclasses import dataclass, replace
 from ..core.errors import Problem, SpecError
 from ..excitation.functions import mesh_functions, validate_excitation
 from ..excitation.paper_cases import paper_case
-from ..excitation.schema import excitation_from_dict
-from ..excitation.types import MeshExcitation, MeshKinematics
+from ..excitation.types import MeshKinematics
 from .assembly import build_system, contact_ratio, mesh_base_orders
 from .description import Mesh, Transmission
 
@@ -109,7 +108,11 @@ def mesh_kinematics(tx: Transmission, mesh: Mesh):
 
 
 def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) -> dict:
-    """``{mesh name: (Gamma, h, e)}`` FourierSeries for every mesh, per the settings."""
+    """``{mesh name: (Gamma, h, e)}`` FourierSeries for every mesh, per the settings.
+
+    Pure numerics: each mesh holds its typed excitation, read when the description was loaded.
+    ``base_dir`` is accepted for callers of earlier versions and not used.
+    """
     out, problems = {}, []
     for k, m in enumerate(tx.meshes):
         kin = mesh_kinematics(tx, m)
@@ -117,14 +120,8 @@ def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) 
             exc = paper_case(settings.case, kin, mesh_harmonics=settings.n_mesh_harmonics,
                              shaft_harmonics=settings.n_shaft_harmonics,
                              stiffness_variation=settings.stiffness_variation)
-        elif m.excitation:
-            exc, probs = excitation_from_dict(m.excitation, f"meshes[{k}].excitation",
-                                              base_dir=base_dir)
-            if probs:
-                problems.extend(probs)
-                continue
         else:
-            exc = MeshExcitation.constant(f"meshes[{k}].excitation")
+            exc = m.excitation
         probs = validate_excitation(exc, kin)
         if probs:
             problems.extend(probs)
@@ -141,7 +138,12 @@ def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) 
 
 
 def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None):
-    """The LTV (or LTI) system of a train under the given settings (eq. 29)."""
+    """The LTV (or LTI) system of a train under the given settings (eq. 29).
+
+    Needs no file access: excitation tables are read when the description is loaded
+    (:func:`gearbox.model.validation.transmission_from_dict`). ``base_dir`` is accepted for
+    callers of earlier versions and not used.
+    """
     settings = settings or ModelSettings()
     problems = settings.problems()
     if problems:
@@ -149,7 +151,7 @@ def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None
     if settings.damping is not None:
         tx = replace(tx, meshes=tuple(replace(m, damping=float(settings.damping))
                                       for m in tx.meshes))
-    system = build_system(tx, mesh_functions_of(tx, settings, base_dir=base_dir))
+    system = build_system(tx, mesh_functions_of(tx, settings))
     if settings.model == "LTI":
         system = system.time_averaged()
     return system

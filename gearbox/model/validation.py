@@ -6,104 +6,28 @@ first, then cross-element rules (references, fit of meshing gears, layout loops,
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from ..core.errors import Problem, SpecError
-from .description import SHAFT_TERMS, Bearing, Gear, GearSeat, Mesh, Shaft, Transmission
+from ..core.fields import FieldReader, is_finite_number
+from ..excitation.schema import excitation_from_dict
+from ..excitation.types import MeshExcitation
+from .description import (MAX_NAME_LENGTH, MAX_TEETH, SHAFT_TERMS, Bearing, Gear, GearSeat, Mesh,
+                          Shaft, Transmission)
 
 
-class _Reader:
-    """Takes typed fields out of a dict and records a Problem for each bad one."""
-
-    def __init__(self, problems: list):
-        self.problems = problems
-
-    def bad(self, path, rule, value):
-        self.problems.append(Problem(path, rule, value))
-
-    def table(self, d, path, allowed):
-        if not isinstance(d, dict):
-            self.bad(path, "must be a table", d)
-            return {}
-        for key in d:
-            if key not in allowed:
-                self.bad(f"{path}.{key}", "unknown field (allowed: " + ", ".join(allowed) + ")", d[key])
-        return d
-
-    _MISSING = object()
-
-    def _present(self, d, key, p, default):
-        """The value of ``key``, or its default, or _MISSING after reporting it required."""
-        if key in d:
-            return d[key]
-        if default is ...:
-            self.bad(p, "is required", None)
-            return self._MISSING
-        return default
-
-    def number(self, d, key, path, *, default=..., positive=False, non_negative=False,
-               optional=False, lo=None, hi=None):
-        p = f"{path}.{key}"
-        if key not in d:
-            if optional:
-                return None
-            v = self._present(d, key, p, default)
-            return None if v is self._MISSING else v
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            self.bad(p, "must be a number", v)
-            return None
-        v = float(v)
-        if not math.isfinite(v):
-            self.bad(p, "must be finite", v)
-            return None
-        if positive and v <= 0:
-            self.bad(p, "must be > 0", v)
-            return None
-        if non_negative and v < 0:
-            self.bad(p, "must be >= 0", v)
-            return None
-        if lo is not None and v < lo or hi is not None and v > hi:
-            self.bad(p, f"must lie in [{lo}, {hi}]", v)
-            return None
-        return v
-
-    def integer(self, d, key, path, *, minimum=None, default=...):
-        p = f"{path}.{key}"
-        if key not in d:
-            v = self._present(d, key, p, default)
-            return None if v is self._MISSING else v
-        v = d[key]
-        if isinstance(v, bool) or not isinstance(v, int):
-            self.bad(p, "must be an integer", v)
-            return None
-        if minimum is not None and v < minimum:
-            self.bad(p, f"must be >= {minimum}", v)
-            return None
-        return v
-
-    def string(self, d, key, path, *, default=..., choices=None):
-        p = f"{path}.{key}"
-        if key not in d:
-            v = self._present(d, key, p, default)
-            return None if v is self._MISSING else v
-        v = d[key]
-        if not isinstance(v, str) or not v:
-            self.bad(p, "must be a non-empty string", v)
-            return None
-        if choices and v not in choices:
-            self.bad(p, "must be one of " + ", ".join(choices), v)
-            return None
-        return v
-
-    def array(self, d, key, path):
-        v = d.get(key, [])
-        if not isinstance(v, list):
-            self.bad(f"{path}.{key}" if path else key, "must be an array of tables", v)
-            return []
-        return v
-
+# Bounds of the physical quantities (docs/description.md, "Limits"): wide enough for any real
+# transmission, narrow enough that the matrices stay finite and well conditioned in float64.
+_MAX_LENGTH = 1000.0            # m: shaft lengths, diameters, face widths, contact lengths
+_MIN_LENGTH = 1e-6              # m: smallest diameter, module, face width, contact length
+_MIN_SPACING = 1e-6             # m: distinct positions on one shaft (a shorter beam element is
+                                #    a numerical accident, not a design)
+_MODULUS = (1e6, 1e13)          # Pa: Young's and shear moduli
+_DENSITY = (1.0, 1e5)           # kg/m^3
+_MASS = (1e-9, 1e9)             # kg
+_INERTIA = (1e-15, 1e12)        # kg m^2
+_STIFFNESS = 1e20               # N/m, N/m^2: largest mesh and bearing stiffness ("rigid")
+_SCALE = (1e-6, 1e6)            # stiffness_scale factors
 
 _GEAR_KEYS = ("name", "teeth", "face_width", "helix_angle_deg", "pressure_angle_deg", "module",
               "base_diameter", "blank_diameter", "blank_thickness", "bore_diameter", "density",
@@ -115,25 +39,32 @@ _MESH_KEYS = ("name", "gears", "angle_deg", "stiffness_per_length", "stiffness",
               "offset", "flank", "damping", "excitation", "centre_distance")
 
 
-def _read_gear(r: _Reader, d, path) -> Gear | None:
-    d = r.table(d, path, _GEAR_KEYS)
-    name = r.string(d, "name", path)
-    teeth = r.integer(d, "teeth", path, minimum=5)
-    width = r.number(d, "face_width", path, positive=True)
+def _read_gear(r: FieldReader, d, path) -> Gear | None:
+    d = r.table(d, path, _GEAR_KEYS) or {}
+    name = r.string(d, "name", path, max_length=MAX_NAME_LENGTH)
+    teeth = r.integer(d, "teeth", path, minimum=5, maximum=MAX_TEETH)
+    width = r.number(d, "face_width", path, lo=_MIN_LENGTH, hi=_MAX_LENGTH, unit="m")
     helix = r.number(d, "helix_angle_deg", path, default=0.0, lo=-60.0, hi=60.0)
     alpha = r.number(d, "pressure_angle_deg", path, default=20.0, lo=0.0, hi=45.0)
-    module = r.number(d, "module", path, optional=True, positive=True)
-    base = r.number(d, "base_diameter", path, optional=True, positive=True)
+    module = r.number(d, "module", path, default=None, lo=_MIN_LENGTH, hi=_MAX_LENGTH / 1000,
+                      unit="m")
+    base = r.number(d, "base_diameter", path, default=None, lo=_MIN_LENGTH, hi=_MAX_LENGTH,
+                    unit="m")
     if (module is None) == (base is None) and "module" not in d and "base_diameter" not in d:
         r.bad(path, "needs exactly one of module or base_diameter", None)
     elif "module" in d and "base_diameter" in d:
         r.bad(path, "needs exactly one of module or base_diameter, got both",
               (d["module"], d["base_diameter"]))
     kw = {}
-    for key in ("blank_diameter", "blank_thickness", "mass", "diametral_inertia", "polar_inertia"):
-        kw[key] = r.number(d, key, path, optional=True, positive=True)
-    bore = r.number(d, "bore_diameter", path, default=0.0, non_negative=True)
-    density = r.number(d, "density", path, default=7850.0, positive=True)
+    for key, (lo, hi), unit in (("blank_diameter", (_MIN_LENGTH, _MAX_LENGTH), "m"),
+                                ("blank_thickness", (_MIN_LENGTH, _MAX_LENGTH), "m"),
+                                ("mass", _MASS, "kg"), ("diametral_inertia", _INERTIA, "kg m^2"),
+                                ("polar_inertia", _INERTIA, "kg m^2")):
+        kw[key] = r.number(d, key, path, default=None, lo=lo, hi=hi, unit=unit)
+    bore = r.number(d, "bore_diameter", path, default=0.0, non_negative=True, hi=_MAX_LENGTH,
+                    unit="m")
+    density = r.number(d, "density", path, default=7850.0, lo=_DENSITY[0], hi=_DENSITY[1],
+                       unit="kg/m^3")
     if None in (name, teeth, width, helix, alpha, bore, density):
         return None
     g = Gear(name=name, teeth=teeth, face_width=width, helix_angle_deg=helix,
@@ -148,39 +79,42 @@ def _read_gear(r: _Reader, d, path) -> Gear | None:
     return g
 
 
-def _read_shaft(r: _Reader, d, path) -> Shaft | None:
-    d = r.table(d, path, _SHAFT_KEYS)
-    name = r.string(d, "name", path)
-    length = r.number(d, "length", path, positive=True)
-    od = r.number(d, "outer_diameter", path, optional=True, positive=True)
-    idia = r.number(d, "inner_diameter", path, default=0.0, non_negative=True)
-    area = r.number(d, "area", path, optional=True, positive=True)
-    second = r.number(d, "second_moment", path, optional=True, positive=True)
+def _read_shaft(r: FieldReader, d, path) -> Shaft | None:
+    d = r.table(d, path, _SHAFT_KEYS) or {}
+    name = r.string(d, "name", path, max_length=MAX_NAME_LENGTH)
+    length = r.number(d, "length", path, lo=_MIN_LENGTH, hi=_MAX_LENGTH, unit="m")
+    od = r.number(d, "outer_diameter", path, default=None, lo=_MIN_LENGTH, hi=_MAX_LENGTH / 10,
+                  unit="m")
+    idia = r.number(d, "inner_diameter", path, default=0.0, non_negative=True, unit="m")
+    area = r.number(d, "area", path, default=None, lo=_MIN_LENGTH ** 2, hi=_MAX_LENGTH,
+                    unit="m^2")
+    second = r.number(d, "second_moment", path, default=None, lo=_MIN_LENGTH ** 4,
+                      hi=_MAX_LENGTH, unit="m^4")
     if od is None and (area is None or second is None) and "outer_diameter" not in d:
         r.bad(path, "needs outer_diameter, or both area and second_moment", None)
     if od is not None and idia is not None and idia >= od:
         r.bad(f"{path}.inner_diameter", f"must be smaller than outer_diameter {od}", idia)
-    E = r.number(d, "youngs_modulus", path, default=2.07e11, positive=True)
-    G = r.number(d, "shear_modulus", path, default=7.96e10, positive=True)
+    E = r.number(d, "youngs_modulus", path, default=2.07e11, lo=_MODULUS[0], hi=_MODULUS[1],
+                 unit="Pa")
+    G = r.number(d, "shear_modulus", path, default=7.96e10, lo=_MODULUS[0], hi=_MODULUS[1],
+                 unit="Pa")
     model = r.string(d, "model", path, default="fe", choices=("fe", "paper"))
-    torsion = d.get("torsion", False)
-    if not isinstance(torsion, bool):
-        r.bad(f"{path}.torsion", "must be true or false", torsion)
-        torsion = False
+    torsion = r.boolean(d, "torsion", path, default=False)
+    torsion = bool(torsion)
     scale = d.get("stiffness_scale", {})
-    scale = r.table(scale, f"{path}.stiffness_scale", SHAFT_TERMS)
+    scale = r.table(scale, f"{path}.stiffness_scale", SHAFT_TERMS) or {}
     clean_scale = {}
     for key in scale:
         if key in SHAFT_TERMS:
-            v = r.number(scale, key, f"{path}.stiffness_scale", positive=True)
+            v = r.number(scale, key, f"{path}.stiffness_scale", lo=_SCALE[0], hi=_SCALE[1])
             if v is not None:
                 clean_scale[key] = v
     seats = []
     for k, sd in enumerate(r.array(d, "gears", path)):
         sp = f"{path}.gears[{k}]"
-        sd = r.table(sd, sp, ("gear", "position"))
+        sd = r.table(sd, sp, ("gear", "position")) or {}
         gname = r.string(sd, "gear", sp)
-        pos = r.number(sd, "position", sp, non_negative=True)
+        pos = r.number(sd, "position", sp, non_negative=True, unit="m")
         if length is not None and pos is not None and pos > length:
             r.bad(f"{sp}.position", f"gear outside its shaft: must be <= length {length} m", pos)
             pos = None
@@ -191,22 +125,27 @@ def _read_shaft(r: _Reader, d, path) -> Shaft | None:
     bearings = []
     for k, bd in enumerate(r.array(d, "bearings", path)):
         bp = f"{path}.bearings[{k}]"
-        bd = r.table(bd, bp, ("position", "stiffness"))
-        pos = r.number(bd, "position", bp, non_negative=True)
+        bd = r.table(bd, bp, ("position", "stiffness")) or {}
+        pos = r.number(bd, "position", bp, non_negative=True, unit="m")
         if length is not None and pos is not None and pos > length:
             r.bad(f"{bp}.position", f"bearing outside its shaft: must be <= length {length} m", pos)
             pos = None
         st = bd.get("stiffness", [1e11, 1e11, 0.0])
         ok = isinstance(st, list) and len(st) == 3 and all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and x >= 0
-            for x in st)
+            is_finite_number(x) and 0 <= x <= _STIFFNESS for x in st)
         if not ok:
-            r.bad(f"{bp}.stiffness", "must be 3 finite numbers >= 0 [N/m] (X, Y, axial)", st)
+            r.bad(f"{bp}.stiffness", f"must be 3 finite numbers in [0, {_STIFFNESS:g}] [N/m] "
+                  "(X, Y, axial)", st)
         elif st[0] <= 0 or st[1] <= 0:
             r.bad(f"{bp}.stiffness", "radial stiffnesses (X, Y) must be > 0", st)
             ok = False
         if pos is not None and ok:
             bearings.append(Bearing(pos, tuple(float(x) for x in st)))
+    spots = sorted({s.position for s in seats} | {b.position for b in bearings})
+    close = [(a, b) for a, b in zip(spots, spots[1:]) if b - a < _MIN_SPACING]
+    if close:
+        r.bad(f"{path}.gears", f"gear seats and bearings must coincide or lie at least "
+              f"{_MIN_SPACING:g} m apart", list(close[0]))
     n_bearings = len(r.array(d, "bearings", path))
     if n_bearings < 2 and model == "fe" and n_bearings == len(bearings):
         r.bad(f"{path}.bearings", "needs at least two bearings (a shaft on one bearing is a "
@@ -228,9 +167,9 @@ def _read_shaft(r: _Reader, d, path) -> Shaft | None:
                  stiffness_scale=clean_scale)
 
 
-def _read_mesh(r: _Reader, d, path) -> Mesh | None:
-    d = r.table(d, path, _MESH_KEYS)
-    name = r.string(d, "name", path, default=None) if "name" in d else None
+def _read_mesh(r: FieldReader, d, path, base_dir=None) -> Mesh | None:
+    d = r.table(d, path, _MESH_KEYS) or {}
+    name = r.string(d, "name", path, default=None, max_length=MAX_NAME_LENGTH)
     gears = d.get("gears")
     if not (isinstance(gears, list) and len(gears) == 2 and all(isinstance(g, str) for g in gears)):
         r.bad(f"{path}.gears", "must be a list of two gear names", gears)
@@ -238,37 +177,45 @@ def _read_mesh(r: _Reader, d, path) -> Mesh | None:
     elif gears[0] == gears[1]:
         r.bad(f"{path}.gears", "a gear cannot mesh with itself", gears)
         gears = None
-    angle = r.number(d, "angle_deg", path, default=0.0)
-    gamma = r.number(d, "contact_length", path, positive=True)
+    angle = r.number(d, "angle_deg", path, default=0.0, lo=-360.0, hi=360.0)
+    gamma = r.number(d, "contact_length", path, lo=_MIN_LENGTH, hi=_MAX_LENGTH, unit="m")
     if ("stiffness_per_length" in d) == ("stiffness" in d):
         r.bad(path, "needs exactly one of stiffness_per_length [N/m^2] or stiffness [N/m]",
               {k: d.get(k) for k in ("stiffness_per_length", "stiffness")})
         K = None
     elif "stiffness" in d:
-        k = r.number(d, "stiffness", path, positive=True)
+        k = r.number(d, "stiffness", path, lo=1e-3, hi=_STIFFNESS, unit="N/m")
         K = k / gamma if k is not None and gamma is not None else None
     else:
-        K = r.number(d, "stiffness_per_length", path, positive=True)
-    h = r.number(d, "offset", path, default=0.0)
+        K = r.number(d, "stiffness_per_length", path, lo=1e-3, hi=_STIFFNESS, unit="N/m^2")
+    h = r.number(d, "offset", path, default=0.0, lo=-_MAX_LENGTH, hi=_MAX_LENGTH, unit="m")
     flank = d.get("flank", 1)
-    if flank not in (1, -1) or isinstance(flank, bool):
+    if isinstance(flank, bool) or flank not in (1, -1):
         r.bad(f"{path}.flank", "must be +1 or -1", flank)
         flank = None
-    cd = r.number(d, "damping", path, default=1e-5, non_negative=True)
-    centre = r.number(d, "centre_distance", path, optional=True, positive=True)
-    exc = d.get("excitation", {})
-    if not isinstance(exc, dict):
-        r.bad(f"{path}.excitation", "must be a table", exc)
-        exc = {}
-    if None in (gears, angle, gamma, K, h, flank, cd):
+    cd = r.number(d, "damping", path, default=1e-5, non_negative=True, hi=1.0, unit="s")
+    centre = r.number(d, "centre_distance", path, default=None, lo=_MIN_LENGTH, hi=_MAX_LENGTH,
+                      unit="m")
+    if "excitation" in d:
+        exc = excitation_from_dict(d["excitation"], f"{path}.excitation", base_dir=base_dir,
+                                   reader=r)[0]
+    else:
+        exc = MeshExcitation.constant(f"{path}.excitation")
+    if None in (gears, angle, gamma, K, h, flank, cd, exc):
         return None
     return Mesh(name=name or f"{gears[0]}-{gears[1]}", gears=tuple(gears), angle_deg=angle,
                 stiffness_per_length=K, contact_length=gamma, offset=h, flank=flank, damping=cd,
                 excitation=exc, centre_distance=centre)
 
 
-def transmission_from_dict(data: dict[str, Any], source: str = "") -> Transmission:
+def transmission_from_dict(data: dict[str, Any], source: str = "",
+                           base_dir: str | None = None) -> Transmission:
     """Build and validate a :class:`Transmission` from a plain dict (e.g. parsed TOML).
+
+    Each mesh's ``excitation`` table is parsed here into a typed
+    :class:`~gearbox.excitation.types.MeshExcitation` (CSV tables are read from ``base_dir``, the
+    description's folder, or the working directory when None), and checked against the mesh
+    kinematics, so a description that validates builds without further file access.
 
     Raises
     ------
@@ -276,15 +223,16 @@ def transmission_from_dict(data: dict[str, Any], source: str = "") -> Transmissi
         Listing every problem found, each with its field path, rule and value.
     """
     problems: list = []
-    r = _Reader(problems)
+    r = FieldReader(problems)
     data = r.table(data, source or "transmission",
-                   ("name", "description", "reference_gear", "gears", "shafts", "meshes", "units"))
+                   ("name", "description", "reference_gear", "gears", "shafts", "meshes",
+                    "units")) or {}
     gears = [g for k, gd in enumerate(r.array(data, "gears", "")) if
              (g := _read_gear(r, gd, f"gears[{k}]")) is not None]
     shafts = [s for k, sd in enumerate(r.array(data, "shafts", "")) if
               (s := _read_shaft(r, sd, f"shafts[{k}]")) is not None]
     meshes = [m for k, md in enumerate(r.array(data, "meshes", "")) if
-              (m := _read_mesh(r, md, f"meshes[{k}]")) is not None]
+              (m := _read_mesh(r, md, f"meshes[{k}]", base_dir)) is not None]
     if not data.get("gears"):
         r.bad("gears", "at least one gear is required", data.get("gears"))
     _check_names(r, "gears", [g.name for g in gears])
@@ -300,12 +248,25 @@ def transmission_from_dict(data: dict[str, Any], source: str = "") -> Transmissi
                       description=str(data.get("description", "")))
     if not problems:
         problems.extend(check_transmission(tx))
+    if not problems:
+        problems.extend(check_excitations(tx))
     if problems:
         raise SpecError(problems)
     return tx
 
 
-def _check_names(r: _Reader, what: str, names):
+def check_excitations(tx: Transmission) -> list:
+    """Excitation rules that need the mesh kinematics (table span, relief length, Gamma > 0)."""
+    from ..excitation.functions import validate_excitation
+    from .settings import mesh_kinematics  # local: settings builds on the validated train
+
+    out = []
+    for m in tx.meshes:
+        out.extend(validate_excitation(m.excitation, mesh_kinematics(tx, m)))
+    return out
+
+
+def _check_names(r: FieldReader, what: str, names):
     seen = set()
     for k, n in enumerate(names):
         if n in seen:
