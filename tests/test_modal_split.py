@@ -55,10 +55,13 @@ def test_bad_matrices_are_spec_errors(bad):
 
 
 def test_gear_off_mid_span_with_only_rocking_scaled_is_rejected(tmp_path):
-    # the eq. 19 terms scaled inconsistently make the shaft stiffness indefinite: the
-    # eigen-analysis must say so instead of reporting the negative modes as rigid modes
+    # the eq. 19 terms scaled inconsistently make the shaft stiffness indefinite: that is a
+    # mistake in the description, reported at load time with the field that causes it (and
+    # the eigen-analysis alone would say so too, instead of reporting rigid modes)
     src = Path(__file__).resolve().parents[1] / "examples" / "config1.toml"
     bad = tmp_path / "offset.toml"
     bad.write_text(src.read_text().replace("position = 0.0996", "position = 0.03"))
-    with pytest.raises(SolverError, match="indefinite"):
-        modal_analysis(load(str(bad)))
+    with pytest.raises(SpecError, match="indefinite") as err:
+        load(str(bad))
+    assert err.value.problems[0].path == "shafts[0].stiffness_scale"
+    assert err.value.problems[0].value < 0

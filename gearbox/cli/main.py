@@ -11,6 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ..core.errors import GearboxError, SolverError, SpecError
 
 
@@ -36,8 +38,13 @@ def cmd_check(args) -> int:
 def cmd_modes(args) -> int:
     from ..solve.modes import format_table, modal_analysis
     result = modal_analysis(_load(args.spec))
+    f = result.frequencies_hz
+    if not (np.all(np.isfinite(f)) and np.all(f >= 0)):
+        raise SolverError("the eigenproblem gave non-finite or negative frequencies: "
+                          f"{f[~(np.isfinite(f) & (f >= 0))][:5]} Hz")
     if args.json:
-        print(json.dumps(result.as_dict(), indent=1))
+        # strict JSON: a bare NaN or Infinity is not JSON (allow_nan=False raises instead)
+        print(json.dumps(result.as_dict(), indent=1, allow_nan=False))
     else:
         print(format_table(result))
     return 0
@@ -101,6 +108,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        from .arguments import problems
+        bad = problems(args)
+        if bad:
+            raise SpecError(bad)
         return int(args.func(args) or 0)
     except SpecError as err:
         print_problems(f"gearbox {args.command}", err)

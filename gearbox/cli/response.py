@@ -21,6 +21,18 @@ def _settings(args):
                          stiffness_variation=args.stiffness_variation)
 
 
+def _dof(args, tx) -> str:
+    """--dof, by default the reference gear's y; an unknown one is reported before solving."""
+    from ..core.errors import SpecError
+    from ..model.assembly import dof_names
+    from .arguments import dof_problems
+    dof = args.dof or f"{tx.reference}.y"
+    bad = dof_problems(dof, dof_names(tx))
+    if bad:
+        raise SpecError(bad)
+    return dof
+
+
 class _Progress:
     """A one-line progress bar on stderr (only when stderr is a terminal, or when asked)."""
 
@@ -42,20 +54,11 @@ def cmd_speedmap(args) -> int:
     from dataclasses import replace
 
     from ..io.description_file import base_dir_of, description_text, parse_text
-    from ..core.errors import Problem, SpecError
     from ..solve.speed_map import speed_map
 
-    problems = []
-    if not (args.speed_from > 0):
-        problems.append(Problem("--from", "must be > 0 [Hz]", args.speed_from))
-    if not (args.speed_to > args.speed_from):
-        problems.append(Problem("--to", "must be greater than --from [Hz]", args.speed_to))
-    if args.points < 2:
-        problems.append(Problem("--points", "must be >= 2", args.points))
-    if problems:
-        raise SpecError(problems)
     text, label = description_text(args.spec)
     tx = parse_text(text, label)
+    args.dof = _dof(args, tx)
     speeds = (np.geomspace(args.speed_from, args.speed_to, args.points) if args.log_spacing
               else np.linspace(args.speed_from, args.speed_to, args.points))
     base = _settings(args)
@@ -124,6 +127,7 @@ def cmd_response(args) -> int:
 
     text, label = description_text(args.spec)
     tx = parse_text(text, label)
+    args.dof = _dof(args, tx)
     settings = _settings(args)
     system = build(tx, settings)
     st = steady_state(tx, settings, args.speed, mesh_harmonics=args.mesh_harmonics,
@@ -200,7 +204,7 @@ def _verify(system, st, dof, args):
 
 def _common(p):
     p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
-    p.add_argument("--dof", default="pinion.y", help="DOF name, e.g. pinion.y (default)")
+    p.add_argument("--dof", help="DOF name such as pinion.y (default: the reference gear's y)")
     p.add_argument("--case", choices=("I", "II", "III", "IV"),
                    help="the paper's Table 5 excitation case instead of the description's own")
     p.add_argument("--damping", type=float, help="mesh damping c_d of every mesh [s]")

@@ -40,6 +40,9 @@ import numpy as np
 
 from ..core.errors import Problem, SpecError
 from ..core.fields import FieldReader
+
+MAX_AMPLITUDE = 1.0      # m: largest error, relief or STE amplitude (docs/excitation.md, "Limits")
+MAX_LENGTH = 1000.0      # m: largest mean contact length or offset
 from .types import (DEFAULT_MAX_MESH_ORDER, FUNCTION_NAMES, MAX_MESH_ORDER, MAX_SHAFT_ORDER,
                     MAX_TABLE_POINTS, ExcitationTable, FourierFunction, FourierTerm, GearErrors,
                     GeometricExcitation, MeshExcitation)
@@ -58,13 +61,13 @@ _INDEX = {"shaft_order", "amplitude", "phase"}
 def _fourier_function(r: FieldReader, d, path) -> FourierFunction | None:
     if r.table(d, path, {"mean", "terms"}) is None:
         return None
-    mean = r.number(d, "mean", path, default=None, unit="m")
+    mean = r.number(d, "mean", path, default=None, lo=-MAX_LENGTH, hi=MAX_LENGTH, unit="m")
     terms = []
     for i, t in enumerate(r.array(d, "terms", path)):
         tp = f"{path}.terms[{i}]"
         if r.table(t, tp, _TERM) is None:
             continue
-        amp = r.number(t, "amplitude", tp, non_negative=True, unit="m")
+        amp = r.number(t, "amplitude", tp, non_negative=True, hi=MAX_AMPLITUDE, unit="m")
         phase = r.number(t, "phase", tp, default=0.0, unit="rad")
         n = r.integer(t, "mesh_order", tp, default=0, minimum=0, maximum=MAX_MESH_ORDER)
         m = r.integer(t, "shaft_order_i", tp, default=0, minimum=-MAX_SHAFT_ORDER,
@@ -90,7 +93,7 @@ def _gear_errors(r: FieldReader, d, path) -> GearErrors:
         if r.table(t, tp, _INDEX) is None:
             continue
         item = (r.integer(t, "shaft_order", tp, default=1, minimum=1, maximum=MAX_SHAFT_ORDER),
-                r.number(t, "amplitude", tp, non_negative=True, unit="m"),
+                r.number(t, "amplitude", tp, non_negative=True, hi=MAX_AMPLITUDE, unit="m"),
                 r.number(t, "phase", tp, default=0.0, unit="rad"))
         # a bad item is reported and kept with its fallbacks (so that modulation_depth, which
         # needs an indexing error, is not reported on its account as well)
@@ -98,14 +101,15 @@ def _gear_errors(r: FieldReader, d, path) -> GearErrors:
     depth = r.number(d, "modulation_depth", path, default=0.0, non_negative=True, below=1.0)
     if depth and not indexing:
         r.bad(f"{path}.modulation_depth", "needs an indexing error to follow", depth)
-    runout = r.number(d, "runout", path, default=0.0, non_negative=True, unit="m")
+    runout = r.number(d, "runout", path, default=0.0, non_negative=True, hi=MAX_AMPLITUDE,
+                      unit="m")
     phase = r.number(d, "runout_phase", path, default=0.0, unit="rad")
     return GearErrors(runout or 0.0, phase or 0.0, tuple(indexing), depth or 0.0)
 
 
 def _geometric(r: FieldReader, d, path) -> GeometricExcitation:
     def length(key):
-        v = r.number(d, key, path, default=0.0, non_negative=True, unit="m")
+        v = r.number(d, key, path, default=0.0, non_negative=True, hi=MAX_AMPLITUDE, unit="m")
         return 0.0 if v is None else v
 
     def angle(key):
@@ -118,7 +122,7 @@ def _geometric(r: FieldReader, d, path) -> GeometricExcitation:
         static_deflection=length("static_deflection"),
         tip_relief=length("tip_relief"),
         tip_relief_length=r.number(d, "tip_relief_length", path, default=None, positive=True,
-                                   unit="base pitches"),
+                                   hi=100.0, unit="base pitches"),
         profile_error=length("profile_error"),
         profile_error_phase=angle("profile_error_phase"),
         gear_i=_gear_errors(r, d.get("gear_i", {}), f"{path}.gear_i"),

@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from ..core.errors import Problem, SpecError
 from ..excitation.functions import mesh_functions, validate_excitation
 from ..excitation.paper_cases import paper_case
@@ -131,7 +133,12 @@ def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) 
         except SpecError as err:
             problems.extend(err.problems)
             continue
-        out[m.name] = (f.contact_length, f.offset, f.ste)
+        series = (f.contact_length, f.offset, f.ste)
+        if not all(np.all(np.isfinite(x.coefficients)) for x in series):
+            problems.append(Problem(f"meshes[{k}].excitation", "gives non-finite mesh functions "
+                                    "(values too large)", m.excitation.model))
+            continue
+        out[m.name] = series
     if problems:
         raise SpecError(problems)
     return out

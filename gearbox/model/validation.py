@@ -110,7 +110,9 @@ def _read_shaft(r: FieldReader, d, path) -> Shaft | None:
             if v is not None:
                 clean_scale[key] = v
     seats = []
-    for k, sd in enumerate(r.array(d, "gears", path)):
+    seat_items = r.array(d, "gears", path)
+    bearing_items = r.array(d, "bearings", path)
+    for k, sd in enumerate(seat_items):
         sp = f"{path}.gears[{k}]"
         sd = r.table(sd, sp, ("gear", "position")) or {}
         gname = r.string(sd, "gear", sp)
@@ -120,10 +122,10 @@ def _read_shaft(r: FieldReader, d, path) -> Shaft | None:
             pos = None
         if gname is not None and pos is not None:
             seats.append(GearSeat(gname, pos))
-    if not d.get("gears"):
+    if isinstance(d.get("gears"), list) and not seat_items or "gears" not in d:
         r.bad(f"{path}.gears", "a shaft must carry at least one gear", d.get("gears"))
     bearings = []
-    for k, bd in enumerate(r.array(d, "bearings", path)):
+    for k, bd in enumerate(bearing_items):
         bp = f"{path}.bearings[{k}]"
         bd = r.table(bd, bp, ("position", "stiffness")) or {}
         pos = r.number(bd, "position", bp, non_negative=True, unit="m")
@@ -146,14 +148,14 @@ def _read_shaft(r: FieldReader, d, path) -> Shaft | None:
     if close:
         r.bad(f"{path}.gears", f"gear seats and bearings must coincide or lie at least "
               f"{_MIN_SPACING:g} m apart", list(close[0]))
-    n_bearings = len(r.array(d, "bearings", path))
+    n_bearings = len(bearing_items)
     if n_bearings < 2 and model == "fe" and n_bearings == len(bearings):
         r.bad(f"{path}.bearings", "needs at least two bearings (a shaft on one bearing is a "
               "mechanism)", n_bearings)
     if model == "paper":
-        if len(d.get("gears") or []) != 1 or n_bearings != 2:
+        if len(seat_items) != 1 or n_bearings != 2:
             r.bad(f"{path}.model", "'paper' (eq. 19) needs exactly one gear between two bearings",
-                  f"{len(d.get('gears') or [])} gear(s), {n_bearings} bearing(s)")
+                  f"{len(seat_items)} gear(s), {n_bearings} bearing(s)")
         elif len(seats) == 1 and len(bearings) == 2:
             lo, hi = sorted(b.position for b in bearings)
             if not lo < seats[0].position < hi:
@@ -238,16 +240,17 @@ def transmission_from_dict(data: dict[str, Any], source: str = "",
     _check_names(r, "gears", [g.name for g in gears])
     _check_names(r, "shafts", [s.name for s in shafts])
     _check_names(r, "meshes", [m.name for m in meshes])
-    name = data.get("name", "transmission")
-    if not isinstance(name, str):
-        r.bad("name", "must be a string", name)
-        name = "transmission"
-    ref = data.get("reference_gear", "")
-    tx = Transmission(name=name, gears=tuple(gears), shafts=tuple(shafts), meshes=tuple(meshes),
+    name = r.string(data, "name", "", default="transmission", max_length=MAX_NAME_LENGTH)
+    ref = r.string(data, "reference_gear", "", default="", max_length=MAX_NAME_LENGTH)
+    if not isinstance(data.get("description", ""), str):
+        r.bad("description", "must be a string", data.get("description"))
+    tx = Transmission(name=name or "transmission", gears=tuple(gears), shafts=tuple(shafts), meshes=tuple(meshes),
                       reference_gear=ref if isinstance(ref, str) else "",
                       description=str(data.get("description", "")))
     if not problems:
         problems.extend(check_transmission(tx))
+    if not problems:
+        problems.extend(check_shafts(tx))
     if not problems:
         problems.extend(check_excitations(tx))
     if problems:
@@ -255,14 +258,74 @@ def transmission_from_dict(data: dict[str, Any], source: str = "",
     return tx
 
 
+# Largest base order (harmonic of the common period) of a mesh function: its Fourier series and
+# samples are dense up to it, so this bounds the memory of one mesh to some tens of MB.
+MAX_BASE_ORDER = 1 << 20
+
+
+def _highest_base_order(exc, kin) -> int:
+    if exc.model == "constant":
+        return 0
+    if exc.model == "fourier":
+        return max((abs(kin.base_order(t.mesh_order, t.shaft_order_i, t.shaft_order_j))
+                    for _, f in exc.fourier for t in f.terms), default=0)
+    if exc.model == "table":
+        return exc.table.max_mesh_order * kin.mesh_order
+    if exc.model == "geometric":
+        geo = exc.geometric
+        shafts = [m for m, _, _ in geo.gear_i.indexing] + [m for m, _, _ in geo.gear_j.indexing]
+        return max(geo.max_mesh_order * kin.mesh_order,
+                   max(shafts, default=1) * max(kin.shaft_order_i, kin.shaft_order_j))
+    return 0
+
+
 def check_excitations(tx: Transmission) -> list:
-    """Excitation rules that need the mesh kinematics (table span, relief length, Gamma > 0)."""
+    """Excitation rules that need the mesh kinematics (size, table span, relief length,
+    Gamma > 0)."""
     from ..excitation.functions import validate_excitation
     from .settings import mesh_kinematics  # local: settings builds on the validated train
 
     out = []
-    for m in tx.meshes:
-        out.extend(validate_excitation(m.excitation, mesh_kinematics(tx, m)))
+    for k, m in enumerate(tx.meshes):
+        kin = mesh_kinematics(tx, m)
+        top = _highest_base_order(m.excitation, kin)
+        if top > MAX_BASE_ORDER:
+            out.append(Problem(f"meshes[{k}].excitation", f"needs harmonics up to {top} of the "
+                               f"common period ({kin.period_revs} reference revolutions, mesh "
+                               f"order 1 = harmonic {kin.mesh_order}); at most {MAX_BASE_ORDER} "
+                               "(lower max_mesh_order or the orders, or choose tooth numbers "
+                               "with a shorter common period)", top))
+            continue
+        out.extend(validate_excitation(m.excitation, kin))
+    return out
+
+
+def check_shafts(tx: Transmission) -> list:
+    """Every shaft's condensed stiffness must be finite and positive semi-definite (a
+    stiffness_scale on one term can make it indefinite: that is an error, never a rigid mode)."""
+    import numpy as np
+
+    from .assembly import shaft_matrix  # local: the assembly builds on the validated train
+
+    out = []
+    for k, s in enumerate(tx.shafts):
+        path = f"shafts[{k}].stiffness_scale" if s.stiffness_scale else f"shafts[{k}]"
+        try:
+            with np.errstate(all="ignore"):
+                _, K = shaft_matrix(s)
+        except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError) as err:
+            out.append(Problem(f"shafts[{k}]", f"shaft stiffness cannot be condensed ({err})",
+                               s.name))
+            continue
+        if not np.all(np.isfinite(K)):
+            out.append(Problem(f"shafts[{k}]", "shaft stiffness is not finite", s.name))
+            continue
+        lam = np.linalg.eigvalsh(K)
+        scale = max(float(np.max(np.abs(lam))), 1e-300)
+        if lam[0] < -1e-9 * scale:
+            out.append(Problem(path, "makes the shaft stiffness indefinite (a negative "
+                               "eigenvalue: no real shaft; a calibration must scale coupled "
+                               "terms together)", float(lam[0])))
     return out
 
 
