@@ -160,6 +160,15 @@ class StepPoint(NamedTuple):
     mesh_values: tuple | None
 
 
+def _fingerprint(inputs) -> tuple:
+    """The bytes of the host's input arrays (None stays None; anything else than an array is
+    never equal, so it is checked again). The inputs object is frozen, so its arrays keep their
+    dtype and shape: their bytes alone tell whether the values changed."""
+    t, e = inputs.torque, inputs.ste
+    return (None if t is None else t.tobytes() if isinstance(t, np.ndarray) else object(),
+            None if e is None else e.tobytes() if isinstance(e, np.ndarray) else object())
+
+
 def _frozen(a) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.flags.writeable = False
@@ -334,7 +343,7 @@ class Stepper:
         self._cd0 = self._cd[0::2].copy()
         self._end_array = (None, None)    # (mesh_values tuple, the same as an array)
         self._w_at = (None, None)         # (state x, W2 @ x)
-        self._checked = (None, None)      # (raw inputs, their checked copy), see _check
+        self._checked = (None, None, None)   # (raw inputs, checked copy, fingerprint): _check
         zero_inputs = StepInputs(0.0, _frozen(np.zeros(self.n_gears)),
                                  _frozen(np.zeros(self.n_mesh)))
         self._initial = StepperState(method, float(t0), float(theta0), _frozen(x0[0]),
@@ -449,16 +458,20 @@ class Stepper:
             problems.append(("t_target", f"must be greater than the current time t = "
                              f"{t!r} s (step {t_target - t!r} s)", t_target))
         if not problems and inputs is self._checked[0]:
-            # the same frozen inputs as last time (an FMU holding its inputs): already checked;
-            # only safe because the check cached them only when their arrays are read-only
-            return self._checked[1]
+            # the same inputs object as last time (an FMU holding its inputs): reuse the checked
+            # copy only while the arrays still hold the checked values. A read-only array can be
+            # a view of a mutable base that the host changes in place, so read-only is no
+            # guarantee; comparing n_gears + n_mesh numbers is cheap (a few microseconds), and
+            # equal values are finite and of the right length, as checked. Bytes, not
+            # np.array_equal: ten times cheaper on the FMU's per-step path.
+            _, checked, fingerprint = self._checked
+            if _fingerprint(inputs) == fingerprint:
+                return checked
         raw = inputs
         inputs = self._normalized(inputs, problems, "inputs")
         if problems:
             raise SpecError(problems)
-        if all(a is None or (isinstance(a, np.ndarray) and not a.flags.writeable)
-               for a in (raw.torque, raw.ste)):
-            self._checked = (raw, inputs)
+        self._checked = (raw, inputs, _fingerprint(raw))
         return inputs
 
     def _normalized(self, inputs, problems: list, path: str) -> StepInputs | None:
