@@ -11,9 +11,17 @@ from __future__ import annotations
 import argparse
 import sys
 
-from gearbox.cli.main import print_problems
-from gearbox.core.errors import GearboxError, SpecError
-from gearbox.fmi.build import DEFAULT_DESCRIPTION, build_fmu, fmu_sha256
+try:
+    from gearbox.cli.main import print_problems
+    from gearbox.core.errors import GearboxError, SpecError
+    from gearbox.fmi.build import DEFAULT_DESCRIPTION, build_fmu, fmu_sha256
+    import pythonfmu  # noqa: F401 - the build needs it; say so here rather than half-way
+except ModuleNotFoundError as missing:
+    # a Python without the project's dependencies: say what to run instead of a traceback
+    sys.exit(f"build_fmu.py: this Python ({sys.executable}) lacks {missing.name!r}, which "
+             "the FMU build needs.\nRun, in this folder:\n    make install\n    "
+             ".venv/bin/python build_fmu.py\n(or: python -m pip install -e . in the Python "
+             "you want to use)")
 
 
 def main(argv=None) -> int:

@@ -165,8 +165,11 @@ def outcome(d: dict, *, modes: bool = True) -> tuple[str, str]:
     from gearbox.model.validation import transmission_from_dict
     from gearbox.solve.modes import modal_analysis
 
+    import warnings
     try:
-        tx = transmission_from_dict(d, base_dir=str(ROOT / "examples"))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)     # contact_length disagreements
+            tx = transmission_from_dict(d, base_dir=str(ROOT / "examples"))
         system = build(tx)
         M, K = system.M, system.mean_stiffness()
         if not (np.all(np.isfinite(M)) and np.all(np.isfinite(K))):

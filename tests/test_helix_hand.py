@@ -176,7 +176,82 @@ def test_mirror_and_swap_hands_leaves_frequencies_unchanged():
 
 
 def test_helical_example_is_the_right_hand_pinion():
-    """The example loads with the corrected hand; its first elastic mode (1030.5 Hz) moved by
-    -0.91 % from the reversed-hand 1040.0 Hz."""
+    """The example loads with the corrected hand: its first elastic mode is 1029.28 Hz (1040.0 Hz
+    with the reversed hand; 1030.46 Hz when modes used the description's contact_length 0.05 m
+    instead of the geometric model's mean, 0.04846 m, that every command now uses)."""
     f = modal_analysis(load(EXAMPLE)).frequencies_hz
-    assert f[1] == pytest.approx(1030.46, abs=0.01)
+    assert f[1] == pytest.approx(1029.28, abs=0.01)
+
+
+@pytest.mark.parametrize("flank, leading", [(1, True), (-1, False)])
+def test_flank_plus_one_is_the_leading_face_of_a_counterclockwise_driver(flank, leading):
+    """The involute through the pitch point with normal l(flank): for flank +1 its polar angle
+    decreases as the radius grows (the face of a tooth whose body lies clockwise of the pitch
+    point, i.e. the face leading in a counterclockwise rotation, the one a counterclockwise
+    driver pushes with); for flank -1 it is the trailing face."""
+    d = pair_dict(helix=0.0, pressure=20.0)
+    d["meshes"][0]["flank"] = flank
+    tx = transmission_from_dict(d)
+    g = mesh_geometry(tx, tx.meshes[0])
+    pinion = tx.gear("pinion")
+    P = pinion.pitch_radius * g.e
+    S, gamma0 = helicoid(pinion.pitch_radius, pinion.base_radius, 0.0, P, g.l)
+    # the point of the involute 1 % further out
+    outward = [S(gamma0 + s * 1e-3, 0.0) for s in (-1, 1)]
+    X = max(outward, key=lambda x: np.linalg.norm(x))
+    turn = math.atan2(np.cross(P, X)[2], np.dot(P, X))
+    assert (turn < 0) == leading
+
+
+def test_loaded_flanks_alternate_through_an_idler_and_flipping_one_moves_modes():
+    import tomllib
+
+    from gearbox.model.kinematics import loaded_flanks
+    path = Path(__file__).parents[1] / "examples" / "idler_train.toml"
+    tx = load(path)
+    assert loaded_flanks(tx, 50.0) == {"input-idler": 1, "idler-output": -1}
+    assert loaded_flanks(tx, -50.0) == {"input-idler": -1, "idler-output": 1}
+    assert all(m.flank == loaded_flanks(tx, 1.0)[m.name] for m in tx.meshes)
+    d = tomllib.loads(path.read_text())
+    d["meshes"][1]["flank"] = 1
+    f0 = modal_analysis(tx).frequencies_hz
+    f1 = modal_analysis(transmission_from_dict(d)).frequencies_hz
+    assert np.max(np.abs(f1[1:] / f0[1:] - 1)) > 1e-3
+    # gears on one shaft pass the sense on: configuration 3's countershaft
+    tx3 = load("config3")
+    flanks = loaded_flanks(tx3, 1.0)
+    first, second = (flanks[m.name] for m in tx3.meshes)
+    assert first == 1 and second == -1
+
+
+def test_profile_shifted_pair_at_a_non_standard_centre_distance():
+    """A centre distance 2 % above standard: the line of action stays tangent to both base
+    circles, the operating pitch radii add up to the centre distance and the layout uses it;
+    within 1e-6 relative it is the standard centre distance; below the base circles' sum it is
+    an error."""
+    from gearbox.core.errors import SpecError
+    from gearbox.model.kinematics import layout
+    d = pair_dict(pressure=20.0)
+    tx0 = transmission_from_dict(d)
+    gi, gj = tx0.gear("pinion"), tx0.gear("wheel")
+    standard = gi.pitch_radius + gj.pitch_radius
+    d["meshes"][0]["centre_distance"] = 1.02 * standard
+    tx = transmission_from_dict(d)
+    g = mesh_geometry(tx, tx.meshes[0])
+    assert g.r_i + g.r_j == pytest.approx(1.02 * standard, rel=1e-12)
+    # distance of each centre from the line of action through the pitch point = its base radius
+    P = g.r_i * g.e
+    centre_j = (g.r_i + g.r_j) * g.e
+    for c, rb in ((np.zeros(3), gi.base_radius), (centre_j, gj.base_radius)):
+        arm = np.linalg.norm(np.cross(c - P, g.l / np.linalg.norm(g.l)))
+        assert arm == pytest.approx(rb, rel=1e-12)
+    assert math.cos(g.pressure_angle) == pytest.approx(
+        (gi.base_radius + gj.base_radius) / (1.02 * standard), rel=1e-12)
+    pos = layout(tx)
+    assert np.linalg.norm(pos["wheel"] - pos["pinion"]) == pytest.approx(1.02 * standard)
+    d["meshes"][0]["centre_distance"] = standard * (1 + 5e-7)      # within the tolerance
+    near = transmission_from_dict(d)
+    assert mesh_geometry(near, near.meshes[0]).r_i == gi.pitch_radius
+    d["meshes"][0]["centre_distance"] = 0.99 * (gi.base_radius + gj.base_radius)
+    with pytest.raises(SpecError, match="must exceed the sum of the base radii"):
+        transmission_from_dict(d)

@@ -56,8 +56,10 @@ def test_problem_names_rule_and_value(pair):
     (lambda d: d["gears"][0].__setitem__("colour", "red"), "gears[0].colour", "unknown field"),
     (lambda d: d["meshes"][0].__setitem__("flank", 2), "meshes[0].flank", "+1 or -1"),
     (lambda d: d["meshes"].clear(), "meshes", "disconnected"),
-    (lambda d: d["meshes"][0].__setitem__("centre_distance", 0.07), "meshes[0].centre_distance",
-     "do not fit"),
+    # below the sum of the base radii no profile shift makes them fit (0.07 m, above the
+    # standard 0.061 m, is now a profile-shifted pair at 35 deg operating pressure angle)
+    (lambda d: d["meshes"][0].__setitem__("centre_distance", 0.05), "meshes[0].centre_distance",
+     "must exceed the sum of the base radii"),
     (lambda d: d["shafts"][0]["bearings"].pop(), "shafts[0].bearings", "at least two bearings"),
 ])
 def test_rules(pair, mutate, path, words):

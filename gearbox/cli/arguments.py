@@ -105,6 +105,10 @@ def problems(args) -> list:
                 out.append(Problem("--duration", f"gives {f * d:.3g} revolutions of the "
                                    f"reference gear at --speed {f:g} Hz; at most "
                                    f"{MAX_REVOLUTIONS:g}", d))
+    if "torque" in a and a["torque"] is not None:
+        _number(out, "--torque", a["torque"], unit="N m")
+        if is_finite_number(a["torque"]) and a["torque"] == 0:
+            out.append(Problem("--torque", "must be non-zero (its sign picks the flanks)", 0.0))
     if "rtol" in a:
         _number(out, "--rtol", a["rtol"], lo=0.0)
     for flag, key, suffix in (("--json", "json", None), ("--csv", "csv", None),

@@ -32,6 +32,15 @@ def cmd_check(args) -> int:
         x, y = centres[g.name]
         print(f"  {g.name}: centre ({x * 1e3:.3f}, {y * 1e3:.3f}) mm, speed ratio "
               f"{ratios[g.name]} (reference {tx.reference})")
+    if args.torque is not None:
+        from ..model.kinematics import loaded_flanks
+        sense = "counterclockwise" if args.torque > 0 else "clockwise"
+        print(f"  loaded flanks for a {sense} torque of {abs(args.torque):g} N m on "
+              f"{tx.reference} (docs/description.md, 'Hand, flank and axial thrust'):")
+        for m, (name, f) in zip(tx.meshes, loaded_flanks(tx, args.torque).items()):
+            note = "" if f is None or f == m.flank else \
+                f"  <- the description has flank = {m.flank:+d}"
+            print(f"    {name}: flank {'?' if f is None else f'{f:+d}'}{note}")
     return 0
 
 
@@ -69,6 +78,9 @@ def cmd_demo(args) -> int:
 def _register_core(sub):
     p = sub.add_parser("check", help="validate a transmission description")
     p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
+    p.add_argument("--torque", type=float,
+                   help="driving torque on the reference gear [N m], + counterclockwise about "
+                        "+z: print the flank each mesh loads")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("modes", help="natural frequencies and mode types (eq. 30)")
     p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
@@ -104,7 +116,13 @@ def print_problems(prefix: str, err: SpecError) -> None:
         print(f"  {p}", file=sys.stderr)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"warning: {message}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
+    import warnings
+    warnings.showwarning = _show_warning      # one plain line per warning, no source line
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

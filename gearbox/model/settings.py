@@ -25,6 +25,7 @@ from ..excitation.paper_cases import paper_case
 from ..excitation.types import MeshKinematics
 from .assembly import build_system, contact_ratio, mesh_base_orders
 from .description import Mesh, Transmission
+from .kinematics import operating_geometry
 
 MODELS = ("LTV", "LTI")
 CASES = ("I", "II", "III", "IV")
@@ -105,7 +106,8 @@ def mesh_kinematics(tx: Transmission, mesh: Mesh):
                           face_width=width, contact_ratio=eps,
                           nominal_contact_length=mesh.contact_length, nominal_offset=mesh.offset,
                           overlap_ratio=width * math.tan(beta_b) / base_pitch,
-                          base_helix_angle=beta_b, pressure_angle=gi.transverse_pressure_angle,
+                          base_helix_angle=beta_b,
+                          pressure_angle=operating_geometry(tx, mesh)[2],
                           name=mesh.name)
 
 

@@ -6,12 +6,14 @@ first, then cross-element rules (references, fit of meshing gears, layout loops,
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from ..core.errors import Problem, SpecError
 from ..core.fields import FieldReader, is_finite_number
 from ..excitation.schema import excitation_from_dict
 from ..excitation.types import MeshExcitation
+from .kinematics import CENTRE_DISTANCE_RTOL
 from .description import (MAX_NAME_LENGTH, MAX_TEETH, SHAFT_TERMS, Bearing, Gear, GearSeat, Mesh,
                           Shaft, Transmission)
 
@@ -282,7 +284,7 @@ def _highest_base_order(exc, kin) -> int:
 def check_excitations(tx: Transmission) -> list:
     """Excitation rules that need the mesh kinematics (size, table span, relief length,
     Gamma > 0)."""
-    from ..excitation.functions import validate_excitation
+    from ..excitation.functions import mesh_functions, validate_excitation
     from .settings import mesh_kinematics  # local: settings builds on the validated train
 
     out = []
@@ -296,8 +298,28 @@ def check_excitations(tx: Transmission) -> list:
                                "(lower max_mesh_order or the orders, or choose tooth numbers "
                                "with a shorter common period)", top))
             continue
-        out.extend(validate_excitation(m.excitation, kin))
+        found = validate_excitation(m.excitation, kin)
+        out.extend(found)
+        if not found:
+            _warn_mean_disagrees(k, m, mesh_functions(m.excitation, kin))
     return out
+
+
+MEAN_TOLERANCE = 0.01    # relative: contact_length against the excitation's mean contact length
+
+
+def _warn_mean_disagrees(k: int, m: Mesh, functions) -> None:
+    """One mean system: every command uses the time average of the excitation's own contact
+    length; a description whose ``contact_length`` says otherwise gets a warning."""
+    import warnings
+
+    mean = float(functions.contact_length.mean)
+    if abs(mean - m.contact_length) > MEAN_TOLERANCE * m.contact_length:
+        warnings.warn(f"meshes[{k}].contact_length: {m.contact_length:.6g} m differs from the "
+                      f"mean contact length of its excitation, {mean:.6g} m, by "
+                      f"{100 * abs(mean / m.contact_length - 1):.1f} %; every command uses "
+                      f"the excitation's mean (docs/description.md, 'One mean system'): set "
+                      f"contact_length = {mean:.6g}", UserWarning, stacklevel=4)
 
 
 def check_shafts(tx: Transmission) -> list:
@@ -377,10 +399,20 @@ def check_transmission(tx: Transmission) -> list:
                                "opposite hand (beta_i = -beta_j)",
                                (gi.helix_angle_deg, gj.helix_angle_deg)))
         if m.centre_distance is not None:
-            fit = gi.pitch_radius + gj.pitch_radius
-            if abs(m.centre_distance - fit) > 1e-6 * fit:
-                out.append(Problem(f"{p}.centre_distance", f"gears do not fit: the sum of their "
-                                   f"operating pitch radii is {fit:.9g} m", m.centre_distance))
+            # within CENTRE_DISTANCE_RTOL of the standard: standard; otherwise profile-shifted
+            # gears whose base circles must stay apart, at an operating pressure angle <= 45 deg
+            base = gi.base_radius + gj.base_radius
+            standard = gi.pitch_radius + gj.pitch_radius
+            a = m.centre_distance
+            if abs(a - standard) > CENTRE_DISTANCE_RTOL * standard:
+                if a <= base * (1 + 1e-9):
+                    out.append(Problem(f"{p}.centre_distance", f"must exceed the sum of the base "
+                                       f"radii {base:.9g} m (standard centre distance "
+                                       f"{standard:.9g} m)", a))
+                elif math.degrees(math.acos(base / a)) > 45.0:
+                    out.append(Problem(f"{p}.centre_distance", f"gives an operating pressure "
+                                       f"angle of {math.degrees(math.acos(base / a)):.1f} deg "
+                                       f"(> 45; standard centre distance {standard:.9g} m)", a))
         if abs(gi.pressure_angle_deg - gj.pressure_angle_deg) > 1e-9:
             out.append(Problem(f"{p}.gears", "meshing gears need the same pressure angle",
                                (gi.pressure_angle_deg, gj.pressure_angle_deg)))

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.assembly import (assemble_mass, assemble_mesh, assemble_support, dof_names,
-                       mesh_mean_S, mesh_w_rows)
+from ..model.assembly import dof_names
+from ..model.settings import ModelSettings, build
 from ..model.kinematics import mesh_geometry
 from ..model.modal import modal_split
 from ..model.description import Transmission
@@ -86,11 +86,13 @@ def _loa_directions(tx: Transmission) -> dict[str, np.ndarray]:
 
 def modal_analysis(tx: Transmission) -> ModalResult:
     """Natural frequencies, shapes and classification of a train (eq. 30, §4)."""
-    M = assemble_mass(tx)
-    Ksb = assemble_support(tx)
+    # the one mean system of every command: the time average of the description's own mesh
+    # functions (LTVSystem.time_averaged; docs/description.md, "One mean system")
+    system = build(tx, ModelSettings(model="LTI"))
+    M, Ksb = system.M, system.K_support
     # per mesh only W (2 x n) and S (2 x 2): its strain energy is (W v)^T S (W v)
-    Ws = {m.name: (mesh_w_rows(tx, m), mesh_mean_S(m)) for m in tx.meshes}
-    K = Ksb + assemble_mesh(tx)
+    Ws = {t.name: (t.W, t.S_mean()) for t in system.meshes}
+    K = system.mean_stiffness()
     split = modal_split(M, K, dof_names(tx))
     lam, phi, n_rigid = split.omega2, split.shapes, split.n_rigid
     loa = _loa_directions(tx)
