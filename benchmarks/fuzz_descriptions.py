@@ -63,7 +63,9 @@ def main() -> int:
         print(s, flush=True)
         lines.append(s)
 
-    # baseline: the unmutated examples, same pipeline, same run
+    # baseline: the unmutated examples, same pipeline, same run (after one warm-up pass)
+    for _, d in ex:
+        timed_outcome(d)
     t0 = time.perf_counter()
     for _, d in ex:
         kind, detail, _ = timed_outcome(d)

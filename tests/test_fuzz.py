@@ -85,7 +85,9 @@ BAD_ARGS = [
     ["simulate", "config1", "--speed", "30", "--duration", "1", "--step", "2", "--log", "x.mcap"],
     ["simulate", "config1", "--speed", "30", "--duration", "100", "--step", "1e-9", "--log", "x.mcap"],
     ["replay", "missing.mcap", "--rtol", "nan"], ["modes", "nonexistent.toml"],
-    ["check", ""], ["paper", "--out", ""],
+    ["check", ""], ["paper", "--out", ""], ["demo", "--out", " "], ["log", "info", ""],
+    ["log", "recover", "missing.mcap", ""], ["log", "plot", "missing.mcap", "--out", ""],
+    ["check", "config1", "--torque", "0"], ["check", "config1", "--torque", "nan"],
 ]
 
 

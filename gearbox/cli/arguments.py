@@ -113,7 +113,7 @@ def problems(args) -> list:
         _number(out, "--rtol", a["rtol"], lo=0.0)
     for flag, key, suffix in (("--json", "json", None), ("--csv", "csv", None),
                               ("--plot", "plot", ".png"), ("--log", "log", None),
-                              ("--out", "out", None)):
+                              ("--out", "out", None), ("SRC", "src", None), ("DST", "dst", None)):
         v = a.get(key)
         if isinstance(v, str):
             _file(out, flag, v, suffix)
