@@ -255,3 +255,14 @@ def test_profile_shifted_pair_at_a_non_standard_centre_distance():
     d["meshes"][0]["centre_distance"] = 0.99 * (gi.base_radius + gj.base_radius)
     with pytest.raises(SpecError, match="must exceed the sum of the base radii"):
         transmission_from_dict(d)
+
+
+def test_check_states_the_loaded_flanks(capsys):
+    from gearbox.cli.main import main
+    path = Path(__file__).parents[1] / "examples" / "idler_train.toml"
+    assert main(["check", str(path), "--torque", "50"]) == 0
+    out = capsys.readouterr().out
+    assert "input-idler: flank +1\n" in out and "idler-output: flank -1\n" in out
+    assert main(["check", str(path), "--torque", "-50"]) == 0
+    out = capsys.readouterr().out
+    assert "input-idler: flank -1  <- the description has flank = +1" in out

@@ -39,7 +39,9 @@ def cmd_check(args) -> int:
               f"{tx.reference} (docs/description.md, 'Hand, flank and axial thrust'):")
         for m, (name, f) in zip(tx.meshes, loaded_flanks(tx, args.torque).items()):
             note = "" if f is None or f == m.flank else \
-                f"  <- the description has flank = {m.flank:+d}"
+                f"  <- the description has flank = {m.flank:+d}" + (
+                    " (pressure angle 0: both flanks are the same line)"
+                    if tx.gear(m.gears[0]).pressure_angle_deg == 0 else "")
             print(f"    {name}: flank {'?' if f is None else f'{f:+d}'}{note}")
     return 0
 
@@ -97,7 +99,18 @@ def _register_core(sub):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gearbox", description=__doc__.splitlines()[0])
+    from . import arguments as a
+    parser = argparse.ArgumentParser(
+        prog="gearbox", description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=f"limits, checked before any work: speeds 0 < f <= {a.MAX_SPEED_HZ:g} Hz; "
+               f"speedmap --points 2-{a.MAX_MAP_POINTS}; response --points 4-"
+               f"{a.MAX_TIME_POINTS}, --top 1-{a.MAX_TOP}, --periods 1-{a.MAX_PERIODS};\n"
+               f"harmonics 0-{a.MAX_HARMONICS} with (n_m + 1)(2 n_s + 1)^2 <= "
+               f"{a.MAX_HARMONIC_ORDERS}; --damping 0-1 s; simulate --duration <= "
+               f"{a.MAX_DURATION_S:g} s, <= {a.MAX_STEPS:g} steps and <= "
+               f"{a.MAX_REVOLUTIONS:g} revolutions;\ndescription limits: docs/description.md "
+               "and docs/excitation.md ('Limits')")
     from ..core.version import VERSION
     parser.add_argument("--version", action="version", version=f"gearbox {VERSION}")
     sub = parser.add_subparsers(dest="command", required=True)

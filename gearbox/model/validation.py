@@ -13,7 +13,7 @@ from ..core.errors import Problem, SpecError
 from ..core.fields import FieldReader, is_finite_number
 from ..excitation.schema import excitation_from_dict
 from ..excitation.types import MeshExcitation
-from .kinematics import CENTRE_DISTANCE_RTOL
+from .kinematics import CENTRE_DISTANCE_RTOL, layout
 from .description import (MAX_NAME_LENGTH, MAX_TEETH, SHAFT_TERMS, Bearing, Gear, GearSeat, Mesh,
                           Shaft, Transmission)
 
@@ -451,8 +451,6 @@ def check_transmission(tx: Transmission) -> list:
 
 def _check_layout(tx: Transmission) -> list:
     """Gear centres from the mesh angles and centre distances must close every loop."""
-    from .kinematics import layout  # local: kinematics imports this module
-
     try:
         layout(tx)
     except SpecError as err:
