@@ -53,11 +53,15 @@ def problems(args) -> list:
     out: list = []
     a = vars(args)
     if "speed_from" in a:
-        _number(out, "--from", a["speed_from"], lo=0.0, lo_open=True, hi=MAX_SPEED_HZ, unit="Hz")
-        _number(out, "--to", a["speed_to"], lo=0.0, lo_open=True, hi=MAX_SPEED_HZ, unit="Hz")
+        # a speed map starts above standstill; a Campbell diagram may start at 0 (in its units)
+        standstill = a.get("command") != "speedmap"
+        hi = None if standstill else MAX_SPEED_HZ
+        unit = "" if standstill else "Hz"
+        _number(out, "--from", a["speed_from"], lo=0.0, lo_open=not standstill, hi=hi, unit=unit)
+        _number(out, "--to", a["speed_to"], lo=0.0, lo_open=True, hi=hi, unit=unit)
         if is_finite_number(a["speed_from"]) and is_finite_number(a["speed_to"]) \
                 and not a["speed_to"] > a["speed_from"]:
-            out.append(Problem("--to", f"must be greater than --from ({a['speed_from']:g} Hz)",
+            out.append(Problem("--to", f"must be greater than --from ({a['speed_from']:g})",
                                a["speed_to"]))
         _integer(out, "--points", a["points"], 2, MAX_MAP_POINTS)
     elif "points" in a and a.get("command") == "response":
@@ -112,7 +116,8 @@ def problems(args) -> list:
     if "rtol" in a:
         _number(out, "--rtol", a["rtol"], lo=0.0)
     for flag, key, suffix in (("--json", "json", None), ("--csv", "csv", None),
-                              ("--plot", "plot", ".png"), ("--log", "log", None),
+                              ("--plot", "plot", ".png" if a.get("command") in
+                               ("speedmap", "response") else None), ("--log", "log", None),
                               ("--out", "out", None), ("SRC", "src", None), ("DST", "dst", None)):
         v = a.get(key)
         if isinstance(v, str):

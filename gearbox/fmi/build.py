@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import datetime
 import hashlib
-import importlib.util
 import json
 import shutil
 import subprocess
@@ -27,12 +26,11 @@ from pathlib import Path
 
 from ..io.description_file import description_text, parse_text, text_hash
 from ..core.errors import GearboxError, Problem, SpecError
+from .source_files import SOURCES
 
 __all__ = ["GEARBOX_FMU_SCRIPT", "MODULE_NAME", "BUILD_INFO", "DESCRIPTION_FILE", "build_fmu",
            "fmu_sha256", "write_build_info"]
 
-# fmu_src/ of the source tree, installed as the package data ``gearbox.fmi.sources``
-SOURCES = Path(importlib.util.find_spec("gearbox.fmi.sources").submodule_search_locations[0])
 GEARBOX_FMU_SCRIPT = SOURCES / "gearbox_fmu.py"
 MODULE_NAME = "gearbox_fmu_slave"
 BUILD_INFO = "gearbox_fmu.json"
@@ -162,4 +160,5 @@ def build_fmu(dest="dist", description: str | Path = DEFAULT_DESCRIPTION,
     fmu = dest / "Gearbox.fmu"
     if not fmu.is_file():
         raise GearboxError(f"the build printed no FMU at {fmu}:\n{completed.stdout}")
-    return fmu
+    from .native import install_native_layer
+    return install_native_layer(fmu)

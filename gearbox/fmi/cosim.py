@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import GearboxError, Problem, SpecError
-from .build import SOURCES
+from .source_files import SOURCES
 
 __all__ = ["CosimulationError", "build_python_fmu", "build_signal_source_fmu",
            "run_with_second_master", "run_with_fmpy", "SIGNAL_SOURCE_SCRIPT"]
@@ -122,7 +122,8 @@ def build_python_fmu(script, dest_dir, module_name: str | None = None,
         fmu = dest_dir / fmu.name
     if not fmu.is_file():
         raise CosimulationError(f"building {script.name} printed no FMU path:\n{completed.stdout}")
-    return fmu
+    from .native import install_native_layer
+    return install_native_layer(fmu)
 
 
 def build_signal_source_fmu(dest_dir) -> Path:

@@ -24,7 +24,7 @@ _MAX_LENGTH = 1000.0            # m: shaft lengths, diameters, face widths, cont
 _MIN_LENGTH = 1e-6              # m: smallest diameter, module, face width, contact length
 _MIN_SPACING = 1e-6             # m: distinct positions on one shaft (a shorter beam element is
                                 #    a numerical accident, not a design)
-_MODULUS = (1e6, 1e13)          # Pa: Young's and shear moduli
+_MODULUS = (1e6, 1e21)          # Pa: Young's and shear moduli (1e21: the rigid limit)
 _DENSITY = (1.0, 1e5)           # kg/m^3
 _MASS = (1e-9, 1e9)             # kg
 _INERTIA = (1e-15, 1e12)        # kg m^2
@@ -36,7 +36,7 @@ _GEAR_KEYS = ("name", "teeth", "face_width", "helix_angle_deg", "pressure_angle_
               "mass", "diametral_inertia", "polar_inertia")
 _SHAFT_KEYS = ("name", "length", "outer_diameter", "inner_diameter", "area", "second_moment",
                "youngs_modulus", "shear_modulus", "gears", "bearings", "model", "torsion",
-               "stiffness_scale")
+               "stiffness_scale", "density", "element_length", "shear_factor")
 _MESH_KEYS = ("name", "gears", "angle_deg", "stiffness_per_length", "stiffness", "contact_length",
               "offset", "flank", "damping", "excitation", "centre_distance")
 
@@ -100,7 +100,13 @@ def _read_shaft(r: FieldReader, d, path) -> Shaft | None:
                  unit="Pa")
     G = r.number(d, "shear_modulus", path, default=7.96e10, lo=_MODULUS[0], hi=_MODULUS[1],
                  unit="Pa")
-    model = r.string(d, "model", path, default="fe", choices=("fe", "paper"))
+    model = r.string(d, "model", path, default="fe", choices=("fe", "paper", "timoshenko"))
+    fe_kw = {"density": r.number(d, "density", path, default=7850.0, lo=_DENSITY[0],
+                                 hi=_DENSITY[1], unit="kg/m^3"),
+             "element_length": r.number(d, "element_length", path, default=None,
+                                        lo=_MIN_LENGTH, hi=_MAX_LENGTH, unit="m"),
+             "shear_factor": r.number(d, "shear_factor", path, default=None, positive=True,
+                                      lo=0.0, hi=1.0)}
     torsion = r.boolean(d, "torsion", path, default=False)
     torsion = bool(torsion)
     scale = d.get("stiffness_scale", {})
@@ -151,7 +157,7 @@ def _read_shaft(r: FieldReader, d, path) -> Shaft | None:
         r.bad(f"{path}.gears", f"gear seats and bearings must coincide or lie at least "
               f"{_MIN_SPACING:g} m apart", list(close[0]))
     n_bearings = len(bearing_items)
-    if n_bearings < 2 and model == "fe" and n_bearings == len(bearings):
+    if n_bearings < 2 and model in ("fe", "timoshenko") and n_bearings == len(bearings):
         r.bad(f"{path}.bearings", "needs at least two bearings (a shaft on one bearing is a "
               "mechanism)", n_bearings)
     if model == "paper":
@@ -168,7 +174,7 @@ def _read_shaft(r: FieldReader, d, path) -> Shaft | None:
     return Shaft(name=name, length=length, gears=tuple(seats), bearings=tuple(bearings),
                  outer_diameter=od, inner_diameter=idia or 0.0, area=area, second_moment=second,
                  youngs_modulus=E, shear_modulus=G, model=model, torsion=torsion,
-                 stiffness_scale=clean_scale)
+                 stiffness_scale=clean_scale, **fe_kw)
 
 
 def _read_mesh(r: FieldReader, d, path, base_dir=None) -> Mesh | None:
@@ -331,6 +337,8 @@ def check_shafts(tx: Transmission) -> list:
 
     out = []
     for k, s in enumerate(tx.shafts):
+        if s.model == "timoshenko":
+            continue        # no condensation onto the gears: its FE model keeps the nodes
         path = f"shafts[{k}].stiffness_scale" if s.stiffness_scale else f"shafts[{k}]"
         try:
             with np.errstate(all="ignore"):

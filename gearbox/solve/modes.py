@@ -85,7 +85,14 @@ def _loa_directions(tx: Transmission) -> dict[str, np.ndarray]:
 
 
 def modal_analysis(tx: Transmission) -> ModalResult:
-    """Natural frequencies, shapes and classification of a train (eq. 30, §4)."""
+    """Natural frequencies, shapes and classification of a train (eq. 30, §4).
+
+    A train with a ``"timoshenko"`` shaft keeps its shaft nodes (``dof_names`` then name them;
+    :func:`gearbox.solve.rotor_modes.rotor_modal_analysis`).
+    """
+    if any(s.model == "timoshenko" for s in tx.shafts):
+        from .rotor_modes import rotor_modal_analysis
+        return rotor_modal_analysis(tx).result
     # the one mean system of every command: the time average of the description's own mesh
     # functions (LTVSystem.time_averaged; docs/description.md, "One mean system")
     system = build(tx, ModelSettings(model="LTI"))

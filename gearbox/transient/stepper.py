@@ -108,9 +108,9 @@ class StepOutputs:
     mesh_force: np.ndarray
 
 
-@dataclass(frozen=True)
-class StepReport:
-    """What a method's :meth:`Stepper._step_impl` returns for one communication interval.
+class StepReport(NamedTuple):
+    """What a method's :meth:`Stepper._step_impl` returns for one communication interval
+    (a named tuple: made once per step on the FMU's hot path).
 
     Attributes
     ----------
@@ -158,6 +158,9 @@ class StepPoint(NamedTuple):
     x: np.ndarray
     inputs: "StepInputs"
     mesh_values: tuple | None
+
+
+_new_tuple = tuple.__new__
 
 
 def _fingerprint(inputs) -> tuple:
@@ -545,7 +548,8 @@ class Stepper:
         x.flags.writeable = False
         # theta: exact integral of the linear speed ramp (trapezoid rule is exact for it)
         theta = p.theta + math.pi * dt * (inputs.speed_hz + inputs.end_speed_hz)
-        self.point = StepPoint(t_target, theta, x, inputs, report.mesh_values)
+        # tuple.__new__ directly: the named tuple's own __new__ is a Python call (FMU hot path)
+        self.point = _new_tuple(StepPoint, (t_target, theta, x, inputs, report.mesh_values))
         self.steps += report.steps
         self.rhs_evaluations += report.rhs_evaluations
         self.rejected_steps += report.rejected_steps
