@@ -170,13 +170,15 @@ def outcome(d: dict, *, modes: bool = True) -> tuple[str, str]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)     # contact_length disagreements
             tx = transmission_from_dict(d, base_dir=str(ROOT / "examples"))
-        system = build(tx)
-        M, K = system.M, system.mean_stiffness()
-        if not (np.all(np.isfinite(M)) and np.all(np.isfinite(K))):
-            return "nonsense", "non-finite matrices"
-        if not (np.allclose(M, M.T, rtol=1e-12, atol=0) and
-                np.allclose(K, K.T, rtol=1e-9, atol=1e-9 * np.abs(K).max())):
-            return "nonsense", "asymmetric assembly"
+        # shafts with mass (timoshenko) keep their nodes: only the modes apply to them
+        if not any(sh.model == "timoshenko" for sh in tx.shafts):
+            system = build(tx)
+            M, K = system.M, system.mean_stiffness()
+            if not (np.all(np.isfinite(M)) and np.all(np.isfinite(K))):
+                return "nonsense", "non-finite matrices"
+            if not (np.allclose(M, M.T, rtol=1e-12, atol=0) and
+                    np.allclose(K, K.T, rtol=1e-9, atol=1e-9 * np.abs(K).max())):
+                return "nonsense", "asymmetric assembly"
         if modes:
             f = modal_analysis(tx).frequencies_hz
             if not (np.all(np.isfinite(f)) and np.all(f >= 0)):

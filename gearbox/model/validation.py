@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ..core.errors import Problem, SpecError
+from ..core.errors import Problem, SolverError, SpecError
 from ..core.fields import FieldReader, is_finite_number
 from ..excitation.schema import excitation_from_dict
 from ..excitation.types import MeshExcitation
@@ -336,9 +336,11 @@ def check_shafts(tx: Transmission) -> list:
     from .assembly import shaft_matrix  # local: the assembly builds on the validated train
 
     out = []
+    if any(s.model == "timoshenko" for s in tx.shafts):
+        out.extend(_check_rotor_support(tx))
     for k, s in enumerate(tx.shafts):
         if s.model == "timoshenko":
-            continue        # no condensation onto the gears: its FE model keeps the nodes
+            continue        # no condensation onto the gears: checked with its nodes above
         path = f"shafts[{k}].stiffness_scale" if s.stiffness_scale else f"shafts[{k}]"
         try:
             with np.errstate(all="ignore"):
@@ -455,6 +457,30 @@ def check_transmission(tx: Transmission) -> list:
             out.append(Problem("meshes", "disconnected train: gears not connected to "
                                f"{tx.gears[0].name!r} by meshes or shafts", missing))
     return out
+
+
+def _check_rotor_support(tx: Transmission) -> list:
+    """Shafts with mass keep their FE nodes: their assembled support stiffness must be finite
+    and positive semi-definite too."""
+    import numpy as np
+
+    from .rotor import build_rotor  # local: the rotor model builds on the validated train
+
+    scaled = [k for k, s in enumerate(tx.shafts) if s.model == "timoshenko" and s.stiffness_scale]
+    path = f"shafts[{scaled[0]}].stiffness_scale" if scaled else "shafts"
+    try:
+        with np.errstate(all="ignore"):
+            K = build_rotor(tx).K_support
+        if not np.all(np.isfinite(K)):
+            return [Problem("shafts", "shaft stiffness is not finite", None)]
+        lam = np.linalg.eigvalsh(K)
+    except (np.linalg.LinAlgError, ZeroDivisionError, FloatingPointError, SolverError) as err:
+        return [Problem("shafts", f"shaft stiffness cannot be assembled ({err})", None)]
+    if lam[0] < -1e-9 * max(float(np.max(np.abs(lam))), 1e-300):
+        return [Problem(path, "makes the shaft stiffness indefinite (a negative eigenvalue: no "
+                        "real shaft; a calibration must scale coupled terms together)",
+                        float(lam[0]))]
+    return []
 
 
 def _check_layout(tx: Transmission) -> list:
