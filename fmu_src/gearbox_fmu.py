@@ -28,7 +28,7 @@ import struct
 import time
 import traceback
 from pathlib import Path
-from xml.etree.ElementTree import SubElement
+from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
@@ -93,6 +93,7 @@ class Gearbox(Fmi2Slave):
         self._failures = 0
         self._out_buffer = None     # float64 array the outputs are written into, then listed
         self._output_index, self._input_index = {}, {}   # value reference -> position
+        self._units = {}                                   # variable name -> SI unit
         inputs = iter(range(len(self._torque) + len(self._ste) + 1))
         outputs = iter(range(len(self._out)))
         for var in fv.fmu_variables(self._gears, self._meshes, self._build["label"]):
@@ -116,6 +117,8 @@ class Gearbox(Fmi2Slave):
             scalar = kind(var.name, causality=_CAUSALITY[var.causality],
                           variability=variability, description=text, **extra)
             self.register_variable(scalar)
+            if var.unit and var.type == "Real":
+                self._units[var.name] = var.unit
             if index is not None and var.type == "Real":
                 table = self._output_index if var.causality == "output" else self._input_index
                 table[scalar.value_reference] = index
@@ -228,7 +231,7 @@ class Gearbox(Fmi2Slave):
         p, out = self._params, []
         choices = {"model": ("LTV", "LTI"), "mode": ("transient", "steady_state"),
                    "ste_mode": ("add", "replace"), "case": ("", "I", "II", "III", "IV"),
-                   "method": tuple(sorted(METHODS))}
+                   "method": tuple(sorted(METHODS)), "start": ("rest", "static", "steady")}
         for key, allowed in choices.items():
             if p[key] not in allowed:
                 out.append(f"parameter {key}: must be one of {list(allowed)}, got {p[key]!r}")
@@ -283,6 +286,15 @@ class Gearbox(Fmi2Slave):
         options = {"max_step": float(p["max_step"])}
         if p["method"] != "fast":
             options["rtol"] = float(p["rtol"])
+        if p["start"] != "rest":
+            # start where the train is (docs/fmu.md): the steady state needs the speed input
+            from gearbox.solve.initial_state import initial_state
+            if p["start"] == "steady" and not self._speed > 0:
+                raise SpecError([("start", "steady needs a speed input > 0 at initialisation",
+                                  self._speed)])
+            options["q0"], options["qdot0"] = initial_state(
+                self._system, self._speed or 1.0, p["start"],
+                harmonics=self._harmonic_set() if p["start"] == "steady" else None)
         self._stepper = create_stepper(self._system, p["method"], t0=self._start_time, **options)
         self._harmonic_rate = self._stepper.table.max_rate()
         self._speed_max = self._speed_limit()
@@ -518,12 +530,21 @@ class Gearbox(Fmi2Slave):
                     f"{p['model']}, method {p['method']}", "info")
 
     def _guid(self):
+        """The FMU's GUID: from modelDescription.xml where the host unpacked it next to
+        resources/, else from the native layer's configuration (resources/gearbox_fmi2.cfg),
+        which every built FMU carries; "" for the build-time instance."""
         try:
             import xml.etree.ElementTree as ET
-            root = ET.parse(self._resources.parent / "modelDescription.xml").getroot()
-            return root.get("guid", "")
-        except Exception:  # noqa: BLE001 - the build-time instance has no model description yet
+            return ET.parse(self._resources.parent / "modelDescription.xml").getroot().get(
+                "guid", "")
+        except Exception:  # noqa: BLE001 - not unpacked next to resources/ by every host
+            pass
+        try:
+            text = (self._resources / "gearbox_fmi2.cfg").read_text(encoding="utf-8")
+        except OSError:
             return ""
+        return next((line[5:].strip() for line in text.splitlines()
+                     if line.startswith("guid=")), "")
 
     def _event(self, message, level):
         try:
@@ -555,6 +576,20 @@ class Gearbox(Fmi2Slave):
     def to_xml(self, model_options=None):
         # pythonfmu writes no ModelStructure/InitialUnknowns, which fmpy validate requires
         root = super().to_xml(model_options if model_options is not None else {})
+        # nor units: declare each SI unit once (UnitDefinitions comes right after CoSimulation
+        # in the FMI 2.0 schema) and name it on each Real variable that has one
+        units = sorted(set(self._units.values()))
+        if units:
+            definitions = Element("UnitDefinitions")
+            for unit in units:
+                SubElement(definitions, "Unit", attrib={"name": unit})
+            position = list(root).index(root.find("CoSimulation")) + 1
+            root.insert(position, definitions)
+            for scalar in root.find("ModelVariables"):
+                real = scalar.find("Real")
+                unit = self._units.get(scalar.get("name"))
+                if real is not None and unit:
+                    real.set("unit", unit)
         structure = root.find("ModelStructure")
         initial_unknowns = SubElement(structure, "InitialUnknowns")
         for index, variable in enumerate(self.vars.values(), start=1):

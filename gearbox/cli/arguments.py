@@ -39,13 +39,16 @@ def _integer(out, flag, v, lo, hi):
         out.append(Problem(flag, f"must be an integer in [{lo}, {hi}]", v))
 
 
+_PICTURES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".tif", ".tiff", ".webp")
+
+
 def _file(out, flag, v, suffix=None):
     if v is None:
         return
     if not v.strip() or "\x00" in v:
         out.append(Problem(flag, "must be a file name", v))
     elif suffix and not v.lower().endswith(suffix):
-        out.append(Problem(flag, f"must name a {suffix} file", v))
+        out.append(Problem(flag, "must name a " + "/".join(suffix) + " file", v))
 
 
 def problems(args) -> list:
@@ -116,8 +119,7 @@ def problems(args) -> list:
     if "rtol" in a:
         _number(out, "--rtol", a["rtol"], lo=0.0)
     for flag, key, suffix in (("--json", "json", None), ("--csv", "csv", None),
-                              ("--plot", "plot", ".png" if a.get("command") in
-                               ("speedmap", "response") else None), ("--log", "log", None),
+                              ("--plot", "plot", _PICTURES), ("--log", "log", None),
                               ("--out", "out", None), ("SRC", "src", None), ("DST", "dst", None)):
         v = a.get(key)
         if isinstance(v, str):
