@@ -39,8 +39,8 @@ def test_problem_names_rule_and_value(pair):
     d = copy.deepcopy(pair)
     d["gears"][0]["teeth"] = 3
     (p,) = problems_of(d)
-    assert p.path == "gears[0].teeth" and "must be >= 5" in p.rule and p.value == 3
-    assert "gears[0].teeth: must be >= 5, got 3" in str(SpecError([p]))
+    assert p.path == "gears[0].teeth" and "must be an integer >= 5" in p.rule and p.value == 3
+    assert "gears[0].teeth: must be an integer >= 5, got 3" in str(SpecError([p]))
 
 
 @pytest.mark.parametrize("mutate, path, words", [
@@ -56,8 +56,10 @@ def test_problem_names_rule_and_value(pair):
     (lambda d: d["gears"][0].__setitem__("colour", "red"), "gears[0].colour", "unknown field"),
     (lambda d: d["meshes"][0].__setitem__("flank", 2), "meshes[0].flank", "+1 or -1"),
     (lambda d: d["meshes"].clear(), "meshes", "disconnected"),
-    (lambda d: d["meshes"][0].__setitem__("centre_distance", 0.07), "meshes[0].centre_distance",
-     "do not fit"),
+    # below the sum of the base radii no profile shift makes them fit (0.07 m, above the
+    # standard 0.061 m, is now a profile-shifted pair at 35 deg operating pressure angle)
+    (lambda d: d["meshes"][0].__setitem__("centre_distance", 0.05), "meshes[0].centre_distance",
+     "must exceed the sum of the base radii"),
     (lambda d: d["shafts"][0]["bearings"].pop(), "shafts[0].bearings", "at least two bearings"),
 ])
 def test_rules(pair, mutate, path, words):
@@ -88,7 +90,7 @@ def test_cli_bad_file_exits_2_without_traceback(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
-    assert "gears[0].teeth: must be >= 5, got 2" in r.stderr
+    assert "gears[0].teeth: must be an integer >= 5, got 2" in r.stderr
 
 
 def test_cli_toml_syntax_error(tmp_path):

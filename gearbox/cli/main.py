@@ -11,6 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ..core.errors import GearboxError, SolverError, SpecError
 
 
@@ -32,6 +34,17 @@ def cmd_check(args) -> int:
         x, y = centres[g.name]
         print(f"  {g.name}: centre ({x * 1e3:.3f}, {y * 1e3:.3f}) mm, speed ratio "
               f"{ratios[g.name]} (reference {tx.reference})")
+    if args.torque is not None:
+        from ..model.kinematics import loaded_flanks
+        sense = "counterclockwise" if args.torque > 0 else "clockwise"
+        print(f"  loaded flanks for a {sense} torque of {abs(args.torque):g} N m on "
+              f"{tx.reference} (docs/description.md, 'Hand, flank and axial thrust'):")
+        for m, (name, f) in zip(tx.meshes, loaded_flanks(tx, args.torque).items()):
+            note = "" if f is None or f == m.flank else \
+                f"  <- the description has flank = {m.flank:+d}" + (
+                    " (pressure angle 0: both flanks are the same line)"
+                    if tx.gear(m.gears[0]).pressure_angle_deg == 0 else "")
+            print(f"    {name}: flank {'?' if f is None else f'{f:+d}'}{note}")
     return 0
 
 
@@ -40,8 +53,13 @@ def cmd_modes(args) -> int:
     from .progress import check_output_paths
     check_output_paths(csv=args.csv, plot=args.plot)
     result = modal_analysis(_load(args.spec))
+    f = result.frequencies_hz
+    if not (np.all(np.isfinite(f)) and np.all(f >= 0)):
+        raise SolverError("the eigenproblem gave non-finite or negative frequencies: "
+                          f"{f[~(np.isfinite(f) & (f >= 0))][:5]} Hz")
     if args.json:
-        print(json.dumps(result.as_dict(), indent=1))
+        # strict JSON: a bare NaN or Infinity is not JSON (allow_nan=False raises instead)
+        print(json.dumps(result.as_dict(), indent=1, allow_nan=False))
     else:
         print(format_table(result))
     if args.csv:
@@ -89,6 +107,9 @@ def cmd_demo(args) -> int:
 def _register_core(sub):
     p = sub.add_parser("check", help="validate a transmission description")
     p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
+    p.add_argument("--torque", type=float,
+                   help="driving torque on the reference gear [N m], + counterclockwise about "
+                        "+z: print the flank each mesh loads")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("modes", help="natural frequencies and mode types (eq. 30)")
     p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
@@ -111,7 +132,18 @@ def _register_core(sub):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gearbox", description=__doc__.splitlines()[0])
+    from . import arguments as a
+    parser = argparse.ArgumentParser(
+        prog="gearbox", description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=f"limits, checked before any work: speeds 0 < f <= {a.MAX_SPEED_HZ:g} Hz; "
+               f"speedmap --points 2-{a.MAX_MAP_POINTS}; response --points 4-"
+               f"{a.MAX_TIME_POINTS}, --top 1-{a.MAX_TOP}, --periods 1-{a.MAX_PERIODS};\n"
+               f"harmonics 0-{a.MAX_HARMONICS} with (n_m + 1)(2 n_s + 1)^2 <= "
+               f"{a.MAX_HARMONIC_ORDERS}; --damping 0-1 s; simulate --duration <= "
+               f"{a.MAX_DURATION_S:g} s, <= {a.MAX_STEPS:g} steps and <= "
+               f"{a.MAX_REVOLUTIONS:g} revolutions;\ndescription limits: docs/description.md "
+               "and docs/excitation.md ('Limits')")
     from ..core.version import VERSION
     parser.add_argument("--version", action="version", version=f"gearbox {VERSION}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -130,10 +162,20 @@ def print_problems(prefix: str, err: SpecError) -> None:
         print(f"  {p}", file=sys.stderr)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"warning: {message}", file=sys.stderr)
+
+
 def main(argv=None) -> int:
+    import warnings
+    warnings.showwarning = _show_warning      # one plain line per warning, no source line
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        from .arguments import problems
+        bad = problems(args)
+        if bad:
+            raise SpecError(bad)
         return int(args.func(args) or 0)
     except SpecError as err:
         print_problems(f"gearbox {args.command}", err)

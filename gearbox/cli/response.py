@@ -21,6 +21,18 @@ def _settings(args):
                          stiffness_variation=args.stiffness_variation)
 
 
+def _dof(args, tx) -> str:
+    """--dof, by default the reference gear's y; an unknown one is reported before solving."""
+    from ..core.errors import SpecError
+    from ..model.assembly import dof_names
+    from .arguments import dof_problems
+    dof = args.dof or f"{tx.reference}.y"
+    bad = dof_problems(dof, dof_names(tx))
+    if bad:
+        raise SpecError(bad)
+    return dof
+
+
 def output_list(args) -> list:
     """Output names of ``--out a,b,c`` (or the one ``--dof``)."""
     if args.out:
@@ -57,7 +69,7 @@ def _check_names(tx, settings, names):
 def cmd_speedmap(args) -> int:
     from dataclasses import replace
 
-    from ..io.description_file import description_text, parse_text
+    from ..io.description_file import base_dir_of, description_text, parse_text
     from ..solve.speed_map import speed_map
     from .progress import Progress, check_output_paths
 
@@ -66,6 +78,7 @@ def cmd_speedmap(args) -> int:
     speeds = _speeds(args)
     text, label = description_text(args.spec)
     tx = parse_text(text, label)
+    args.dof = _dof(args, tx) if not args.out else (args.dof or f"{tx.reference}.y")
     names = output_list(args)
     base = _settings(args)
     system = _check_names(tx, base, names)
@@ -137,7 +150,7 @@ def cmd_speedmap(args) -> int:
             path = Path(args.log) if len(results) == 1 else \
                 Path(args.log).with_name(f"{Path(args.log).stem}_{model}.mcap")
             log_speed_map(path, r, description_text=text, model_settings=replace(base, model=model),
-                          description_label=label)
+                          description_label=label, base_dir=base_dir_of(label))
             print(f"written {path}")
     return 0
 
@@ -181,7 +194,7 @@ def _write_map_csv(path, results) -> None:
 
 
 def cmd_response(args) -> int:
-    from ..io.description_file import description_text, parse_text
+    from ..io.description_file import base_dir_of, description_text, parse_text
     from ..model.settings import build
     from ..solve.outputs import steady_outputs
     from ..solve.speed_map import steady_state
@@ -190,6 +203,7 @@ def cmd_response(args) -> int:
     check_output_paths(json=args.json, plot=args.plot, log=args.log)
     text, label = description_text(args.spec)
     tx = parse_text(text, label)
+    args.dof = _dof(args, tx) if not args.out else (args.dof or f"{tx.reference}.y")
     settings = _settings(args)
     system = build(tx, settings)
     names = output_list(args)
@@ -249,7 +263,7 @@ def cmd_response(args) -> int:
     if args.log:
         from ..io.runlog import log_steady_state
         log_steady_state(args.log, st, description_text=text, model_settings=settings,
-                         description_label=label,
+                         description_label=label, base_dir=base_dir_of(label),
                          function="lti_response" if settings.model == "LTI" else "solve")
         print(f"written {args.log}")
     return 0
@@ -292,8 +306,8 @@ def _verify(system, st, tx, names, args):
 
 def _common(p):
     p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
-    p.add_argument("--dof", default="pinion.y", help="one DOF name, e.g. pinion.y (default); "
-                   "see --out for other outputs")
+    p.add_argument("--dof", help="one DOF name such as pinion.y (default: the reference "
+                   "gear's y); see --out for other outputs")
     p.add_argument("--out", help="outputs, comma separated: DOFs (pinion.y), <mesh>.dte, "
                    "<mesh>.force, <shaft>.bearing<k>.force_x|y|z (force into the housing)")
     p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")

@@ -17,13 +17,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from ..core.errors import Problem, SpecError
 from ..excitation.functions import mesh_functions, validate_excitation
 from ..excitation.paper_cases import paper_case
-from ..excitation.schema import excitation_from_dict
-from ..excitation.types import MeshExcitation, MeshKinematics
+from ..excitation.types import MeshKinematics
 from .assembly import build_system, contact_ratio, mesh_base_orders
 from .description import Mesh, Transmission
+from .kinematics import operating_geometry
 
 MODELS = ("LTV", "LTI")
 CASES = ("I", "II", "III", "IV")
@@ -104,12 +106,17 @@ def mesh_kinematics(tx: Transmission, mesh: Mesh):
                           face_width=width, contact_ratio=eps,
                           nominal_contact_length=mesh.contact_length, nominal_offset=mesh.offset,
                           overlap_ratio=width * math.tan(beta_b) / base_pitch,
-                          base_helix_angle=beta_b, pressure_angle=gi.transverse_pressure_angle,
+                          base_helix_angle=beta_b,
+                          pressure_angle=operating_geometry(tx, mesh)[2],
                           name=mesh.name)
 
 
 def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) -> dict:
-    """``{mesh name: (Gamma, h, e)}`` FourierSeries for every mesh, per the settings."""
+    """``{mesh name: (Gamma, h, e)}`` FourierSeries for every mesh, per the settings.
+
+    Pure numerics: each mesh holds its typed excitation, read when the description was loaded.
+    ``base_dir`` is accepted for callers of earlier versions and not used.
+    """
     out, problems = {}, []
     for k, m in enumerate(tx.meshes):
         kin = mesh_kinematics(tx, m)
@@ -117,14 +124,8 @@ def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) 
             exc = paper_case(settings.case, kin, mesh_harmonics=settings.n_mesh_harmonics,
                              shaft_harmonics=settings.n_shaft_harmonics,
                              stiffness_variation=settings.stiffness_variation)
-        elif m.excitation:
-            exc, probs = excitation_from_dict(m.excitation, f"meshes[{k}].excitation",
-                                              base_dir=base_dir)
-            if probs:
-                problems.extend(probs)
-                continue
         else:
-            exc = MeshExcitation.constant(f"meshes[{k}].excitation")
+            exc = m.excitation
         probs = validate_excitation(exc, kin)
         if probs:
             problems.extend(probs)
@@ -134,14 +135,24 @@ def mesh_functions_of(tx: Transmission, settings: ModelSettings, base_dir=None) 
         except SpecError as err:
             problems.extend(err.problems)
             continue
-        out[m.name] = (f.contact_length, f.offset, f.ste)
+        series = (f.contact_length, f.offset, f.ste)
+        if not all(np.all(np.isfinite(x.coefficients)) for x in series):
+            problems.append(Problem(f"meshes[{k}].excitation", "gives non-finite mesh functions "
+                                    "(values too large)", m.excitation.model))
+            continue
+        out[m.name] = series
     if problems:
         raise SpecError(problems)
     return out
 
 
 def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None):
-    """The LTV (or LTI) system of a train under the given settings (eq. 29)."""
+    """The LTV (or LTI) system of a train under the given settings (eq. 29).
+
+    Needs no file access: excitation tables are read when the description is loaded
+    (:func:`gearbox.model.validation.transmission_from_dict`). ``base_dir`` is accepted for
+    callers of earlier versions and not used.
+    """
     settings = settings or ModelSettings()
     problems = settings.problems()
     if problems:
@@ -149,7 +160,7 @@ def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None
     if settings.damping is not None:
         tx = replace(tx, meshes=tuple(replace(m, damping=float(settings.damping))
                                       for m in tx.meshes))
-    system = build_system(tx, mesh_functions_of(tx, settings, base_dir=base_dir))
+    system = build_system(tx, mesh_functions_of(tx, settings))
     if settings.model == "LTI":
         system = system.time_averaged()
     return system
