@@ -3,6 +3,16 @@ import copy
 
 import pytest
 
+from gearbox.core.threads import limited_blas_threads
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _one_blas_thread():
+    """The whole suite under the library's BLAS thread limit (GEARBOX_BLAS_THREADS, default 1):
+    scripts in tests call numerics outside the library's own limited entry points too."""
+    with limited_blas_threads():
+        yield
+
 
 def pair_dict(*, helix=0.0, pressure=20.0, offset=0.0, a=0.1, b=0.1, shaft_d=0.03,
               bearing=(1e9, 1e9, 1e9), model="fe", K=1e9, gamma=0.02, teeth=(27, 34),

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from ..core.errors import GearboxError, SolverError, SpecError
+from ..core.threads import limited_blas_threads
 
 
 def _load(source):
@@ -101,7 +102,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with limited_blas_threads():     # small-matrix numerics: one BLAS thread (docs/forced_response.md)
+            return int(args.func(args) or 0)
     except SpecError as err:
         print_problems(f"gearbox {args.command}", err)
         return 2

@@ -45,6 +45,8 @@ import dataclasses
 
 import numpy as np
 
+from ..core.threads import small_matrix_work
+
 from ..core.errors import Problem, SolverError, SpecError
 from ..model.system import LTVSystem
 
@@ -60,6 +62,7 @@ __all__ = ["HarmonicSet", "SteadyState", "solve", "solve_full", "newton_iterate"
 SPEED_MAP_TOLERANCE = 1e-12   # relative residual of the iterative reduced solve in speed maps
 
 
+@small_matrix_work
 def solve(system: LTVSystem, speed_hz: float, harmonics, *, external_force=None,
           prepared: Prepared | None = None, tolerance: float | None = None) -> SteadyState:
     """Periodic steady state by harmonic balance at one speed (eqs. 31-35, one linear solve).
@@ -151,6 +154,7 @@ def _diagnostics(prep: Prepared, H: np.ndarray, Q: np.ndarray, w0: float):
     return residual, float(np.sqrt(num / den)) if den > 0 else 0.0
 
 
+@small_matrix_work
 def solve_full(system: LTVSystem, speed_hz: float, harmonics, *, external_force=None) -> SteadyState:
     """Reference Galerkin solve in physical coordinates, size n_dof |H two-sided| (+ gauge).
 
@@ -302,6 +306,7 @@ def _tolerance(tolerance):
     return t
 
 
+@small_matrix_work
 def response_rms(system: LTVSystem, speeds_hz, harmonics, dof, *, model: str = "LTV",
                  external_force=None, tolerance: float | None = SPEED_MAP_TOLERANCE,
                  statistics: dict | None = None) -> np.ndarray:

@@ -21,6 +21,8 @@ from math import gcd
 
 import numpy as np
 
+from ..core.threads import small_matrix_work
+
 from .periodic import (check_speed, excitation_orders, external_force_coefficients, prepare,
                         stiffness_orders)
 from ..core.errors import Problem, SolverError, SpecError
@@ -189,6 +191,7 @@ def _stable(mu, tol):
     return m, bool(m <= 1.0 + tol)
 
 
+@small_matrix_work
 def periodic_solution(system: LTVSystem, speed_hz: float, *, period: float | None = None,
                       external_force=None, rtol: float = 1e-12,
                       stability_tolerance: float = 1e-6) -> ShootingResult:
@@ -248,6 +251,7 @@ def periodic_solution(system: LTVSystem, speed_hz: float, *, period: float | Non
     return ShootingResult(f, P, q0, v0, Phi, mu, mmax, stable, nfev, rtol, eq)
 
 
+@small_matrix_work
 def floquet_multipliers(system: LTVSystem, speed_hz: float, *, rtol: float = 1e-10) -> np.ndarray:
     """Floquet multipliers over the stiffness period T / gcd(stiffness orders) (elastic modes).
 

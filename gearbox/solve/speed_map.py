@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.threads import small_matrix_work
+
 from . import harmonic_balance as hb
 from .harmonic_sets import paper_harmonic_set
 from ..core.errors import Problem, SpecError
@@ -94,6 +96,7 @@ def check_speeds(speeds) -> np.ndarray:
     return s
 
 
+@small_matrix_work
 def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
                       stability: dict | None = None, progress=None,
                       chunk: int = 200) -> SpeedMapResult:
@@ -164,6 +167,7 @@ def _merge_statistics(total: dict, stats: dict) -> None:
         total["preconditioner_gcd"] = int(stats["preconditioner_gcd"])
 
 
+@small_matrix_work
 def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
               mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
               stability: bool = True, progress=None, system=None) -> SpeedMapResult:
@@ -179,6 +183,7 @@ def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
                              progress=progress)
 
 
+@small_matrix_work
 def steady_state(tx: Transmission, settings: ModelSettings, speed_hz: float, *,
                  mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
                  system=None) -> hb.SteadyState:

@@ -33,6 +33,7 @@ from math import gcd
 import numpy as np
 
 from ..core.errors import Problem, SpecError
+from ..core.threads import small_matrix_work
 from ..model.system import LTVSystem
 from ..transient.methods import create_stepper
 from .shooting import floquet_multipliers, minimal_period
@@ -64,6 +65,7 @@ class FloquetScanner:
             self._stepper = create_stepper(scanned, "fast", order=order,
                                            max_phase_step=max_phase_step, max_step=1.0)
 
+    @small_matrix_work
     def multipliers(self, speed_hz: float) -> np.ndarray:
         """All multipliers over the stiffness period at a speed [Hz], by decreasing modulus."""
         if self.method == "shooting":
@@ -71,6 +73,7 @@ class FloquetScanner:
         mu = self._collocation(speed_hz)
         return mu[np.argsort(-np.abs(mu))]
 
+    @small_matrix_work
     def max_multiplier(self, speed_hz: float) -> float:
         """max |mu| over the stiffness period at a speed [Hz]."""
         if self.method == "shooting":
@@ -79,6 +82,7 @@ class FloquetScanner:
         mu = self._collocation(speed_hz)
         return float(np.abs(mu).max()) if mu.size else 0.0
 
+    @small_matrix_work
     def monodromy(self, speed_hz: float) -> np.ndarray:
         """Phi (2 n_dof x 2 n_dof) in [q, q'] coordinates over the stiffness period."""
         f = float(speed_hz)
