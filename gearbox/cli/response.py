@@ -38,6 +38,11 @@ class _Progress:
         sys.stderr.flush()
 
 
+def _orders_text(r) -> str:
+    used = sorted({len(r.harmonic_sets[int(i)]) for i in r.set_index})
+    return str(used[0]) if len(used) == 1 else f"{used[0]}-{used[-1]}"
+
+
 def cmd_speedmap(args) -> int:
     from dataclasses import replace
 
@@ -66,7 +71,7 @@ def cmd_speedmap(args) -> int:
         s = replace(base, model=model)
         results[model] = speed_map(tx, s, speeds, args.dof, mesh_harmonics=args.mesh_harmonics,
                                    shaft_harmonics=args.shaft_harmonics,
-                                   stability=not args.no_stability,
+                                   tolerance=args.tolerance, stability=not args.no_stability,
                                    progress=_Progress(f"{model} speed map", show))
     if not np.any(results[models[-1]].rms):
         print("note: the response is zero everywhere: the description has no mesh excitation "
@@ -74,8 +79,14 @@ def cmd_speedmap(args) -> int:
     for model, r in results.items():
         unstable = r.unstable_speeds_hz
         print(f"{model}: {r.speeds_hz.size} speeds {r.speeds_hz[0]:g}-{r.speeds_hz[-1]:g} Hz, "
-              f"{len(r.harmonic_sets[0])} harmonic orders; peak r.m.s. of {args.dof} "
+              f"{_orders_text(r)} harmonic orders; peak r.m.s. of {args.dof} "
               f"{np.nanmax(r.rms):.4g} at {r.speeds_hz[np.nanargmax(r.rms[:, 0])]:.4g} Hz")
+        if r.accuracy is not None:
+            a = r.accuracy
+            print(f"  harmonic sets chosen per speed for an r.m.s. error <= {a['tolerance']:g}: "
+                  f"largest estimate {a['max_estimate']:.1e}"
+                  + (f"; {a['unconverged']} speeds did not converge by the largest set"
+                     if a["unconverged"] else ""))
         if r.solver and r.solver.get("iterative_solves"):
             print(f"  shaft-order stiffness: {r.solver['iterative_solves']} preconditioned "
                   f"iterative solves to a residual <= {r.solver['tolerance']:g} (largest "
@@ -126,8 +137,8 @@ def cmd_response(args) -> int:
     tx = parse_text(text, label)
     settings = _settings(args)
     system = build(tx, settings)
-    st = steady_state(tx, settings, args.speed, mesh_harmonics=args.mesh_harmonics,
-                      shaft_harmonics=args.shaft_harmonics, system=system)
+    st = steady_state(tx, settings, args.speed, mesh_harmonics=args.mesh_harmonics or 4,
+                      shaft_harmonics=args.shaft_harmonics or 4, system=system)
     dof = args.dof
     print(f"{label} at {args.speed:g} Hz ({settings.model}): {len(st.harmonics)} harmonic orders, "
           f"period {st.period_revs} revolutions; eq. 37 residual {st.residual_norm:.2e}, "
@@ -204,8 +215,11 @@ def _common(p):
     p.add_argument("--case", choices=("I", "II", "III", "IV"),
                    help="the paper's Table 5 excitation case instead of the description's own")
     p.add_argument("--damping", type=float, help="mesh damping c_d of every mesh [s]")
-    p.add_argument("--mesh-harmonics", type=int, default=4, help="n_m of eq. 38 (default 4)")
-    p.add_argument("--shaft-harmonics", type=int, default=4, help="n_s of eq. 38 (default 4)")
+    p.add_argument("--mesh-harmonics", type=int, default=None,
+                   help="n_m of eq. 38 (default 4; for speedmap: the paper's fixed set instead of "
+                        "sets chosen for --tolerance)")
+    p.add_argument("--shaft-harmonics", type=int, default=None,
+                   help="n_s of eq. 38 (default 4; for speedmap as --mesh-harmonics)")
     p.add_argument("--case-mesh-harmonics", type=int, default=3,
                    help="mesh harmonics of the paper cases' excitation (default 3)")
     p.add_argument("--case-shaft-harmonics", type=int, default=4,
@@ -225,6 +239,9 @@ def register(sub):
     p.add_argument("--points", type=int, default=2000)
     p.add_argument("--log-spacing", action="store_true", help="geometric speed spacing")
     p.add_argument("--model", default="LTV", choices=("LTV", "LTI", "both"))
+    p.add_argument("--tolerance", type=float, default=1e-3,
+                   help="r.m.s. waveform error per speed, relative (default 1e-3): each speed "
+                        "gets the smallest paper set n_m = n_s = 2..12 that meets it")
     p.add_argument("--no-stability", action="store_true",
                    help="skip the Floquet stability flags of LTV points")
     p.add_argument("--csv", help="write speeds, r.m.s., stable flags and multipliers as CSV")

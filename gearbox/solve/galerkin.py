@@ -60,8 +60,10 @@ def preconditioner_gcd(prep: Prepared) -> int:
     mesh order, |a0_k| largest, whatever the strength of the shaft-order terms). 0 when the
     stiffness is constant."""
     g = 0
-    for i in range(prep.rank // 2):
-        big = {k: abs(Sk[2 * i, 2 * i]) for k, Sk in prep.S.items() if k > 0}
+    # every row (a restricted Prepared, see forced_part, may keep one row of a mesh); the
+    # rocking row's largest a2 variation is at the mesh order too
+    for i in range(prep.rank):
+        big = {k: abs(Sk[i, i]) for k, Sk in prep.S.items() if k > 0}
         if big and max(big.values()) > 0:
             g = gcd(g, max(big, key=big.get))
     return g
@@ -97,6 +99,96 @@ def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np
     return B @ X[..., 1:], (B @ X[..., :1])[..., 0], (C_out @ X[..., :1])[..., 0], C_out @ X[..., 1:]
 
 
+def forced_part(prep: Prepared, f_eta: np.ndarray) -> Prepared:
+    """The mesh rows that the force reaches, as a Prepared restricted to them.
+
+    Rows couple through the stiffness blocks S_k (any order) and through the mean damped
+    system (a row deflects the modes it touches; modes couple through the modal damping). A
+    group of rows that no force reaches has z = 0 exactly (its equations are homogeneous), so
+    it is left out: for a spur mesh with no offset (h = 0, a1 = 0) the rocking row (a2, with
+    thousands of orders in Table 5 cases III/IV) decouples from the line-of-action row and
+    carries no forced response (it matters for stability only). Returns ``prep`` itself when
+    every row is kept. f_eta (n_orders, n_e) is the modal force at every order.
+    """
+    r, ne = prep.rank, prep.n_elastic
+    if r == 0 or ne == 0:
+        return prep
+    # entries below 1e-12 of the largest are rounding of the modal analysis (~1e-16 measured on
+    # configuration 1): a coupling that small changes the response by less than the solver's
+    # own tolerance
+    tiny = 1e-12
+    Bm = np.abs(prep.B) > tiny * max(np.abs(prep.B).max(), 1e-300)             # (r, n_e)
+    Cm = np.abs(prep.C_modal) > tiny * max(np.abs(prep.C_modal).max(), 1e-300)
+    Sm = np.zeros((r, r), dtype=bool)
+    for Sk in prep.S.values():
+        Sm |= np.abs(Sk) > 0
+    # graph on rows + modes; label propagation to a fixed point (sizes are a few dozen)
+    n = r + ne
+    adj = np.zeros((n, n), dtype=bool)
+    adj[:r, :r] = Sm
+    adj[:r, r:] = Bm
+    adj[r:, :r] = Bm.T
+    adj[r:, r:] = Cm
+    adj |= np.eye(n, dtype=bool)
+    seed = np.zeros(n, dtype=bool)
+    fa = np.abs(f_eta)
+    seed[r:] = np.any(fa > tiny * max(fa.max(initial=0.0), 1e-300), axis=0)
+    reach = seed
+    while True:
+        new = adj[reach].any(axis=0) | reach
+        if np.array_equal(new, reach):
+            break
+        reach = new
+    rows = np.nonzero(reach[:r])[0]
+    if rows.size == r:
+        return prep
+    import dataclasses
+    S = {}
+    for k, Sk in prep.S.items():
+        sub = Sk[np.ix_(rows, rows)]
+        if k == 0 or np.any(sub):
+            S[k] = sub
+    g = 0
+    for k in S:
+        if k > 0:
+            g = gcd(g, int(k))
+    return dataclasses.replace(prep, W=prep.W[rows], B=prep.B[rows], D=prep.D[rows], S=S,
+                               order_gcd=g)
+
+
+def sparse_toeplitz(prep: Prepared, ks: np.ndarray):
+    """dS_{k-l} (variation only) for the orders ks (c,) as a sparse (c r, c r) CSR matrix.
+
+    Only the orders of dS are stored: a few hundred thousand entries instead of (c r)^2 (e.g.
+    90k against 6.4M at 631 base orders, case IV). Row block k, column block l.
+    """
+    from scipy import sparse   # here: importing gearbox costs no scipy
+    r, c = prep.rank, ks.size
+    orders = np.array([k for k in prep.S if k > 0], dtype=np.int64)
+    if orders.size == 0 or c == 0:
+        return sparse.csr_matrix((c * r, c * r), dtype=complex)
+    signed = np.concatenate([orders, -orders])
+    blocks = np.concatenate([np.array([prep.S[int(k)] for k in orders]),
+                             np.conj(np.array([prep.S[int(k)] for k in orders]))])
+    order = np.argsort(ks)
+    sk = ks[order]
+    lval = ks[:, None] - signed[None, :]                          # l = k - j
+    pos = np.clip(np.searchsorted(sk, lval), 0, c - 1)
+    ok = sk[pos] == lval
+    ki, si = np.nonzero(ok)
+    li = order[pos[ki, si]]
+    rows, cols, vals = [], [], []
+    for a in range(r):
+        for b in range(r):
+            v = blocks[si, a, b]
+            nz = v != 0
+            rows.append(ki[nz] * r + a)
+            cols.append(li[nz] * r + b)
+            vals.append(v[nz])
+    return sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(c * r, c * r))
+
+
 def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndarray,
                   F_hs: np.ndarray, tolerance: float | None = None,
                   statistics: dict | None = None) -> np.ndarray:
@@ -111,9 +203,11 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     blocks, to a relative residual ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds
     that do not get there are solved by LU. ``statistics`` (a dict) receives the counts.
     """
-    S, o, r = w0.size, C_out.shape[0], prep.rank
+    S, o = w0.size, C_out.shape[0]
     out = np.zeros((S, o, hs.size), dtype=complex)
     f_eta_all = (prep.elastic.T @ F_hs).T                             # (n_hs, n_e)
+    prep = forced_part(prep, f_eta_all)
+    r = prep.rank
     index = {int(k): i for i, k in enumerate(hs)}
     groups: dict = {}
     for idx in classes(prep, hs):
@@ -123,20 +217,25 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
         idx = np.array(members)                                       # (n_cls, c)
         ks = hs[idx]
         N = c * r
-        T0 = np.array([_toeplitz(prep, k) for k in ks])               # (n_cls, c, c, r, r)
-        T1 = T0 * (ks[:, None, :, None, None] * prep.D)
-        coupled = bool(np.any(T0))
         f_eta = f_eta_all[idx]                                        # (n_cls, c, n_e)
-        per_speed = idx.shape[0] * c * c * r * r * 3
-        if tolerance is not None and coupled and _splits(prep, ks, N):
+        iterative = tolerance is not None and r > 0 and _splits(prep, ks, N)
+        if iterative:
+            # large classes: sparse Toeplitz operator, never the dense (c r)^2 matrix
+            A0 = [sparse_toeplitz(prep, k) for k in ks]
+            coupled = any(a.nnz for a in A0)
             per_speed = idx.shape[0] * N * 70                         # Krylov basis, no G
+        else:
+            T0 = np.array([_toeplitz(prep, k) for k in ks])           # (n_cls, c, c, r, r)
+            T1 = T0 * (ks[:, None, :, None, None] * prep.D)
+            coupled = bool(np.any(T0))
+            per_speed = idx.shape[0] * c * c * r * r * 3
         chunk = max(1, _MEMORY_ELEMENTS // max(1, per_speed))
         for s0 in range(0, S, chunk):
             w = w0[s0:s0 + chunk]
             R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out)
-            if coupled and tolerance is not None and _splits(prep, ks, N):
-                z = _iterative(prep, ks, T0, T1, R, P, w, float(tolerance), statistics)
-                g = _apply_T(T0, T1, w, z)
+            if coupled and iterative:
+                z = _iterative(prep, ks, A0, R, P, w, float(tolerance), statistics)
+                g = _apply_sparse(prep, ks, A0, w, z)
                 vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             elif coupled:
                 TE = T0 + 1j * w[:, None, None, None, None, None] * T1   # (s, n, c, c, r, r)
@@ -167,38 +266,49 @@ def _splits(prep: Prepared, ks: np.ndarray, N: int) -> bool:
     return N >= ITERATIVE_MIN_SIZE and gp > 0 and np.unique(ks[0] % gp).size > 1
 
 
-def _apply_T(T0, T1, w, z):
-    """sum_l dS_{k-l} (I + i l w0 D) z_l for z (s, n, c, r) -> (s, n, c, r)."""
+def _apply_sparse(prep, ks, A0, w, z):
+    """sum_l dS_{k-l} (I + i l w0 D) z_l for z (s, n, c, r) -> (s, n, c, r), A0 sparse."""
     s_, n, c, r = z.shape
-    A0 = T0.transpose(0, 1, 3, 2, 4).reshape(n, c * r, c * r)
-    A1 = T1.transpose(0, 1, 3, 2, 4).reshape(n, c * r, c * r)
-    x = z.reshape(s_, n, c * r).transpose(1, 2, 0)                    # (n, N, s)
-    y = (A0 @ x).transpose(2, 0, 1) + 1j * w[:, None, None] * (A1 @ x).transpose(2, 0, 1)
-    return y.reshape(s_, n, c, r)
+    y = np.empty_like(z)
+    for m in range(n):
+        lD = (ks[m][:, None] * prep.D[None, :]).ravel()
+        x = z[:, m].reshape(s_, c * r) * (1.0 + 1j * w[:, None] * lD)
+        y[:, m] = (A0[m] @ x.T).T.reshape(s_, c, r)
+    return y
 
 
-def _iterative(prep, ks, T0, T1, R, P, w, tolerance, statistics):
-    """GMRES on G z = P, G = I + R (T0 + i w T1), one class at a time, speeds batched.
+def _iterative(prep, ks, A0, R, P, w, tolerance, statistics):
+    """GMRES on G z = P, G = I + R dS (I + i w l D), one class at a time, speeds batched.
 
-    Preconditioner: the exact G restricted to couplings k - l = 0 mod g_p (block diagonal after
-    sorting the class by k mod g_p; each block inverted per speed). Returns z (s, n, c, r).
+    dS is the sparse Toeplitz matrix A0 of :func:`sparse_toeplitz`. Preconditioner: the exact G
+    restricted to couplings k - l = 0 mod g_p (block diagonal after sorting the class by
+    k mod g_p; each block inverted per speed, blocks of equal size batched). Returns
+    z (s, n, c, r).
     """
     s_, n, c, r = P.shape
     N = c * r
     gp = preconditioner_gcd(prep)
     z = np.empty_like(P)
     for m in range(n):
-        A0 = T0[m].transpose(0, 2, 1, 3).reshape(N, N)
-        A1 = T1[m].transpose(0, 2, 1, 3).reshape(N, N)
+        A = A0[m].tocsr()
         Rm = R[:, m]                                                  # (s, c, r, r)
-        blocks = []                                                   # (positions, inverse)
+        lD = (ks[m][:, None] * prep.D[None, :]).ravel()               # T1 = T0 diag(l D)
         key = ks[m] % gp
+        by_size: dict = {}
         for kk in np.unique(key):
             pos = np.nonzero(key == kk)[0]
-            sub = (pos[:, None] * r + np.arange(r)).ravel()
-            TEb = (A0[np.ix_(sub, sub)][None] + 1j * w[:, None, None] * A1[np.ix_(sub, sub)][None])
-            Gb = np.einsum("skab,skbn->skan", Rm[:, pos], TEb.reshape(s_, pos.size, r, sub.size))
-            Gb = Gb.reshape(s_, sub.size, sub.size) + np.eye(sub.size)
+            by_size.setdefault(pos.size, []).append(pos)
+        blocks = []                                                   # (positions, inverses)
+        for size, group in by_size.items():
+            pos = np.array(group)                                     # (n_b, size)
+            sub = (pos[..., None] * r + np.arange(r)).reshape(pos.shape[0], size * r)
+            A0b = np.array([A[sb][:, sb].toarray() for sb in sub])    # (n_b, q, q)
+            TEb = A0b[None] * (1.0 + 1j * w[:, None, None, None] * lD[sub][None, :, None, :])
+            Rb = Rm[:, pos]                                           # (s, n_b, size, r, r)
+            Gb = np.einsum("sbkac,sbkcq->sbkaq", Rb,
+                           TEb.reshape(s_, pos.shape[0], size, r, size * r))
+            q = size * r
+            Gb = Gb.reshape(s_, pos.shape[0], q, q) + np.eye(q)
             with np.errstate(all="ignore"):
                 try:
                     inv = np.linalg.inv(Gb)
@@ -206,17 +316,14 @@ def _iterative(prep, ks, T0, T1, R, P, w, tolerance, statistics):
                     inv = np.full_like(Gb, np.nan)
             blocks.append((sub, inv))
 
-        lD = (ks[m][:, None] * prep.D[None, :]).ravel()               # T1 = T0 diag(l D)
-        A0T = np.ascontiguousarray(A0.T)
-
         def operator(x, act):
-            y = (x * (1.0 + 1j * w[act, None] * lD)) @ A0T              # one product for T0, T1
+            y = (A @ (x * (1.0 + 1j * w[act, None] * lD)).T).T
             return x + (Rm[act] @ y.reshape(-1, c, r, 1)).reshape(-1, N)
 
         def preconditioner(x, act):
             y = np.empty_like(x)
             for sub, inv in blocks:
-                y[:, sub] = (inv[act] @ x[:, sub, None])[..., 0]
+                y[:, sub] = np.einsum("sbij,sbj->sbi", inv[act], x[:, sub])
             return y
 
         b = P[:, m].reshape(s_, N)
@@ -224,8 +331,8 @@ def _iterative(prep, ks, T0, T1, R, P, w, tolerance, statistics):
             x, rel, its = gmres_batched(operator, preconditioner, b, tolerance=tolerance)
         bad = np.nonzero(~(rel <= tolerance))[0]                     # NaN included
         for j in bad:                                                 # LU where GMRES failed
-            G = np.eye(N) + np.einsum("kab,kbn->kan", Rm[j],
-                                      (A0 + 1j * w[j] * A1).reshape(c, r, N)).reshape(N, N)
+            Ad = A.toarray() * (1.0 + 1j * w[j] * lD)[None, :]
+            G = np.eye(N) + np.einsum("kab,kbn->kan", Rm[j], Ad.reshape(c, r, N)).reshape(N, N)
             try:
                 x[j] = np.linalg.solve(G, b[j])
             except np.linalg.LinAlgError as exc:

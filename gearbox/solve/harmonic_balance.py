@@ -110,13 +110,25 @@ def _mesh_force(prep: Prepared, hs: np.ndarray, Qs: np.ndarray, w0: float, targe
     """W^T sum_l S_{k-l} (I + i l w0 D) W Q_l (total S, mean included) at target orders."""
     z = prep.W @ Qs
     Ez = z + 1j * w0 * hs * (prep.D[:, None] * z)
-    pos = {int(k): i for i, k in enumerate(hs)}
+    # g_t = sum_j S_j Ez_{t-j} is a discrete convolution over the integer orders: one direct
+    # np.convolve per non-zero (row, column) entry of the r x r blocks (exact products, no
+    # Python loop over orders)
+    Ks = max(prep.S)
+    Kq = int(np.abs(hs).max())
+    Sg = np.zeros((prep.rank, prep.rank, 2 * Ks + 1), dtype=complex)
+    for k, Sk in prep.S.items():
+        Sg[:, :, Ks + k] += Sk
+        if k > 0:
+            Sg[:, :, Ks - k] += np.conj(Sk)
+    Eg = np.zeros((prep.rank, 2 * Kq + 1), dtype=complex)
+    Eg[:, hs + Kq] = Ez
+    t = targets + Ks + Kq                                            # index in the full convolution
+    inside = (t >= 0) & (t < 2 * (Ks + Kq) + 1)
     g = np.zeros((prep.rank, targets.size), dtype=complex)
-    for j, Sj in prep.S.items():
-        for jj, Sjj in ((j, Sj),) if j == 0 else ((j, Sj), (-j, np.conj(Sj))):
-            idx = np.array([pos.get(int(k - jj), -1) for k in targets])
-            ok = idx >= 0
-            g[:, ok] += Sjj @ Ez[:, idx[ok]]
+    for a in range(prep.rank):
+        for b in range(prep.rank):
+            if np.any(Sg[a, b]) and np.any(Eg[b]):
+                g[a, inside] += np.convolve(Sg[a, b], Eg[b])[t[inside]]
     return prep.W.T @ g
 
 
@@ -304,6 +316,38 @@ def _tolerance(tolerance):
         raise SpecError([Problem("tolerance", "must be None or a relative residual in (0, 1e-2)",
                                  tolerance)])
     return t
+
+
+def response_coefficients(prep: Prepared, period_revs: int, speeds_hz: np.ndarray,
+                          harmonics, dof_indices, *, tolerance: float | None = SPEED_MAP_TOLERANCE,
+                          statistics: dict | None = None) -> np.ndarray:
+    """Two-sided coefficients q_k of some DOFs at many speeds, one harmonic set (eq. 31).
+
+    Parameters
+    ----------
+    prep : Prepared
+        :func:`prepare` of the system (mean system for LTI).
+    period_revs : int
+        Reference revolutions in the system's common period.
+    speeds_hz : ndarray (n_s,)
+    harmonics : HarmonicSet or sequence of int
+    dof_indices : sequence of int
+    tolerance : float or None
+        As in :func:`response_rms`.
+
+    Returns
+    -------
+    ndarray of complex, shape (n_s, n_dofs, 2 |H| - 1)
+        Coefficients at the orders ``harmonics.two_sided()`` [m or rad]; the waveform is
+        sum_k q_k exp(i k w0 t) and its mean square over the period sum_k |q_k|^2.
+    """
+    H = as_set(harmonics).orders
+    hs = two_sided(H)
+    idx = np.asarray(list(dof_indices), dtype=np.int64)
+    F_hs = force_matrix(prep, hs)
+    w0 = 2.0 * np.pi * np.asarray(speeds_hz, dtype=float) / period_revs
+    q = solve_reduced(prep, hs, w0, prep.elastic[idx], F_hs, _tolerance(tolerance), statistics)
+    return q + np.einsum("dr,srk->sdk", prep.rigid[idx], rigid_coordinates(prep, hs, w0, F_hs))
 
 
 @small_matrix_work

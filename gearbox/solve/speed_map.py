@@ -19,6 +19,7 @@ import numpy as np
 from ..core.threads import small_matrix_work
 
 from . import harmonic_balance as hb
+from .converged import DEFAULT_TOLERANCE, ESTIMATE_FACTOR, ConvergedSets, converged_rms
 from .harmonic_sets import paper_harmonic_set
 from ..core.errors import Problem, SpecError
 from ..model.settings import ModelSettings, build
@@ -36,6 +37,11 @@ class SpeedMapResult:
     harmonic_sets, set_index : the sets used and each speed's index into them
     stable : (n_s,) 1.0 stable, 0.0 parametrically unstable, NaN not computed
     max_multiplier : (n_s,) largest |Floquet multiplier|, NaN where not computed
+    error_estimate : (n_s,) estimated r.m.s. waveform error relative to the r.m.s. (largest over
+        ``dofs``) when the sets were chosen for accuracy (:mod:`gearbox.solve.converged`), else None
+    accuracy : dict or None
+        ``tolerance``, ``estimate_factor``, ``unconverged`` (speeds whose last set did not meet
+        the tolerance) and the set ``labels`` of an accuracy-driven map
     """
 
     speeds_hz: np.ndarray
@@ -48,6 +54,8 @@ class SpeedMapResult:
     model: str = "LTV"
     stability: dict | None = None
     solver: dict | None = None
+    error_estimate: np.ndarray | None = None
+    accuracy: dict | None = None
 
     def rms_of(self, dof: str) -> np.ndarray:
         """r.m.s. column of one DOF [m or rad]."""
@@ -83,7 +91,9 @@ class SpeedMapResult:
                 "max_multiplier": clean(self.max_multiplier),
                 "harmonic_sets": [list(s) for s in self.harmonic_sets],
                 "set_index": self.set_index.astype(int).tolist(), "stability": self.stability,
-                "solver": self.solver}
+                "solver": self.solver,
+                "error_estimate": None if self.error_estimate is None
+                else clean(self.error_estimate), "accuracy": self.accuracy}
 
 
 def check_speeds(speeds) -> np.ndarray:
@@ -112,6 +122,8 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     if unknown or not dofs:
         raise SpecError([Problem("dof", "unknown DOF (known: " + ", ".join(system.dof_names)
                                  + ")", d) for d in unknown or ["<none>"]])
+    if isinstance(harmonics, ConvergedSets):
+        return _converged_map(system, speeds, harmonics, dofs, model, stability, progress, chunk)
     if callable(harmonics) and not isinstance(harmonics, hb.HarmonicSet):
         per_speed = [harmonics(s) for s in speeds]
     else:
@@ -126,13 +138,7 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     rms = np.empty((speeds.size, len(dofs)))
     stable = np.full(speeds.size, np.nan)
     mmax = np.full(speeds.size, np.nan)
-    scanner = None
-    if stability is not None and model == "LTV":
-        from .stability import FloquetScanner
-        stability = {**DEFAULT_STABILITY, **stability}
-        scanner = FloquetScanner(system, method=stability["method"])
-        if scanner.approximation:
-            stability["approximation"] = scanner.approximation
+    scanner, stability = _scanner(system, model, stability)
     # shaft-order stiffness couples every harmonic: the map then uses the preconditioned
     # iterative solve to a stated residual (LU fallback); its statistics go with the result
     solver = {"tolerance": hb.SPEED_MAP_TOLERANCE, "iterative_solves": 0, "direct_fallbacks": 0,
@@ -157,6 +163,51 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
                           model, stability if scanner is not None else None, solver)
 
 
+def _scanner(system, model, stability):
+    if stability is None or model != "LTV":
+        return None, stability
+    from .stability import FloquetScanner
+    stability = {**DEFAULT_STABILITY, **stability}
+    scanner = FloquetScanner(system, method=stability["method"])
+    if scanner.approximation:
+        stability["approximation"] = scanner.approximation
+    return scanner, stability
+
+
+def _converged_map(system, speeds, family, dofs, model, stability, progress, chunk):
+    """Speed map with each speed's set chosen for accuracy (:mod:`gearbox.solve.converged`)."""
+    sys_ = system.time_averaged() if model == "LTI" else system
+    prep = hb.prepare(sys_)
+    idx = [system.dof_names.index(d) for d in dofs]
+    solver = {"tolerance": hb.SPEED_MAP_TOLERANCE, "iterative_solves": 0, "direct_fallbacks": 0,
+              "max_iterations": 0, "max_relative_residual": 0.0}
+    stats: dict = {}
+    rms = np.empty((speeds.size, len(dofs)))
+    index = np.empty(speeds.size, dtype=np.int64)
+    est = np.empty(speeds.size)
+    scanner, stability = _scanner(system, model, stability)
+    stable = np.full(speeds.size, np.nan)
+    mmax = np.full(speeds.size, np.nan)
+    step = max(int(chunk), 1) * 5
+    for j0 in range(0, speeds.size, step):
+        js = np.arange(j0, min(speeds.size, j0 + step))
+        rms[js], index[js], est[js], _ = converged_rms(sys_, speeds[js], family, idx, prep=prep,
+                                                      statistics=stats)
+        if scanner is not None:
+            for j in js:
+                mmax[j] = scanner.max_multiplier(float(speeds[j]))
+                stable[j] = 1.0 if mmax[j] <= 1.0 + stability["tolerance"] else 0.0
+        if progress is not None:
+            progress(int(js[-1]) + 1, speeds.size)
+    _merge_statistics(solver, stats)
+    accuracy = {"tolerance": family.tolerance, "estimate_factor": ESTIMATE_FACTOR,
+                "unconverged": int(np.sum(~(est <= family.tolerance))),
+                "max_estimate": float(np.max(est)), "labels": list(family.labels)}
+    sets = tuple(tuple(h.orders.tolist()) for h in family.sets)
+    return SpeedMapResult(speeds, rms, dofs, sets, index.astype(float), stable, mmax, model,
+                          stability if scanner is not None else None, solver, est, accuracy)
+
+
 def _merge_statistics(total: dict, stats: dict) -> None:
     for key in ("iterative_solves", "direct_fallbacks"):
         total[key] += int(stats.get(key, 0))
@@ -169,14 +220,27 @@ def _merge_statistics(total: dict, stats: dict) -> None:
 
 @small_matrix_work
 def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
-              mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
-              stability: bool = True, progress=None, system=None) -> SpeedMapResult:
+              mesh_harmonics: int | None = None, shaft_harmonics: int | None = None,
+              harmonics=None, tolerance: float = DEFAULT_TOLERANCE, stability: bool = True,
+              progress=None, system=None) -> SpeedMapResult:
     """Speed map of a train under model settings (LTI or LTV, a paper case or its own
-    excitation), with the paper's harmonic set plus every excitation order by default, and
-    Floquet flags for LTV."""
+    excitation), with Floquet flags for LTV.
+
+    By default each speed gets the smallest of the nested paper sets n_m = n_s = 2, 4, ... 12
+    (each with every excitation order) whose r.m.s. waveform error of the ``dofs`` is estimated
+    below ``tolerance`` (default 1e-3 of the r.m.s., :mod:`gearbox.solve.converged`). Giving
+    ``mesh_harmonics`` or ``shaft_harmonics`` (the other defaults to 4) takes the paper's
+    (n_s, n_m) set of eq. (38) plus the excitation orders at every speed instead, as §5 does;
+    ``harmonics`` takes any set, sequence of orders, callable or :class:`ConvergedSets`."""
     sys_ = system if system is not None else build(tx, settings)
-    H = harmonics if harmonics is not None else paper_harmonic_set(
-        tx, mesh_harmonics, shaft_harmonics, system=sys_, include_excitation=True)
+    if harmonics is not None:
+        H = harmonics
+    elif mesh_harmonics is None and shaft_harmonics is None:
+        H = ConvergedSets.for_train(tx, sys_, tolerance)
+    else:
+        H = paper_harmonic_set(tx, 4 if mesh_harmonics is None else mesh_harmonics,
+                               4 if shaft_harmonics is None else shaft_harmonics, system=sys_,
+                               include_excitation=True)
     dofs = (dofs,) if isinstance(dofs, str) else tuple(dofs)
     return speed_map_of_system(sys_, speeds_hz, H, dofs, model=settings.model,
                              stability=dict(DEFAULT_STABILITY) if stability else None,

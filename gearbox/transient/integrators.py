@@ -59,6 +59,7 @@ class CoefficientTable:
                 P[col[int(k) * (lcm // s.period_revs)], j] += w * c
         # f(theta) = Re sum_k P_k exp(i nu_k theta)
         self._P = P
+        self._orders = orders
         self._inu = 1j * self.nu
         # Many orders (e.g. a2 ~ Gamma^3 with shaft sidebands: thousands): baby-step giant-step,
         # exp(i k phi) = exp(i L q phi) exp(i r phi) with k = L q + r, costs ~2 sqrt(k_max)
@@ -137,6 +138,24 @@ class CoefficientTable:
             v = np.zeros((F.shape[0], self._P.shape[1]))
             v[:, nz] = F @ conj_q.view(np.float64).T
         return v.reshape(factors.shape[:-1] + (self.n_mesh, 6))
+
+    def values_on_grid(self, n: int, offsets) -> np.ndarray:
+        """:meth:`values` at theta = period_rad (j + o) / n, j = 0 .. n-1, for each offset o in
+        ``offsets``: shape (n, len(offsets), n_mesh, 6).
+
+        On a uniform grid over the common period the sum over orders is an inverse DFT: order k
+        lands in bin k mod n with the factor exp(2 pi i k o / n), exactly (no aliasing error for
+        integer j whatever n), so the cost is n log n instead of n times the number of orders
+        (thousands for the a2 series of Table 5 cases III/IV).
+        """
+        n = int(n)
+        off = np.atleast_1d(np.asarray(offsets, dtype=float))
+        X = np.zeros((off.size, n, self._P.shape[1]), dtype=complex)
+        rot = np.exp(2j * np.pi * np.multiply.outer(off, self._orders) / n)   # (n_o, n_orders)
+        for i in range(off.size):
+            np.add.at(X[i], self._orders % n, rot[i][:, None] * self._P)
+        v = (np.fft.ifft(X, axis=1) * n).real                                 # (n_o, n, cols)
+        return v.transpose(1, 0, 2).reshape(n, off.size, self.n_mesh, 6)
 
     def values(self, theta) -> np.ndarray:
         th = np.remainder(theta, self.period_rad)

@@ -1,0 +1,151 @@
+"""Accuracy-driven harmonic sets: each speed gets the set that meets a stated tolerance (paper §5).
+
+A harmonic balance is only as good as its set. The paper's (n_s, n_m) set of eq. (38) with
+n_m = n_s = 4 is 4 % off the exact periodic response of configuration 1, case IV at 8.14 Hz and
+25 % off in case III (docs/forced_response.md); nothing in its own residual shows it. So the
+speed map does not take one set: it climbs a nested family of sets
+
+    H_1 ⊂ H_2 ⊂ ...,   H_j = paper set (n_m = n_s = n_j) ∪ every order of the excitation,
+
+and at each speed stops at the first pair whose waveforms agree to the tolerance:
+
+    e_j = max over the chosen outputs of  rms(q_{j+1} - q_j) / rms(q_{j+1}),
+
+the r.m.s. over the common period of the difference of the dynamic responses (Parseval over
+the two-sided orders), relative to the r.m.s. of the response. The speed then gets q_{j+1},
+the larger set, with e_j as its error estimate. e_j is the error of the smaller set q_j; when the
+sets converge (geometrically, as the harmonics of a damped response do away from an
+instability) the larger set's true error is smaller still, so e_j over-estimates it. Measured
+against exact shooting over the full period (tests/test_converged_sets.py, docs/forced_response.md)
+the true error is below e_j at every checked point; the documented guarantee is that it does
+not exceed :data:`ESTIMATE_FACTOR` e_j. Speeds that do not converge by the last set keep it and
+are counted in the result (``unconverged``).
+
+Speeds are solved together per set (one batched solve per set and per class of harmonics),
+so the cost is that of the sets the speeds need, not of the largest set everywhere.
+Pure numerics: no I/O.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.errors import Problem, SpecError
+from .harmonic_sets import HarmonicSet, paper_harmonic_set
+from . import harmonic_balance as hb
+
+DEFAULT_TOLERANCE = 1e-3          # of the r.m.s., on the waveform of the chosen outputs
+DEFAULT_LEVELS = (2, 4, 6, 8, 10, 12)
+ESTIMATE_FACTOR = 2.0             # true error <= ESTIMATE_FACTOR * estimate (checked by test)
+
+
+@dataclass(frozen=True)
+class ConvergedSets:
+    """A nested family of harmonic sets and the tolerance each speed's response must meet.
+
+    Attributes
+    ----------
+    sets : tuple of HarmonicSet
+        Nested, smallest first (each contains the previous one).
+    tolerance : float
+        Target relative r.m.s. waveform error of each output (default 1e-3).
+    labels : tuple of str
+        A name for each set (e.g. "n_m = n_s = 4"), for reports.
+    """
+
+    sets: tuple
+    tolerance: float = DEFAULT_TOLERANCE
+    labels: tuple = ()
+
+    def __post_init__(self):
+        problems = []
+        t = self.tolerance
+        if not (isinstance(t, (int, float)) and np.isfinite(t) and 0 < t < 1):
+            problems.append(Problem("tolerance", "must be a relative error in (0, 1)", t))
+        if len(self.sets) < 2:
+            problems.append(Problem("sets", "needs at least two nested harmonic sets",
+                                    len(self.sets)))
+        for j in range(1, len(self.sets)):
+            if not np.all(np.isin(self.sets[j - 1].orders, self.sets[j].orders)):
+                problems.append(Problem(f"sets[{j}]", "must contain the previous set", j))
+        if problems:
+            raise SpecError(problems)
+
+    @classmethod
+    def for_train(cls, tx, system, tolerance: float = DEFAULT_TOLERANCE,
+                  levels=DEFAULT_LEVELS) -> "ConvergedSets":
+        """The paper's sets n_m = n_s = n for n in ``levels``, each with the excitation orders
+        (:func:`gearbox.solve.harmonic_sets.paper_harmonic_set`); equal consecutive sets (a
+        train without shaft orders) are kept once."""
+        sets, labels = [], []
+        for n in levels:
+            h = paper_harmonic_set(tx, int(n), int(n), system=system, include_excitation=True)
+            if sets and np.array_equal(h.orders, sets[-1].orders):
+                continue
+            sets.append(h)
+            labels.append(f"n_m = n_s = {int(n)}")
+        if len(sets) == 1:          # nothing varies: the set is exact; compare it with itself
+            sets.append(sets[0])
+            labels.append(labels[0])
+        return cls(tuple(sets), float(tolerance), tuple(labels))
+
+
+def _difference(q_small, hs_small, q_big, hs_big):
+    """rms of the dynamic difference and of the dynamic big response, shapes (n_s, n_dofs)."""
+    pos = np.searchsorted(hs_big, hs_small)
+    d = q_big.copy()
+    d[..., pos] -= q_small
+    dyn = hs_big != 0
+    diff = np.sqrt(np.sum(np.abs(d[..., dyn]) ** 2, axis=-1))
+    rms = np.sqrt(np.sum(np.abs(q_big[..., dyn]) ** 2, axis=-1))
+    return diff, rms
+
+
+def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep=None,
+                  statistics: dict | None = None, tolerance_solver=hb.SPEED_MAP_TOLERANCE):
+    """r.m.s. of each output at each speed from the smallest set of ``family`` that meets its
+    tolerance.
+
+    Returns
+    -------
+    rms : ndarray (n_s, n_dofs)
+        r.m.s. of the dynamic response [m or rad] with the accepted set.
+    set_index : ndarray of int (n_s,)
+        Index into ``family.sets`` of the accepted set.
+    estimate : ndarray (n_s,)
+        Error estimate e_j (largest over the outputs), relative to the r.m.s.
+    converged : ndarray of bool (n_s,)
+        estimate <= tolerance.
+    """
+    speeds = np.asarray(speeds_hz, dtype=float).ravel()
+    prep = prep if prep is not None else hb.prepare(system)
+    n_s, n_d = speeds.size, len(dof_indices)
+    rms = np.zeros((n_s, n_d))
+    set_index = np.full(n_s, len(family.sets) - 1, dtype=np.int64)
+    estimate = np.full(n_s, np.inf)
+    pending = np.arange(n_s)
+    sets = family.sets
+    hs_prev = sets[0].two_sided()
+    q_prev = hb.response_coefficients(prep, system.period_revs, speeds, sets[0], dof_indices,
+                                      tolerance=tolerance_solver, statistics=statistics)
+    for j in range(1, len(sets)):
+        if pending.size == 0:
+            break
+        hs = sets[j].two_sided()
+        if np.array_equal(sets[j].orders, sets[j - 1].orders):
+            q = q_prev
+        else:
+            q = hb.response_coefficients(prep, system.period_revs, speeds[pending], sets[j],
+                                         dof_indices, tolerance=tolerance_solver,
+                                         statistics=statistics)
+        diff, r = _difference(q_prev, hs_prev, q, hs)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = np.where(r > 0, diff / np.where(r > 0, r, 1.0), np.where(diff > 0, np.inf, 0.0))
+        e = rel.max(axis=1)
+        rms[pending] = r
+        set_index[pending] = j
+        estimate[pending] = e
+        ok = e <= family.tolerance
+        pending, q_prev, hs_prev = pending[~ok], q[~ok], hs
+    return rms, set_index, estimate, estimate <= family.tolerance
