@@ -10,6 +10,11 @@ Measures, in one run:
 - shooting (one mesh cycle, DOP853 rtol 1e-12) time per speed.
 Results are asserted valid before they are timed and written to benchmarks/results/.
 
+NOT the CLI's defaults: this times the solver on the paper's fixed sets (4, 2) and (4, 4)
+without the excitation orders, which are 33-96 % off the exact response in cases III/IV
+(docs/forced_response.md). The map the CLI runs by default (sets chosen per speed for an
+r.m.s. tolerance of 1e-3, Floquet flags) is timed by benchmarks/bench_speed_map.py.
+
 Run: /work/venv/bin/python benchmarks/bench_harmonic_balance.py
 """
 from __future__ import annotations

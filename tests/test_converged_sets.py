@@ -79,7 +79,8 @@ def test_default_map_is_accuracy_driven(config1):
 
 # the speeds of the table; case III at 24 and 120 Hz as well
 CASES = [("III", f) for f in (8.14, 24.0, 30.0, 120.0, 660.0)] + \
-        [("IV", f) for f in (8.14, 24.0, 30.0, 120.0, 660.0)]
+        [("IV", f) for f in (8.14, 24.0, 30.0, 120.0, 660.0)] + \
+        [("I", 53.5), ("II", 8.14), ("II", 660.0)]
 
 
 @pytest.mark.slow
@@ -98,12 +99,15 @@ def test_estimate_bounds_true_error(config1, case, speed):
     H = fam.sets[int(idx[0])]
     q = hb.response_coefficients(prep, sy.period_revs, np.array([speed]), H, [i])[0, 0]
     assert ok[0] and est[0] <= fam.tolerance
-    reference_error = _error(w_fine, H, q) - _error(w, H, q)
     true = _error(w_fine, H, q)
-    assert abs(reference_error) < 0.1 * max(true, 1e-6)       # the reference is converged
-    assert true <= ESTIMATE_FACTOR * est[0]
+    # the reference's own error: the step-1 rad and 0.5 rad results differ by about the
+    # coarse one's error, and the fine one is 2^6 better (order 6); 1/8 of it is a safe bound
+    uncertainty = abs(_error(w, H, q) - true) / 8
+    assert uncertainty < 0.1 * fam.tolerance                   # good enough to judge 1e-3
+    # the bound, above the rounding floor of the comparison (1e-9 of the r.m.s.)
+    assert true <= ESTIMATE_FACTOR * est[0] + uncertainty + 1e-9
     # the paper's fixed (4, 4) set is not enough at the headline speeds: the map would be wrong
-    if speed == 8.14:
+    if speed == 8.14 and case in ("III", "IV"):
         H44 = paper_harmonic_set(config1, 4, 4, system=sy, include_excitation=True)
         q44 = hb.response_coefficients(prep, sy.period_revs, np.array([speed]), H44, [i])[0, 0]
         assert _error(w_fine, H44, q44) > 10 * DEFAULT_TOLERANCE

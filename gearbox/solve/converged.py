@@ -7,6 +7,8 @@ speed map does not take one set: it climbs a nested family of sets
 
     H_1 ⊂ H_2 ⊂ ...,   H_j = paper set (n_m = n_s = n_j) ∪ every order of the excitation,
 
+without the orders of harmonic classes no force reaches (their response is exactly zero),
+
 and at each speed stops at the first pair whose waveforms agree to the tolerance:
 
     e_j = max over the chosen outputs of  rms(q_{j+1} - q_j) / rms(q_{j+1}),
@@ -28,11 +30,13 @@ Pure numerics: no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import gcd
 
 import numpy as np
 
 from ..core.errors import Problem, SpecError
 from .harmonic_sets import HarmonicSet, paper_harmonic_set
+from .periodic import excitation_orders, stiffness_orders
 from . import harmonic_balance as hb
 
 DEFAULT_TOLERANCE = 1e-3          # of the r.m.s., on the waveform of the chosen outputs
@@ -78,9 +82,20 @@ class ConvergedSets:
         """The paper's sets n_m = n_s = n for n in ``levels``, each with the excitation orders
         (:func:`gearbox.solve.harmonic_sets.paper_harmonic_set`); equal consecutive sets (a
         train without shaft orders) are kept once."""
+        # Orders in residue classes (modulo the gcd of the stiffness orders) that hold no
+        # excitation order have exactly zero response: they are dropped, so that consecutive
+        # sets differ only where the response lives and an unchanged waveform means convergence
+        # (a step that only added unforced classes would otherwise compare equal sets)
+        g = 0
+        for k in stiffness_orders(system):
+            g = gcd(g, int(k))
+        forced = excitation_orders(system)
         sets, labels = [], []
         for n in levels:
             h = paper_harmonic_set(tx, int(n), int(n), system=system, include_excitation=True)
+            if g > 1 and forced.size:
+                live = np.isin(h.orders % g, np.concatenate([forced % g, (-forced) % g]))
+                h = HarmonicSet(h.orders[live])
             if sets and np.array_equal(h.orders, sets[-1].orders):
                 continue
             sets.append(h)
