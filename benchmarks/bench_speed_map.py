@@ -80,6 +80,7 @@ def rk45_per_speed(case: str, speed_hz: float) -> float:
 
 
 def main(cases):
+    cases = list(cases)
     lines = []
 
     def out(s=""):
@@ -94,6 +95,10 @@ def main(cases):
         % (os.getloadavg()[0], os.cpu_count()))
     with tempfile.TemporaryDirectory() as tmp:
         base = baseline_tree(Path(tmp))
+        if base is not None:
+            rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "main"],
+                                 capture_output=True, text=True).stdout.strip()
+            out(f"main branch at {rev}")
         for case in cases:
             wall, m, text = cli(sys.executable, ["--case", case], env=env)
             idx = np.array(m["set_index"], dtype=int)
@@ -110,19 +115,26 @@ def main(cases):
             if base is not None:
                 wall_b, mb, _ = cli(sys.executable, ["--case", case],
                                     env={**env, "PYTHONPATH": str(base)}, cwd=str(base))
-                diff = np.max(np.abs(np.array(mb["rms"]["pinion.y"]) - np.array(mp["rms"]["pinion.y"]))
-                              / np.array(mp["rms"]["pinion.y"]))
+                same = np.array_equal(mb["speeds_hz"], mp["speeds_hz"])
+                if same:
+                    diff = np.max(np.abs(np.array(mb["rms"]["pinion.y"])
+                                         - np.array(mp["rms"]["pinion.y"]))
+                                  / np.array(mp["rms"]["pinion.y"]))
+                    check = f"r.m.s. equal to this code's (4,4) map within {diff:.1e}"
+                else:
+                    check = "its default speed grid differs, r.m.s. not compared"
                 out(f"         main branch default       {wall_b:7.1f} s   "
                     f"{len(mb['harmonic_sets'][0])} orders (ratio default / main "
-                    f"{wall / wall_b:.2f}; r.m.s. equal to this code's (4,4) map within "
-                    f"{diff:.1e})")
+                    f"{wall / wall_b:.2f}; {check})")
             t_rk = rk45_per_speed(case, 120.0)
             out(f"         RK45 to steady state      {t_rk:7.1f} s at 120 Hz -> 2000 points "
                 f"~{2000 * t_rk / 3600:.1f} h (ratio {2000 * t_rk / wall:.0f}x the default map)")
     out("1-minute load average at end %.2f" % os.getloadavg()[0])
     res = Path(__file__).with_name("results")
     res.mkdir(exist_ok=True)
-    res.joinpath("speed_map.txt").write_text("\n".join(lines) + "\n")
+    name = "speed_map.txt" if cases == ["I", "II", "III", "IV"] else \
+        "speed_map_" + "_".join(cases) + ".txt"
+    res.joinpath(name).write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

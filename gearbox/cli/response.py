@@ -99,7 +99,9 @@ def cmd_speedmap(args) -> int:
                   + (f"; {r.stability['approximation']}" if r.stability.get("approximation")
                      else ""))
     settings = {"description": label, "model_settings": base.as_dict(),
-                "mesh_harmonics": args.mesh_harmonics, "shaft_harmonics": args.shaft_harmonics}
+                "mesh_harmonics": args.mesh_harmonics, "shaft_harmonics": args.shaft_harmonics,
+                "tolerance": None if args.mesh_harmonics is not None
+                or args.shaft_harmonics is not None else args.tolerance}
     if args.json:
         out = {"settings": settings, "maps": {m: r.as_dict() for m, r in results.items()}}
         Path(args.json).write_text(json.dumps(out, indent=1))
@@ -137,8 +139,10 @@ def cmd_response(args) -> int:
     tx = parse_text(text, label)
     settings = _settings(args)
     system = build(tx, settings)
-    st = steady_state(tx, settings, args.speed, mesh_harmonics=args.mesh_harmonics or 4,
-                      shaft_harmonics=args.shaft_harmonics or 4, system=system)
+    st = steady_state(tx, settings, args.speed,
+                      mesh_harmonics=4 if args.mesh_harmonics is None else args.mesh_harmonics,
+                      shaft_harmonics=4 if args.shaft_harmonics is None else args.shaft_harmonics,
+                      system=system)
     dof = args.dof
     print(f"{label} at {args.speed:g} Hz ({settings.model}): {len(st.harmonics)} harmonic orders, "
           f"period {st.period_revs} revolutions; eq. 37 residual {st.residual_norm:.2e}, "
