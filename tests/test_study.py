@@ -274,7 +274,7 @@ def test_bad_study_file_gives_every_problem_and_exit_2(tmp_path, capsys):
                 "parameters[0].path: does not resolve: gears.pinion.helix_angel_deg",
                 "parameters[0].high: is required by distribution 'uniform'",
                 "parameters[1].std: must be a finite number > 0, got -1",
-                "parameters[2] = -1e+09: meshes[0].stiffness_per_length: must be > 0",
+                "parameters[2] = -1e+09: meshes[0].stiffness_per_length: must lie in [0.001, 1e+20]",
                 "compute.speed_map.to: must be greater than from",
                 "compute.speed_map.dofs: unknown DOF", "keep.frequencies"]
     for e in expected:

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import GearboxError, SolverError, SpecError
+from ..core.threads import limited_blas_threads
 
 
 def _load(source):
@@ -176,7 +177,8 @@ def main(argv=None) -> int:
         bad = problems(args)
         if bad:
             raise SpecError(bad)
-        return int(args.func(args) or 0)
+        with limited_blas_threads():     # small-matrix numerics: one BLAS thread
+            return int(args.func(args) or 0)
     except SpecError as err:
         print_problems(f"gearbox {args.command}", err)
         return 2

@@ -40,6 +40,11 @@ def output_list(args) -> list:
     return [args.dof]
 
 
+def _orders_text(r) -> str:
+    used = sorted({len(r.harmonic_sets[int(i)]) for i in r.set_index})
+    return str(used[0]) if len(used) == 1 else f"{used[0]}-{used[-1]}"
+
+
 def _speeds(args):
     from ..core.errors import Problem, SpecError
     problems = []
@@ -88,7 +93,7 @@ def cmd_speedmap(args) -> int:
         s = replace(base, model=model)
         results[model] = speed_map(tx, s, speeds, names, mesh_harmonics=args.mesh_harmonics,
                                    shaft_harmonics=args.shaft_harmonics,
-                                   stability=not args.no_stability,
+                                   tolerance=args.tolerance, stability=not args.no_stability,
                                    progress=Progress.for_args(f"{model} speed map", args),
                                    system=system if model == base.model else None)
     if not np.any(results[models[-1]].rms):
@@ -98,7 +103,7 @@ def cmd_speedmap(args) -> int:
         unstable = r.unstable_speeds_hz
         print(f"{model}: {r.speeds_hz.size} speeds {r.speeds_hz[0]:g}-{r.speeds_hz[-1]:g} Hz "
               f"({r.speeds_hz[0] * 60:g}-{r.speeds_hz[-1] * 60:g} rpm), "
-              f"{len(r.harmonic_sets[0])} harmonic orders")
+              f"{_orders_text(r)} harmonic orders")
         ok = r.stable != 0.0
         for i, name in enumerate(r.dofs):
             col = np.where(ok, r.rms[:, i], np.nan)
@@ -113,6 +118,12 @@ def cmd_speedmap(args) -> int:
                        f"{r.order_rms[j, i, k]:.4g} {r.units[i]}")
             print(f"  {name}: peak r.m.s. {col[j]:.4g} {r.units[i]} at {r.speeds_hz[j]:.4g} Hz "
                   f"({r.speeds_hz[j] * 60:.5g} rpm){top}")
+        if r.accuracy is not None:
+            a = r.accuracy
+            print(f"  harmonic sets chosen per speed for an r.m.s. error <= {a['tolerance']:g}: "
+                  f"largest estimate {a['max_estimate']:.1e}"
+                  + (f"; {a['unconverged']} speeds did not converge by the largest set"
+                     if a["unconverged"] else ""))
         if r.solver and r.solver.get("iterative_solves"):
             print(f"  shaft-order stiffness: {r.solver['iterative_solves']} preconditioned "
                   f"iterative solves to a residual <= {r.solver['tolerance']:g} (largest "
@@ -126,7 +137,9 @@ def cmd_speedmap(args) -> int:
                      else "") + ("; drawn apart, not part of the curves" if ranges else ""))
         _warn_contact_loss(model, r)
     settings = {"description": label, "model_settings": base.as_dict(),
-                "mesh_harmonics": args.mesh_harmonics, "shaft_harmonics": args.shaft_harmonics}
+                "mesh_harmonics": args.mesh_harmonics, "shaft_harmonics": args.shaft_harmonics,
+                "tolerance": None if args.mesh_harmonics is not None
+                or args.shaft_harmonics is not None else args.tolerance}
     if args.json:
         out = {"settings": settings, "maps": {m: r.as_dict() for m, r in results.items()}}
         Path(args.json).write_text(json.dumps(out, indent=1))
@@ -209,8 +222,10 @@ def cmd_response(args) -> int:
     names = output_list(args)
     from ..solve.outputs import define_outputs
     define_outputs(tx, system, names)       # unknown names: an error before the solve
-    st = steady_state(tx, settings, args.speed, mesh_harmonics=args.mesh_harmonics,
-                      shaft_harmonics=args.shaft_harmonics, system=system)
+    st = steady_state(tx, settings, args.speed,
+                      mesh_harmonics=4 if args.mesh_harmonics is None else args.mesh_harmonics,
+                      shaft_harmonics=4 if args.shaft_harmonics is None else args.shaft_harmonics,
+                      system=system)
     oh = steady_outputs(tx, system, st, names)
     print(f"{label} at {args.speed:g} Hz = {args.speed * 60:g} rpm ({settings.model}): "
           f"{len(st.harmonics)} harmonic orders, period {st.period_revs} revolutions; eq. 37 "
@@ -314,8 +329,11 @@ def _common(p):
     p.add_argument("--case", choices=("I", "II", "III", "IV"),
                    help="the paper's Table 5 excitation case instead of the description's own")
     p.add_argument("--damping", type=float, help="mesh damping c_d of every mesh [s]")
-    p.add_argument("--mesh-harmonics", type=int, default=4, help="n_m of eq. 38 (default 4)")
-    p.add_argument("--shaft-harmonics", type=int, default=4, help="n_s of eq. 38 (default 4)")
+    p.add_argument("--mesh-harmonics", type=int, default=None,
+                   help="n_m of eq. 38 (default 4; for speedmap: the paper's fixed set instead of "
+                        "sets chosen for --tolerance)")
+    p.add_argument("--shaft-harmonics", type=int, default=None,
+                   help="n_s of eq. 38 (default 4; for speedmap as --mesh-harmonics)")
     p.add_argument("--case-mesh-harmonics", type=int, default=3,
                    help="mesh harmonics of the paper cases' excitation (default 3)")
     p.add_argument("--case-shaft-harmonics", type=int, default=4,
@@ -339,6 +357,9 @@ def register(sub):
                    help="equal speed steps instead of geometric spacing")
     p.add_argument("--orders-plot", help="write a PNG of the order tracks of each output")
     p.add_argument("--model", default="LTV", choices=("LTV", "LTI", "both"))
+    p.add_argument("--tolerance", type=float, default=1e-3,
+                   help="r.m.s. waveform error per speed, relative (default 1e-3): each speed "
+                        "gets the smallest paper set n_m = n_s = 2..12 that meets it")
     p.add_argument("--no-stability", action="store_true",
                    help="skip the Floquet stability flags of LTV points")
     p.add_argument("--csv", help="write speeds, r.m.s., order tracks, stable flags and "

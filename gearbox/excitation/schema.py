@@ -33,7 +33,6 @@ Schema (every key optional unless marked required; unknown keys are problems)::
 """
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np

@@ -12,11 +12,14 @@ Pure numerics: files are written by :mod:`gearbox.io.runlog` and the CLI, plots 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..core.threads import small_matrix_work
+
 from . import harmonic_balance as hb
+from .converged import DEFAULT_TOLERANCE, ESTIMATE_FACTOR, ConvergedSets, converged_rms
 from .harmonic_sets import paper_harmonic_set
 from ..core.errors import Problem, SpecError
 from ..model.settings import ModelSettings, build
@@ -34,6 +37,11 @@ class SpeedMapResult:
     harmonic_sets, set_index : the sets used and each speed's index into them
     stable : (n_s,) 1.0 stable, 0.0 parametrically unstable, NaN not computed
     max_multiplier : (n_s,) largest |Floquet multiplier|, NaN where not computed
+    error_estimate : (n_s,) estimated r.m.s. waveform error relative to the r.m.s. (largest over
+        ``dofs``) when the sets were chosen for accuracy (:mod:`gearbox.solve.converged`), else None
+    accuracy : dict or None
+        ``tolerance``, ``estimate_factor``, ``unconverged`` (speeds whose last set did not meet
+        the tolerance) and the set ``labels`` of an accuracy-driven map
     """
 
     speeds_hz: np.ndarray
@@ -55,6 +63,8 @@ class SpeedMapResult:
     kinds: tuple = ()
     static_loads: tuple = ()
     period_revs: int = 1
+    error_estimate: np.ndarray | None = None
+    accuracy: dict | None = None
 
     def rms_of(self, dof: str) -> np.ndarray:
         """r.m.s. column of one output (DOF or any name of :mod:`gearbox.solve.outputs`)."""
@@ -126,7 +136,9 @@ class SpeedMapResult:
                                   for lab in self.order_labels} for d in self.dofs}
                 if self.order_rms is not None else {},
                 "static_load": dict(zip(self.dofs, self.static_loads)),
-                "contact_loss": {k: v.tolist() for k, v in self.contact_loss().items()}}
+                "contact_loss": {k: v.tolist() for k, v in self.contact_loss().items()},
+                "error_estimate": None if self.error_estimate is None
+                else clean(self.error_estimate), "accuracy": self.accuracy}
 
 
 def speed_grid(start_hz: float, stop_hz: float, points: int, spacing: str = "log") -> np.ndarray:
@@ -158,6 +170,7 @@ def check_speeds(speeds) -> np.ndarray:
     return s
 
 
+@small_matrix_work
 def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
                       stability: dict | None = None, progress=None,
                       chunk: int = 200, tx=None, tracked=None) -> SpeedMapResult:
@@ -176,6 +189,9 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     from .periodic import prepare
     speeds = check_speeds(speeds_hz)
     dofs = (dofs,) if isinstance(dofs, str) else tuple(dofs)
+    if isinstance(harmonics, ConvergedSets):
+        return _converged_map(system, speeds, harmonics, dofs, model=model, stability=stability,
+                              progress=progress, chunk=chunk, tx=tx, tracked=tracked)
     solved = system.time_averaged() if model == "LTI" else system
     outputs = define_outputs(tx, solved, dofs)
     if tracked is None:
@@ -199,13 +215,7 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     rms = np.empty((speeds.size, len(dofs)))
     stable = np.full(speeds.size, np.nan)
     mmax = np.full(speeds.size, np.nan)
-    scanner = None
-    if stability is not None and model == "LTV":
-        from .stability import FloquetScanner
-        stability = {**DEFAULT_STABILITY, **stability}
-        scanner = FloquetScanner(system, method=stability["method"])
-        if scanner.approximation:
-            stability["approximation"] = scanner.approximation
+    scanner, stability = _scanner(system, model, stability)
     # shaft-order stiffness couples every harmonic: the map then uses the preconditioned
     # iterative solve to a stated residual (LU fallback); its statistics go with the result
     solver = {"tolerance": hb.SPEED_MAP_TOLERANCE, "iterative_solves": 0, "direct_fallbacks": 0,
@@ -238,6 +248,45 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
                           period_revs=system.period_revs)
 
 
+def _scanner(system, model, stability):
+    if stability is None or model != "LTV":
+        return None, stability
+    from .stability import FloquetScanner
+    stability = {**DEFAULT_STABILITY, **stability}
+    scanner = FloquetScanner(system, method=stability["method"])
+    if scanner.approximation:
+        stability["approximation"] = scanner.approximation
+    return scanner, stability
+
+
+def _converged_map(system, speeds, family, dofs, *, model, stability, progress, chunk, tx,
+                   tracked):
+    """Speed map with each speed's set chosen for accuracy (:mod:`gearbox.solve.converged`):
+    the sets are chosen on the displacement DOFs among the outputs (all DOFs of the train when
+    the outputs are mesh or bearing quantities, which are linear in them), then every output
+    and order track is mapped with the chosen set of its speed."""
+    sys_ = system.time_averaged() if model == "LTI" else system
+    named = [system.dof_names.index(d) for d in dofs if d in system.dof_names]
+    idx = named or list(range(system.n_dof))
+    stats: dict = {}
+    index = np.empty(speeds.size, dtype=np.int64)
+    est = np.empty(speeds.size)
+    step = max(int(chunk), 1) * 5
+    prep = hb.prepare(sys_)
+    for j0 in range(0, speeds.size, step):
+        js = np.arange(j0, min(speeds.size, j0 + step))
+        _, index[js], est[js], _ = converged_rms(sys_, speeds[js], family, idx, prep=prep,
+                                                 statistics=stats)
+    chosen = {float(f): family.sets[int(k)] for f, k in zip(speeds, index)}
+    result = speed_map_of_system(system, speeds, lambda f: chosen[float(f)], dofs, model=model,
+                                 stability=stability, progress=progress, chunk=chunk, tx=tx,
+                                 tracked=tracked)
+    accuracy = {"tolerance": family.tolerance, "estimate_factor": ESTIMATE_FACTOR,
+                "unconverged": int(np.sum(~(est <= family.tolerance))),
+                "max_estimate": float(np.max(est)), "labels": list(family.labels)}
+    return replace(result, error_estimate=est, accuracy=accuracy)
+
+
 def _merge_statistics(total: dict, stats: dict) -> None:
     for key in ("iterative_solves", "direct_fallbacks"):
         total[key] += int(stats.get(key, 0))
@@ -248,22 +297,36 @@ def _merge_statistics(total: dict, stats: dict) -> None:
         total["preconditioner_gcd"] = int(stats["preconditioner_gcd"])
 
 
+@small_matrix_work
 def speed_map(tx: Transmission, settings: ModelSettings, speeds_hz, dofs, *,
-              mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
-              stability: bool = True, progress=None, system=None,
-              tracked=None) -> SpeedMapResult:
+              mesh_harmonics: int | None = None, shaft_harmonics: int | None = None,
+              harmonics=None, tolerance: float = DEFAULT_TOLERANCE, stability: bool = True,
+              progress=None, system=None, tracked=None) -> SpeedMapResult:
     """Speed map of outputs of a train under model settings (LTI or LTV, a paper case or its
-    own excitation), with the paper's harmonic set plus every excitation order by default,
-    Floquet flags for LTV, and order tracks of the mesh and shaft orders."""
+    own excitation), with Floquet flags for LTV and order tracks of the mesh and shaft orders.
+
+    By default each speed gets the smallest of the nested paper sets n_m = n_s = 2, 4, ... 12
+    (each with every excitation order) whose r.m.s. waveform error is estimated below
+    ``tolerance`` (default 1e-3 of the r.m.s., :mod:`gearbox.solve.converged`). Giving
+    ``mesh_harmonics`` or ``shaft_harmonics`` (the other defaults to 4) takes the paper's
+    (n_s, n_m) set of eq. (38) plus the excitation orders at every speed instead, as §5 does;
+    ``harmonics`` takes any set, sequence of orders, callable or :class:`ConvergedSets`."""
     sys_ = system if system is not None else build(tx, settings)
-    H = harmonics if harmonics is not None else paper_harmonic_set(
-        tx, mesh_harmonics, shaft_harmonics, system=sys_, include_excitation=True)
+    if harmonics is not None:
+        H = harmonics
+    elif mesh_harmonics is None and shaft_harmonics is None:
+        H = ConvergedSets.for_train(tx, sys_, tolerance)
+    else:
+        H = paper_harmonic_set(tx, 4 if mesh_harmonics is None else mesh_harmonics,
+                               4 if shaft_harmonics is None else shaft_harmonics, system=sys_,
+                               include_excitation=True)
     dofs = (dofs,) if isinstance(dofs, str) else tuple(dofs)
     return speed_map_of_system(sys_, speeds_hz, H, dofs, model=settings.model,
                              stability=dict(DEFAULT_STABILITY) if stability else None,
                              progress=progress, tx=tx, tracked=tracked)
 
 
+@small_matrix_work
 def steady_state(tx: Transmission, settings: ModelSettings, speed_hz: float, *,
                  mesh_harmonics: int = 4, shaft_harmonics: int = 4, harmonics=None,
                  system=None) -> hb.SteadyState:
