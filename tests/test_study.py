@@ -319,3 +319,37 @@ def test_grid_with_linked_path_and_cli_plot(tmp_path, capsys):
     pngs = sorted((tmp_path / "g" / "plots").glob("*.png"))
     assert [p.name for p in pngs] == ["f1_hz.png", "f2_hz.png"] and "written" in out
     assert all(p.stat().st_size > 10_000 for p in pngs)
+
+
+CAMPBELL = f"""
+description = "{ROOT / 'examples' / 'config1.toml'}"
+[[parameters]]
+path = "meshes.mesh.stiffness_per_length"
+values = [2.0e7, 3.0e7]
+[compute.campbell]
+from = 0
+to = 6000
+points = 40
+modes = 4
+"""
+
+
+def test_campbell_diagram_as_a_study_computation(tmp_path):
+    # each sample's kept Campbell results equal a direct call on the varied description
+    from gearbox.io.description_file import parse_text
+    from gearbox.solve.campbell import campbell
+    f = tmp_path / "campbell.toml"
+    f.write_text(CAMPBELL)
+    df = api.run(api.read(f), tmp_path / "out", serial=True)
+    assert list(df["status"]) == ["ok", "ok"]
+    text = (ROOT / "examples" / "config1.toml").read_text()
+    for i, k in enumerate((2.0e7, 3.0e7)):
+        tx = parse_text(text.replace("stiffness_per_length = 2.56e7",
+                                     f"stiffness_per_length = {k!r}"), "varied")
+        r = campbell(tx, 0.0, 6000.0, 40, n_modes=4)
+        got = df.iloc[i]
+        assert got["crossings"] == len(r.crossings) > 0
+        assert got["first_crossing_rpm"] == pytest.approx(r.crossings[0]["speed_rpm"], rel=1e-12)
+        assert got["f1_hz@6000rpm"] == pytest.approx(r.frequencies_hz[-1, 0], rel=1e-12)
+    # a stiffer mesh raises the mesh-dominated frequencies: the sample shows it
+    assert df["f4_hz@6000rpm"].iloc[1] > df["f4_hz@6000rpm"].iloc[0]

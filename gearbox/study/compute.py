@@ -47,6 +47,7 @@ class Context:
     steady_states: dict | None
     keep: dict
     columns: tuple          # ((name, type), ...) of the kept results
+    campbell: dict | None = None
 
 
 def context_of(study) -> Context:
@@ -57,7 +58,7 @@ def context_of(study) -> Context:
     settings = ModelSettings(model=study.model, damping=study.damping, case=study.case)
     return Context(study.sha256, study.base, tuple(params), settings, study.mesh_harmonics,
                    study.shaft_harmonics, study.keep["frequencies"], study.speed_map,
-                   study.steady_states, study.keep, study.result_columns())
+                   study.steady_states, study.keep, study.result_columns(), study.campbell)
 
 
 # --- per-worker caches (module globals live once per worker process) -------------------------
@@ -141,6 +142,19 @@ def evaluate(ctx: Context, values) -> tuple[dict, str, str]:
             out["first_unstable_hz"] = float(bad[0]) if bad.size else float("nan")
             out["max_multiplier"] = float(np.nanmax(r.max_multiplier))
             out["unstable_ranges"] = ";".join(f"{a:.6g}-{b:.6g}" for a, b in r.unstable_ranges())
+    cb = ctx.campbell
+    if cb is not None:
+        from ..solve.campbell import campbell
+        r = campbell(tx, cb["from"], cb["to"], cb["points"], n_modes=cb["modes"])
+        out["crossings"] = float(len(r.crossings))
+        first = r.crossings[0] if r.crossings else None
+        out["first_crossing_rpm"] = float(first["speed_rpm"]) if first else float("nan")
+        out["first_crossing"] = (f"mode {first['mode']} ({first['whirl']}) x {first['line']}"
+                                 if first else "")
+        for k in range(cb["modes"]):
+            out[f"f{k + 1}_hz@{cb['to']:g}rpm"] = (float(r.frequencies_hz[-1, k])
+                                                   if k < r.frequencies_hz.shape[1]
+                                                   else float("nan"))
     ss = ctx.steady_states
     if ss is not None:
         scanner = None

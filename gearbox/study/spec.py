@@ -75,6 +75,7 @@ class Study:
     steady_states: dict | None
     keep: dict
     batch_size: int | None
+    campbell: dict | None = None
 
     @property
     def sha256(self) -> str:
@@ -99,6 +100,11 @@ class Study:
             if self.keep["unstable"] and self.speed_map["stability"]:
                 cols += [("unstable_points", "float64"), ("first_unstable_hz", "float64"),
                          ("max_multiplier", "float64"), ("unstable_ranges", "string")]
+        if self.campbell is not None:
+            cols += [("crossings", "float64"), ("first_crossing_rpm", "float64"),
+                     ("first_crossing", "string")]
+            cols += [(f"f{k + 1}_hz@{self.campbell['to']:g}rpm", "float64")
+                     for k in range(self.campbell["modes"])]
         if self.steady_states is not None and self.keep["rms_at"]:
             for s in self.steady_states["speeds"]:
                 cols += [(f"rms@{s:g}Hz:{d}", "float64") for d in self.steady_states["dofs"]]
@@ -252,7 +258,7 @@ def _check_description_at(r: _Reader, base: dict, parameters, where_of) -> None:
 
 def _compute(r: _Reader, d, dofs: tuple) -> tuple:
     d = r.table(d, "compute", {"model", "case", "damping", "mesh_harmonics", "shaft_harmonics",
-                               "speed_map", "steady_states"})
+                               "speed_map", "steady_states", "campbell"})
     model = r.choice(d, "model", "compute", MODELS, "LTV")
     case = r.choice(d, "case", "compute", (None,) + CASES, None)
     damping = r.number(d, "damping", "compute", rule="must be a finite number >= 0 [s]",
@@ -300,7 +306,21 @@ def _compute(r: _Reader, d, dofs: tuple) -> tuple:
             sp = []
         ss = {"speeds": tuple(float(x) for x in sp), "dofs": dof_list(t, "compute.steady_states"),
               "stability": r.boolean(t, "stability", "compute.steady_states", model == "LTV")}
-    return model, case, damping, nm, ns, sm, ss
+    cb = None
+    if "campbell" in d:
+        t = r.table(d["campbell"], "compute.campbell", {"from", "to", "points", "modes"})
+        a = r.number(t, "from", "compute.campbell", 0.0, "must be a finite number >= 0 [rpm]",
+                     lambda v: v >= 0)
+        b = r.number(t, "to", "compute.campbell", None, "must be a finite number > 0 [rpm]",
+                     lambda v: v > 0)
+        if "to" not in t:
+            r.bad("compute.campbell.to", "is required: the highest input speed [rpm]", None)
+        if a is not None and b is not None and not b > a:
+            r.bad("compute.campbell.to", f"must be greater than from ({a:g} rpm)", b)
+        cb = {"from": a, "to": b,
+              "points": r.integer(t, "points", "compute.campbell", 100, minimum=2),
+              "modes": r.integer(t, "modes", "compute.campbell", 6, minimum=1)}
+    return model, case, damping, nm, ns, sm, ss, cb
 
 
 def parse_study(text: str, source: str = "<study>", base_dir: str | Path | None = None) -> Study:
@@ -361,7 +381,7 @@ def parse_study(text: str, source: str = "<study>", base_dir: str | Path | None 
         for x in sorted({x for x in seen if seen.count(x) > 1}):
             r.bad("parameters", "a path may vary only once", x)
         _check_description_at(r, base, params, lambda i: where[params[i].path])
-    model, case, damping, nm, ns, sm, ss = _compute(r, d.get("compute", {}), dofs or ("?",))
+    model, case, damping, nm, ns, sm, ss, cb = _compute(r, d.get("compute", {}), dofs or ("?",))
     k = r.table(d.get("keep", {}), "keep", {"peak_rms", "rms_at", "unstable", "frequencies"})
     keep = {"peak_rms": r.boolean(k, "peak_rms", "keep", True),
             "rms_at": r.boolean(k, "rms_at", "keep", True),
@@ -370,15 +390,16 @@ def parse_study(text: str, source: str = "<study>", base_dir: str | Path | None 
     if keep["frequencies"] and dofs and keep["frequencies"] > len(dofs):
         r.bad("keep.frequencies", f"must be <= the number of DOF ({len(dofs)})",
               keep["frequencies"])
-    if sm is None and ss is None and not keep["frequencies"]:
+    if sm is None and ss is None and cb is None and not keep["frequencies"]:
         r.bad("compute", "nothing to compute: give [compute.speed_map], "
-              "[compute.steady_states] or keep.frequencies = N", d.get("compute"))
+              "[compute.steady_states], [compute.campbell] or keep.frequencies = N",
+              d.get("compute"))
     e = r.table(d.get("execution", {}), "execution", {"batch_size"})
     batch = r.integer(e, "batch_size", "execution", None, minimum=1)
     if r.problems:
         raise SpecError(r.problems)
     return Study(name, text, source, dlabel, dtext, base, method, n, seed or 0, tuple(params),
-                 model, case, damping, nm, ns, sm, ss, keep, batch)
+                 model, case, damping, nm, ns, sm, ss, keep, batch, cb)
 
 
 def load_study(path: str | Path) -> Study:
