@@ -172,11 +172,14 @@ def series(Ka: np.ndarray, Kb: np.ndarray) -> np.ndarray:
     return out
 
 
-def shaft_fe_condensed(shaft: Shaft) -> tuple[list, np.ndarray]:
-    """Euler-beam FE of the shaft with bearing springs, condensed onto its gear nodes.
+def shaft_fe_nodes(shaft: Shaft):
+    """Euler-beam FE of a massless shaft with its bearing springs, before condensation.
 
-    Returns (gear names in seat order, K (6 n_g x 6 n_g)). This is the exact stiffness of a
-    massless Euler shaft, so it also gives the influence coefficients of eqs. (26-27).
+    Nodes at the gear seats and bearings; returns (K (6 n_nodes square) [N/m, N, N m],
+    {position [m]: node}, master DOFs (the gear nodes' 6 each, in seat order), the other DOFs
+    that take part: a node's theta_z without torsion has no stiffness and is left out).
+    Shared by the shaft matrix (:func:`shaft_fe_condensed`) and the bearing forces of
+    :mod:`gearbox.solve.outputs`, so both condense the same model.
     """
     pos = sorted({s.position for s in shaft.gears} | {b.position for b in shaft.bearings})
     node = {z: k for k, z in enumerate(pos)}
@@ -197,6 +200,16 @@ def shaft_fe_condensed(shaft: Shaft) -> tuple[list, np.ndarray]:
     if not shaft.torsion:
         # theta_z of nodes that carry no gear has no stiffness at all: not part of the problem
         others = others[others % 6 != 5]
+    return K, node, masters, others
+
+
+def shaft_fe_condensed(shaft: Shaft) -> tuple[list, np.ndarray]:
+    """Euler-beam FE of the shaft with bearing springs, condensed onto its gear nodes.
+
+    Returns (gear names in seat order, K (6 n_g x 6 n_g)). This is the exact stiffness of a
+    massless Euler shaft, so it also gives the influence coefficients of eqs. (26-27).
+    """
+    K, _, masters, others = shaft_fe_nodes(shaft)
     if others.size:
         Kii = K[np.ix_(others, others)]
         Kim = K[np.ix_(others, masters)]
@@ -279,6 +292,25 @@ def assemble_stiffness(tx: Transmission) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # the LTV system (eq. 29)
 # ---------------------------------------------------------------------------------------------
+def mesh_terms(tx: Transmission, mesh_functions, period_revs: int, w_rows) -> list:
+    """The mesh terms of the LTV system (eqs. 15, 29): each mesh's a0, a1, a2 (eq. 15) and STE
+    from its functions ``{mesh name: (Gamma, h, e)}`` (meshes not listed: mean Gamma, h, no
+    STE), with the rows ``w_rows(mesh)`` (2 x n) in the system's coordinates."""
+    mesh_functions = mesh_functions or {}
+    terms = []
+    for m in tx.meshes:
+        if m.name in mesh_functions:
+            G, h, e = mesh_functions[m.name]
+        else:
+            G = FourierSeries.constant(m.contact_length, period_revs)
+            h = FourierSeries.constant(m.offset, period_revs)
+            e = FourierSeries.zero(period_revs)
+        a0, a1, a2 = stiffness_coefficients(m.stiffness_per_length, G, h)
+        terms.append(MeshTerm(name=m.name, W=w_rows(m), a0=a0, a1=a1, a2=a2, ste=e,
+                              damping=m.damping))
+    return terms
+
+
 def build_system(tx: Transmission, mesh_functions: dict | None = None) -> LTVSystem:
     """Assemble the low-rank LTV system of a train (eq. 29).
 
@@ -292,18 +324,7 @@ def build_system(tx: Transmission, mesh_functions: dict | None = None) -> LTVSys
     """
     ratios = speed_ratios(tx)
     N = common_period_revs(ratios)
-    mesh_functions = mesh_functions or {}
-    terms = []
-    for m in tx.meshes:
-        if m.name in mesh_functions:
-            G, h, e = mesh_functions[m.name]
-        else:
-            G = FourierSeries.constant(m.contact_length, N)
-            h = FourierSeries.constant(m.offset, N)
-            e = FourierSeries.zero(N)
-        a0, a1, a2 = stiffness_coefficients(m.stiffness_per_length, G, h)
-        terms.append(MeshTerm(name=m.name, W=mesh_w_rows(tx, m), a0=a0, a1=a1, a2=a2, ste=e,
-                              damping=m.damping))
+    terms = mesh_terms(tx, mesh_functions, N, lambda m: mesh_w_rows(tx, m))
     return LTVSystem(dof_names=dof_names(tx), M=assemble_mass(tx), K_support=assemble_support(tx),
                      meshes=tuple(terms), period_revs=N,
                      speed_ratios=np.array([float(ratios[g]) for g in tx.gear_names]),

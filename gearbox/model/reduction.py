@@ -21,12 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.fourier import FourierSeries
-from .assembly import DOF_LABELS, stiffness_coefficients
+from .assembly import DOF_LABELS, mesh_terms
 from .description import Transmission
 from .kinematics import common_period_revs, speed_ratios
 from .rotor import FE_MODELS, RotorModel, build_rotor, rotor_split
-from .system import LTVSystem, MeshTerm
+from .system import LTVSystem
 
 #: default cut-off of the fixed-interface shaft modes [Hz]
 DEFAULT_CUTOFF_HZ = 20000.0
@@ -133,18 +132,7 @@ def build_reduced_system(tx: Transmission, mesh_functions: dict | None = None,
     red = craig_bampton(tx, cutoff_hz, element_length)
     ratios = speed_ratios(tx)
     N = common_period_revs(ratios)
-    mesh_functions = mesh_functions or {}
-    terms = []
-    for m in tx.meshes:
-        if m.name in mesh_functions:
-            G, h, e = mesh_functions[m.name]
-        else:
-            G = FourierSeries.constant(m.contact_length, N)
-            h = FourierSeries.constant(m.offset, N)
-            e = FourierSeries.zero(N)
-        a0, a1, a2 = stiffness_coefficients(m.stiffness_per_length, G, h)
-        W = red.rotor.mesh_rows[m.name][0] @ red.T
-        terms.append(MeshTerm(name=m.name, W=W, a0=a0, a1=a1, a2=a2, ste=e, damping=m.damping))
+    terms = mesh_terms(tx, mesh_functions, N, lambda m: red.rotor.mesh_rows[m.name][0] @ red.T)
     return LTVSystem(dof_names=red.dof_names, M=red.M, K_support=red.K_support,
                      meshes=tuple(terms), period_revs=N,
                      speed_ratios=np.array([float(ratios[g]) for g in tx.gear_names]),

@@ -33,7 +33,7 @@ import numpy as np
 
 from ..core.errors import Problem, SpecError
 from ..core.fourier import FourierSeries
-from ..model.assembly import beam_element, gear_dofs, shaft_matrix
+from ..model.assembly import gear_dofs, shaft_fe_nodes, shaft_matrix
 from ..model.description import Shaft, Transmission
 from ..model.system import LTVSystem
 
@@ -159,23 +159,8 @@ def bearing_force_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
     n = 6 * len(tx.gears)
     if shaft.model == "paper":
         return _paper_rows(tx, shaft, n)
-    pos = sorted({s.position for s in shaft.gears} | {b.position for b in shaft.bearings})
-    node = {z: k for k, z in enumerate(pos)}
-    nn = 6 * len(pos)
-    K = np.zeros((nn, nn))
-    E, A, I = shaft.youngs_modulus, shaft.section_area, shaft.section_second_moment
-    GJ = shaft.shear_modulus * shaft.polar_second_moment if shaft.torsion else 0.0
-    for k in range(len(pos) - 1):
-        idx = np.arange(6 * k, 6 * k + 12)
-        K[np.ix_(idx, idx)] += beam_element(pos[k + 1] - pos[k], E, A, I, GJ)
-    for b in shaft.bearings:
-        j = 6 * node[b.position]
-        K[j:j + 3, j:j + 3] += np.diag(b.stiffness)
-    masters = np.concatenate([np.arange(6 * node[s.position], 6 * node[s.position] + 6)
-                              for s in shaft.gears])
-    others = np.setdiff1d(np.arange(nn), masters)
-    if not shaft.torsion:
-        others = others[others % 6 != 5]
+    K, node, masters, others = shaft_fe_nodes(shaft)
+    nn = K.shape[0]
     # node displacements u = T q_masters (massless shaft: no force on the other nodes)
     T = np.zeros((nn, masters.size))
     T[masters, np.arange(masters.size)] = 1.0
