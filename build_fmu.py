@@ -12,10 +12,11 @@ import argparse
 import sys
 
 try:
+    import pythonfmu  # noqa: F401 - the build needs it; say so here rather than half-way
+
     from gearbox.cli.main import print_problems
     from gearbox.core.errors import GearboxError, SpecError
     from gearbox.fmi.build import DEFAULT_DESCRIPTION, build_fmu, fmu_sha256
-    import pythonfmu  # noqa: F401 - the build needs it; say so here rather than half-way
 except ModuleNotFoundError as missing:
     # a Python without the project's dependencies: say what to run instead of a traceback
     sys.exit(f"build_fmu.py: this Python ({sys.executable}) lacks {missing.name!r}, which "

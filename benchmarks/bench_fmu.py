@@ -41,12 +41,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gearbox.io import description_file as description_io  # noqa: E402
-from gearbox.model import settings as model  # noqa: E402
 from gearbox.fmi.build import GEARBOX_FMU_SCRIPT, build_fmu, write_build_info  # noqa: E402
 from gearbox.fmi.variables import output_names  # noqa: E402
-from gearbox.transient.stepper import StepInputs  # noqa: E402
+from gearbox.io import description_file as description_io  # noqa: E402
+from gearbox.model import settings as model  # noqa: E402
 from gearbox.transient.methods import create_stepper
+from gearbox.transient.stepper import StepInputs  # noqa: E402
 
 SPEED, STEP, DAMPING = 30.0, 1e-4, 1e-4
 OUTPUTS = output_names(("pinion", "gear"), ("mesh",))
@@ -140,6 +140,7 @@ def bench_fmpy(case, n, fmu, work, warmup, repeats):
 def with_pythonfmu_binary(fmu, dest):
     """A copy of the FMU whose binary is pythonfmu's prebuilt wrapper."""
     import zipfile
+
     import pythonfmu
     lib = Path(pythonfmu.__file__).parent / "resources/binaries/linux64/libpythonfmu-export.so"
     out = Path(dest) / "old" / "Gearbox.fmu"

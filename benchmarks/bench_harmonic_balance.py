@@ -28,12 +28,12 @@ import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from gearbox.excitation import functions as ex
+from gearbox.excitation.paper_cases import paper_case
+from gearbox.io.description_file import load
+from gearbox.model.assembly import build_system, mesh_base_orders
+from gearbox.model.settings import mesh_kinematics
 from gearbox.solve import harmonic_balance as hb
 from gearbox.solve import shooting as sh
-from gearbox.model.assembly import build_system, mesh_base_orders
-from gearbox.io.description_file import load
-from gearbox.excitation.paper_cases import paper_case
-from gearbox.model.settings import mesh_kinematics
 
 
 def config1(case: str):

@@ -26,11 +26,11 @@ from mcap.reader import make_reader
 
 from gearbox.io.description_file import embedded_text, parse_text
 from gearbox.io.log_reader import read_log
-from gearbox.model.settings import ModelSettings, build
 from gearbox.io.recorder import Recorder
 from gearbox.io.runlog import TransientLog
-from gearbox.transient.stepper import StepInputs
+from gearbox.model.settings import ModelSettings, build
 from gearbox.transient.methods import create_stepper
+from gearbox.transient.stepper import StepInputs
 
 N_STEPS = 20_000
 DT = 1e-4

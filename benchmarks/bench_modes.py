@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from gearbox.model.assembly import assemble_mass, assemble_stiffness
-from gearbox.solve.modes import modal_analysis
 from gearbox.model.validation import transmission_from_dict
+from gearbox.solve.modes import modal_analysis
 
 
 def chain(n_gears: int) -> dict:

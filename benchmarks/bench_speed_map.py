@@ -57,6 +57,7 @@ def baseline_tree(tmp: Path):
 
 def rk45_per_speed(case: str, speed_hz: float) -> float:
     from scipy.integrate import solve_ivp
+
     from gearbox.io.description_file import load
     from gearbox.model.settings import ModelSettings, build
     from gearbox.solve import harmonic_balance as hb

@@ -33,13 +33,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from gearbox.solve import harmonic_balance as hb                      # noqa: E402
-from gearbox.model import settings as gm                                 # noqa: E402
-from gearbox.model.assembly import mesh_base_orders                   # noqa: E402
-from gearbox.io.description_file import load                         # noqa: E402
-from gearbox.transient.stepper import StepInputs                          # noqa: E402
+from stepper_cases import gear_pair  # noqa: E402
+
+from gearbox.io.description_file import load  # noqa: E402
+from gearbox.model import settings as gm  # noqa: E402
+from gearbox.model.assembly import mesh_base_orders  # noqa: E402
+from gearbox.solve import harmonic_balance as hb  # noqa: E402
 from gearbox.transient.methods import create_stepper
-from stepper_cases import gear_pair                             # noqa: E402
+from gearbox.transient.stepper import StepInputs  # noqa: E402
 
 SPEED, COMM, DURATION = 30.0, 1e-4, 1.0
 

@@ -38,8 +38,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gearbox.fmi.cosim import build_signal_source_fmu, run_with_second_master  # noqa: E402
 from gearbox.fmi.build import build_fmu  # noqa: E402
+from gearbox.fmi.cosim import build_signal_source_fmu, run_with_second_master  # noqa: E402
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
        "MKL_NUM_THREADS": "1"}

@@ -36,9 +36,9 @@ from collections import Counter
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))
 
+import log_cases  # noqa: E402
 import numpy as np  # noqa: E402
 
-import log_cases  # noqa: E402
 from gearbox.cli import main as cli  # noqa: E402
 
 SECRET_VAR = "GEARBOX_FUZZ_SECRET"

@@ -49,10 +49,10 @@ def _amplitude(t, y, frequency_hz) -> float:
 
 def run(out_dir, show: bool = False, quick: bool = False, fmu=None) -> dict:
     """Sweep the STE frequency; returns frequencies, FMU and receptance deflection ratios."""
+    from gearbox.fmi.build import build_fmu
+    from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy
     from gearbox.io import description_file as description_io
     from gearbox.model import settings as model
-    from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy
-    from gearbox.fmi.build import build_fmu
 
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)

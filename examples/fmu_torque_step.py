@@ -26,10 +26,10 @@ STEP = 1e-4         # communication step [s]
 
 def run(out_dir, show: bool = False, quick: bool = False, fmu=None) -> dict:
     """Run the step; returns arrays, the settled mesh force and its closed form."""
+    from gearbox.fmi.build import build_fmu
+    from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy
     from gearbox.io import description_file as description_io
     from gearbox.model import settings as model
-    from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy
-    from gearbox.fmi.build import build_fmu
 
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gearbox.reports import published as paper
 from gearbox.io.description_file import load
+from gearbox.reports import published as paper
 from gearbox.solve.modes import modal_analysis
 from gearbox.solve.reduced import frequency_map, pair_model
 

@@ -66,9 +66,12 @@ class Gearbox(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        from gearbox.fmi import variables as fv
+        # the order is the message of a missing package: numpy first, then scipy
+        # isort: off
         import gearbox.model.settings  # noqa: F401 - numpy: a missing one fails fmi2Instantiate
         import scipy  # noqa: F401 - (steady-state mode): likewise
+        from gearbox.fmi import variables as fv
+        # isort: on
 
         self._resources = Path(self.resources)
         self._build = json.loads((self._resources / BUILD_INFO).read_text(encoding="utf-8"))
@@ -260,9 +263,9 @@ class Gearbox(Fmi2Slave):
         return text, label, base
 
     def _configure(self):
-        from gearbox.model import settings as gm
-        from gearbox.io.description_file import parse_text, text_hash
         from gearbox.core.errors import SpecError
+        from gearbox.io.description_file import parse_text, text_hash
+        from gearbox.model import settings as gm
         from gearbox.transient.methods import create_stepper
 
         problems = self._problems()
@@ -322,6 +325,7 @@ class Gearbox(Fmi2Slave):
 
     def _make_inputs(self):
         import numpy as np
+
         from gearbox.transient.stepper import StepInputs
         torque, ste = np.array(self._torque, dtype=float), np.array(self._ste, dtype=float)
         torque.flags.writeable = ste.flags.writeable = False  # states share them
@@ -396,8 +400,10 @@ class Gearbox(Fmi2Slave):
 
     def _steady(self, t, theta):
         """Set the stepper's state to the harmonic-balance solution at the held inputs."""
-        import numpy as np
         from dataclasses import replace
+
+        import numpy as np
+
         from gearbox.core.errors import SolverError
         if not self._speed > 0:
             raise SolverError(f"steady_state mode needs a speed > 0 Hz, got {self._speed!r}")
@@ -421,8 +427,9 @@ class Gearbox(Fmi2Slave):
     def _steady_solution(self):
         """Harmonic balance (eqs. 31-38) at the current speed with the held inputs as constants."""
         from dataclasses import replace
-        from gearbox.solve import harmonic_balance as hb
+
         from gearbox.core.fourier import FourierSeries
+        from gearbox.solve import harmonic_balance as hb
         system, N = self._system, self._system.period_revs
         add = self._params["ste_mode"] == "add"
         meshes = tuple(replace(m, ste=(m.ste + e) if add else FourierSeries.constant(e, N))

@@ -336,12 +336,12 @@ def uri_forms_and_non_ascii_path():
     status(s.doStep, 0.0, H)
     s2 = FMU2Slave(guid=MD.guid, unzipDirectory=folder,
                    modelIdentifier=MD.coSimulation.modelIdentifier, instanceName="g2")
-    from fmpy.fmi2 import fmi2CallbackFunctions
-    from fmpy.fmi1 import printLogMessage
-    from fmpy.fmi2 import fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
-        fmi2CallbackFreeMemoryTYPE
-    from ctypes import byref, cdll
     import ctypes.util
+    from ctypes import byref, cdll
+
+    from fmpy.fmi1 import printLogMessage
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
     libc = cdll.LoadLibrary(ctypes.util.find_library("c"))
     cb = fmi2CallbackFunctions()
     cb.logger = fmi2CallbackLoggerTYPE(printLogMessage)

@@ -160,12 +160,12 @@ def outcome(d: dict, *, modes: bool = True) -> tuple[str, str]:
     ok: a result with finite, non-negative frequencies and symmetric matrices; spec_error: a
     SpecError whose every problem has a path and a rule; everything else is a finding.
     """
+    import warnings
+
     from gearbox.core.errors import SpecError
     from gearbox.model.settings import build
     from gearbox.model.validation import transmission_from_dict
     from gearbox.solve.modes import modal_analysis
-
-    import warnings
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)     # contact_length disagreements

@@ -17,12 +17,12 @@ import struct
 
 import numpy as np
 
-from gearbox.solve import harmonic_balance as hb
 from gearbox.io.description_file import embedded_text, parse_text
 from gearbox.io.log_reader import read_log
-from gearbox.model.settings import ModelSettings, build
 from gearbox.io.recorder import Recorder
 from gearbox.io.runlog import STATE_ATTACHMENT, log_speed_map, log_steady_state, simulate
+from gearbox.model.settings import ModelSettings, build
+from gearbox.solve import harmonic_balance as hb
 from gearbox.solve.speed_map import speed_map_of_system
 
 TEXT = embedded_text("config1")

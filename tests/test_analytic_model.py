@@ -9,17 +9,16 @@ import math
 
 import numpy as np
 import pytest
+from conftest import pair_dict
 
-from gearbox.model.assembly import (assemble_mass, assemble_stiffness, assemble_support, build_system,
-                              mesh_stiffness_matrix, mesh_w_rows, shaft_closed_form,
-                              shaft_fe_condensed, stiffness_coefficients)
 from gearbox.io.description_file import load
+from gearbox.model.assembly import (assemble_mass, assemble_stiffness, assemble_support,
+                                    build_system, mesh_stiffness_matrix, mesh_w_rows,
+                                    shaft_closed_form, shaft_fe_condensed, stiffness_coefficients)
 from gearbox.model.kinematics import common_period_revs, mesh_geometry, speed_ratios
+from gearbox.model.validation import transmission_from_dict
 from gearbox.solve.modes import modal_analysis
 from gearbox.solve.reduced import pair_model
-from gearbox.model.validation import transmission_from_dict
-
-from conftest import pair_dict
 
 
 def test_single_mesh_torsional_frequency():

@@ -17,8 +17,7 @@ import pytest
 from gearbox.cli.main import main
 from gearbox.io.description_file import load
 from gearbox.model.shaft_fe import Section, shaft_matrices
-from gearbox.solve.campbell import (RPM, GyroscopicModes, campbell, gyroscopic_modes,
-                                    whirl_label)
+from gearbox.solve.campbell import RPM, GyroscopicModes, campbell, gyroscopic_modes, whirl_label
 
 EXAMPLE = Path(__file__).parents[1] / "examples" / "spur_pair_shafts.toml"
 
@@ -73,6 +72,7 @@ def test_spinning_simply_supported_beam():
 
 def test_jeffcott_rocking_whirl():
     from test_rotor import jeffcott
+
     from gearbox.model.rotor import shaft_section
     tx = jeffcott(density=7.85)
     sec = shaft_section(tx.shafts[0])
@@ -104,6 +104,7 @@ def test_massless_pair_rocking_split_against_ross():
     """Issue 14: ROSS shows the 3657.6 Hz gear rocking mode at 3333.5 / 4013.3 Hz at 3000 rad/s
     (massless shafts). Our disc inertias are the 20 mm blanks', ROSS's were explicit: 0.3 %."""
     import tomllib
+
     from gearbox.model.validation import transmission_from_dict
     d = tomllib.loads(EXAMPLE.read_text())
     for s in d["shafts"]:

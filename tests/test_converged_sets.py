@@ -14,8 +14,7 @@ from gearbox.io.description_file import load
 from gearbox.model.settings import ModelSettings, build
 from gearbox.solve import harmonic_balance as hb
 from gearbox.solve.collocation_shooting import CollocationShooting
-from gearbox.solve.converged import (DEFAULT_TOLERANCE, ESTIMATE_FACTOR, ConvergedSets,
-                                     converged_rms)
+from gearbox.solve.converged import DEFAULT_TOLERANCE, ESTIMATE_FACTOR, ConvergedSets, converged_rms
 from gearbox.solve.harmonic_sets import HarmonicSet, paper_harmonic_set
 from gearbox.solve.shooting import periodic_solution
 from gearbox.solve.speed_map import speed_map

@@ -22,9 +22,9 @@ import textwrap
 import numpy as np
 import pytest
 
-from gearbox.fmi.cosim import (CosimulationError, SIGNAL_SOURCE_SCRIPT, build_python_fmu,
-                           build_signal_source_fmu, run_with_fmpy, run_with_second_master)
 from gearbox.core.errors import SpecError
+from gearbox.fmi.cosim import (SIGNAL_SOURCE_SCRIPT, CosimulationError, build_python_fmu,
+                               build_signal_source_fmu, run_with_fmpy, run_with_second_master)
 
 pytestmark = pytest.mark.fmu
 

@@ -4,15 +4,15 @@ integration. References: Vinayak et al. (1995) §5.3 (Figs. 10-13), docs/model.m
 import numpy as np
 import pytest
 
-from gearbox.solve import harmonic_balance as hb
-from gearbox.io.description_file import load
 from gearbox.core.errors import SolverError
+from gearbox.io.description_file import load
 from gearbox.model.settings import ModelSettings, build
-from gearbox.solve.shooting import minimal_period
+from gearbox.solve import harmonic_balance as hb
 from gearbox.solve.harmonic_sets import paper_harmonic_set
+from gearbox.solve.shooting import minimal_period
 from gearbox.solve.stability import FloquetScanner
-from gearbox.transient.stepper import StepInputs
 from gearbox.transient.methods import create_stepper
+from gearbox.transient.stepper import StepInputs
 
 DOF = "pinion.y"
 

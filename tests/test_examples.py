@@ -6,14 +6,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gearbox.solve import harmonic_balance as hb
 from gearbox.io.description_file import EMBEDDED, embedded_text, load
 from gearbox.model.settings import ModelSettings, build
-from gearbox.solve.modes import modal_analysis
+from gearbox.solve import harmonic_balance as hb
 from gearbox.solve.harmonic_sets import paper_harmonic_set
+from gearbox.solve.modes import modal_analysis
 from gearbox.solve.speed_map import steady_state
-from gearbox.transient.stepper import StepInputs
 from gearbox.transient.methods import create_stepper
+from gearbox.transient.stepper import StepInputs
 
 EXAMPLES = sorted((Path(__file__).parents[1] / "examples").glob("*.toml"))
 DATA = Path(__file__).parents[1] / "gearbox" / "data"

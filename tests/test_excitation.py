@@ -12,17 +12,17 @@ import numpy as np
 import pytest
 
 from gearbox import SpecError
-from gearbox.excitation.types import (FourierFunction, FourierTerm, GearErrors, GeometricExcitation, MeshExcitation, MeshFunctions, MeshKinematics)
-from gearbox.excitation.patterns import contact_length_pattern
-from gearbox.excitation.schema import excitation_from_dict
-from gearbox.excitation.functions import mesh_functions, validate_excitation
-from gearbox.model.assembly import stiffness_coefficients
-from gearbox.excitation.paper_cases import paper_case
-from gearbox.excitation.tables import table_excitation
-from gearbox.excitation.csv_tables import read_excitation_csv
-from gearbox.excitation.patterns import (contact_length_cycle_coefficients,
-                                         loaded_ste_cycle_coefficients, loaded_ste_pattern)
 from gearbox.core.fourier import FourierSeries
+from gearbox.excitation.csv_tables import read_excitation_csv
+from gearbox.excitation.functions import mesh_functions, validate_excitation
+from gearbox.excitation.paper_cases import paper_case
+from gearbox.excitation.patterns import (contact_length_cycle_coefficients, contact_length_pattern,
+                                         loaded_ste_cycle_coefficients, loaded_ste_pattern)
+from gearbox.excitation.schema import excitation_from_dict
+from gearbox.excitation.tables import table_excitation
+from gearbox.excitation.types import (FourierFunction, FourierTerm, GearErrors, GeometricExcitation,
+                                      MeshExcitation, MeshFunctions, MeshKinematics)
+from gearbox.model.assembly import stiffness_coefficients
 
 B = 0.01984           # config. 1 face width [m] (docs/model.md §7)
 EPS = 0.0353 / B      # contact ratio that gives the paper's mean contact length 35.3 mm

@@ -23,8 +23,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy, run_with_second_master
 from gearbox.fmi.build import build_fmu
+from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy, run_with_second_master
 from gearbox.fmi.variables import output_names
 
 pytestmark = pytest.mark.fmu

@@ -22,14 +22,12 @@ import math
 import numpy as np
 import pytest
 
-from gearbox.solve import harmonic_balance as hb
-
-from gearbox.io import description_file as description_io
-
-from gearbox.model import settings as model
-from gearbox.model.assembly import mesh_base_orders
 from gearbox.fmi.build import GEARBOX_FMU_SCRIPT, write_build_info
 from gearbox.fmi.variables import fmu_variables, output_names
+from gearbox.io import description_file as description_io
+from gearbox.model import settings as model
+from gearbox.model.assembly import mesh_base_orders
+from gearbox.solve import harmonic_balance as hb
 
 SPEED = 30.0
 CASE_I = {"speed": SPEED, "case": "I", "damping": 1e-4}

@@ -11,13 +11,12 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.linalg
+from periodic_cases import gear_pair, oscillator
 from scipy.integrate import solve_ivp
 
 from gearbox import SolverError, SpecError
-from gearbox.solve import harmonic_balance as hb
 from gearbox.core.fourier import FourierSeries
-
-from periodic_cases import gear_pair, oscillator
+from gearbox.solve import harmonic_balance as hb
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ import pytest
 
 from gearbox.core.errors import LogError
 from gearbox.fmi.build import GEARBOX_FMU_SCRIPT, write_build_info
-from gearbox.io.log_salvage import log_info, recover
 from gearbox.io.log_reader import read_log
+from gearbox.io.log_salvage import log_info, recover
 from gearbox.io.recorder import Recorder
 
 
@@ -131,8 +131,8 @@ def test_fmu_log_path_neither_overwrites_nor_follows_links(tmp_path):
 
 def test_points_kept_by_a_transient_log_reach_the_file_while_the_run_stalls(tmp_path):
     from gearbox.io.description_file import embedded_text, parse_text
-    from gearbox.model.settings import ModelSettings, build
     from gearbox.io.runlog import TransientLog
+    from gearbox.model.settings import ModelSettings, build
     from gearbox.transient.methods import create_stepper
     from gearbox.transient.stepper import StepInputs
 

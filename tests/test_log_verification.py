@@ -18,8 +18,8 @@ sys.path.insert(0, os.path.dirname(__file__))
 import log_cases  # noqa: E402
 
 from gearbox.core.errors import LogError, SolverError, SpecError  # noqa: E402
-from gearbox.io.log_salvage import format_info, log_info, recover
 from gearbox.io.log_reader import read_log
+from gearbox.io.log_salvage import format_info, log_info, recover
 from gearbox.io.recorder import Recorder  # noqa: E402
 from gearbox.io.replay import replay  # noqa: E402
 

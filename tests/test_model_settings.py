@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from gearbox.io.description_file import load
 from gearbox.core.errors import SpecError
+from gearbox.io.description_file import load
 from gearbox.model.settings import ModelSettings, build
 
 

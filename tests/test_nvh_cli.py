@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from gearbox.io.description_file import load
-from gearbox.model.settings import ModelSettings, mesh_functions_of
+from gearbox.model.settings import ModelSettings
 from gearbox.model.settings import build as build_system
+from gearbox.model.settings import mesh_functions_of
 
 CLI = [sys.executable, "-m", "gearbox.cli"]
 
@@ -97,8 +98,10 @@ def test_simulate_cli_starts_and_summarises_outputs(tmp_path):
 
 def test_mode_labels_name_the_element_that_stores_the_strain_energy():
     from conftest import pair_dict
+
     from gearbox.model.validation import transmission_from_dict
     from gearbox.solve.modes import modal_analysis
+
     # configuration 1: the 655 Hz torsion mode has 72 % of its strain energy in the mesh
     r = modal_analysis(load("config1"))
     m = r.modes[1]
@@ -140,6 +143,7 @@ def test_progress_bar_only_on_request_when_not_a_terminal(tmp_path):
 def test_fmu_names_come_from_the_description(tmp_path):
     import re
     import zipfile
+
     from gearbox.fmi.build import build_fmu, model_identifier
     assert model_identifier() == "Gearbox"
     assert model_identifier("config2") == "Gearbox_config2"

@@ -5,8 +5,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import pair_dict
+
 from gearbox.core.errors import SpecError
 from gearbox.core.fourier import FourierSeries
 from gearbox.io.description_file import load

@@ -5,8 +5,8 @@ the tables to < 1 %); rigid modes below 1e-3 Hz; rigid-mode counts 1, 4 and 2 (Â
 """
 import pytest
 
-from gearbox.reports import published as paper
 from gearbox.io.description_file import load
+from gearbox.reports import published as paper
 from gearbox.solve.modes import modal_analysis
 from gearbox.solve.reduced import pair_model
 

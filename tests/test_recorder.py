@@ -18,10 +18,10 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from gearbox.core.errors import LogError, SpecError
-from gearbox.io.log_salvage import format_info, log_info, recover
 from gearbox.io.log_reader import read_log
-from gearbox.io.recorder import (TOPIC_OUTPUTS, TOPIC_SOLVER_STATS, TOPIC_STATE, Recorder, sha256_hex)
+from gearbox.io.log_salvage import format_info, log_info, recover
 from gearbox.io.mcap_records import sanitize_field_names
+from gearbox.io.recorder import TOPIC_OUTPUTS, TOPIC_SOLVER_STATS, TOPIC_STATE, Recorder, sha256_hex
 
 DESCRIPTION = '[[gears]]\nname = "pinion"\nteeth = 49  # comment kept verbatim\n'
 STATE_FIELDS = [f"{g}.{d}" for g in ("pinion", "gear") for d in

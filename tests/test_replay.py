@@ -16,18 +16,18 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from gearbox.solve import harmonic_balance as hb
 from gearbox.io.description_file import embedded_text, parse_text
-from gearbox.plot.logs import plot_run
 from gearbox.io.log_salvage import log_info
-from gearbox.model.settings import ModelSettings, build
 from gearbox.io.recorder import TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_STATE, Recorder
 from gearbox.io.replay import compare_arrays, replay, replay_run
-from gearbox.io.runlog import TransientLog, log_speed_map, log_steady_state, simulate
-from gearbox.solve.speed_map import speed_map_of_system
 from gearbox.io.run_read import load_run
-from gearbox.transient.stepper import StepInputs
+from gearbox.io.runlog import TransientLog, log_speed_map, log_steady_state, simulate
+from gearbox.model.settings import ModelSettings, build
+from gearbox.plot.logs import plot_run
+from gearbox.solve import harmonic_balance as hb
+from gearbox.solve.speed_map import speed_map_of_system
 from gearbox.transient.methods import create_stepper
+from gearbox.transient.stepper import StepInputs
 
 TEXT = embedded_text("config1")
 SETTINGS = ModelSettings(case="I")

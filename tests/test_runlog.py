@@ -13,18 +13,18 @@ import time
 import numpy as np
 import pytest
 
-from gearbox.solve import harmonic_balance as hb
-from gearbox.io.description_file import embedded_text, parse_text
 from gearbox.core.errors import LogError, SolverError, SpecError
-from gearbox.model.settings import ModelSettings, build
+from gearbox.io.description_file import embedded_text, parse_text
 from gearbox.io.recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
-                              TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS,
-                              Recorder)
-from gearbox.io.runlog import STATE_ATTACHMENT, TransientLog, log_speed_map, log_steady_state
-from gearbox.solve.speed_map import speed_map_of_system
+                                 TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS,
+                                 Recorder)
 from gearbox.io.run_read import load_run
-from gearbox.transient.stepper import StepInputs
+from gearbox.io.runlog import STATE_ATTACHMENT, TransientLog, log_speed_map, log_steady_state
+from gearbox.model.settings import ModelSettings, build
+from gearbox.solve import harmonic_balance as hb
+from gearbox.solve.speed_map import speed_map_of_system
 from gearbox.transient.methods import create_stepper
+from gearbox.transient.stepper import StepInputs
 
 TEXT = embedded_text("config1")
 SETTINGS = ModelSettings(case="I", damping=2e-5)

@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from periodic_cases import gear_pair, oscillator
 
 from gearbox import SolverError, SpecError
+from gearbox.core.fourier import FourierSeries
 from gearbox.solve import harmonic_balance as hb
 from gearbox.solve import shooting as sh
-from gearbox.core.fourier import FourierSeries
-
-from periodic_cases import gear_pair, oscillator
 
 
 def _compare(system, speed_hz, harmonics, **kw):
@@ -123,9 +122,9 @@ def test_bad_input_raises(mesh_only_pair):
 def test_config1_case_I_harmonic_balance_agrees_with_shooting(speed_hz):
     """27/34 pair, Table 5 case I (mesh-order Gamma and STE): minimal period one mesh cycle."""
     from gearbox.excitation import functions as ex
-    from gearbox.model.assembly import build_system, mesh_base_orders
-    from gearbox.io.description_file import load
     from gearbox.excitation.paper_cases import paper_case
+    from gearbox.io.description_file import load
+    from gearbox.model.assembly import build_system, mesh_base_orders
     from gearbox.model.settings import mesh_kinematics
 
     tx = load("config1")

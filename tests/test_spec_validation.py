@@ -5,11 +5,10 @@ import subprocess
 import sys
 
 import pytest
+from conftest import pair_dict
 
 from gearbox.core.errors import SpecError
 from gearbox.model.validation import transmission_from_dict
-
-from conftest import pair_dict
 
 
 def problems_of(d):

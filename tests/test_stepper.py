@@ -13,15 +13,14 @@ import math
 import numpy as np
 import pytest
 from scipy import linalg
+from stepper_cases import gear_pair, one_dof
 
 from gearbox.core.errors import SolverError, SpecError
 from gearbox.core.fourier import FourierSeries
 from gearbox.model.modal import modal_split
 from gearbox.transient.integrators import CoefficientTable, expm
-from gearbox.transient.stepper import StepInputs
 from gearbox.transient.methods import create_stepper
-
-from stepper_cases import gear_pair, one_dof
+from gearbox.transient.stepper import StepInputs
 
 ALL = ["fast", "rk45"]
 TIGHT = {"fast": {}, "rk45": {"rtol": 1e-10}, "dop853": {"rtol": 1e-12}}

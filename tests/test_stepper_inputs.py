@@ -3,11 +3,11 @@ changes under the stepper; it must see the new torque (and reject a NaN), never 
 inputs."""
 import numpy as np
 import pytest
+from stepper_cases import gear_pair
 
 from gearbox.core.errors import SpecError
 from gearbox.transient.methods import create_stepper
 from gearbox.transient.stepper import StepInputs
-from stepper_cases import gear_pair
 
 
 @pytest.mark.parametrize("method", ["fast", "rk45"])

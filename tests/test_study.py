@@ -136,9 +136,9 @@ def test_cluster_equals_serial_bit_for_bit_and_failures_are_recorded(client, tmp
     assert set(status.values()) <= {"ok", "invalid", "unstable"}
     # a sample row is the serial computation of the same description, independent of the study
     from gearbox.model.settings import ModelSettings
+    from gearbox.model.validation import transmission_from_dict
     from gearbox.solve.speed_map import speed_map
     from gearbox.study import paths
-    from gearbox.model.validation import transmission_from_dict
     row = ok.iloc[0]
     data = paths.with_values(study.base, {tuple(paths.parse(p)): row[p]
                                           for p in study.input_columns})

@@ -31,7 +31,10 @@ def test_library_entry_points_run_with_one_blas_thread(env, expect_inside_one):
     """In a fresh process (the suite itself runs under the limit): inside the library's limit
     one BLAS thread, restored on leaving; GEARBOX_BLAS_THREADS=all leaves the BLAS alone."""
     pytest.importorskip("threadpoolctl")
-    import ast, os, subprocess, sys
+    import ast
+    import os
+    import subprocess
+    import sys
     environment = {k: v for k, v in os.environ.items() if k != threads.ENVIRONMENT_VARIABLE}
     if env is not None:
         environment[threads.ENVIRONMENT_VARIABLE] = env

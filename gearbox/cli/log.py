@@ -35,8 +35,8 @@ def cmd_log_recover(args) -> int:
 
 
 def cmd_log_plot(args) -> int:
-    from ..plot.logs import plot_run
     from ..io.run_read import load_run
+    from ..plot.logs import plot_run
     out = Path(args.out) if args.out else Path(args.log).with_suffix("")
     for path in plot_run(load_run(args.log), out):
         print(path)
@@ -56,8 +56,8 @@ def cmd_replay(args) -> int:
 
 def cmd_simulate(args) -> int:
     from ..io.description_file import description_text, parse_text
-    from ..model.settings import ModelSettings, build
     from ..io.runlog import simulate
+    from ..model.settings import ModelSettings, build
     from .progress import Progress, check_output_paths
 
     check_output_paths(log=args.log)
@@ -126,6 +126,7 @@ def _states(run, dof_names):
     """(t, theta, q (n_dof, n_t), qdot) of a transient log's points (the state topic holds
     the displacements and velocities, the output topic the angle at the same points)."""
     import numpy as np
+
     from ..io.recorder import TOPIC_OUTPUTS, TOPIC_STATE
     out, state = run.columns(TOPIC_OUTPUTS), run.columns(TOPIC_STATE)
     q = np.array([state[d] for d in dof_names])

@@ -290,8 +290,8 @@ def _verify(system, st, tx, names, args):
     (t [s], outputs (n_out, n_t))."""
     from ..solve.outputs import define_outputs, evaluate_outputs
     from ..solve.shooting import minimal_period
-    from ..transient.stepper import StepInputs
     from ..transient.methods import create_stepper
+    from ..transient.stepper import StepInputs
     from .progress import Progress
     _, q0 = st.time_history(np.array([0.0]))
     _, v0 = st.time_history(np.array([0.0]), derivative=1)

@@ -56,7 +56,7 @@ def limited_blas_threads():
             _state.depth = depth
         return
     try:
-        from threadpoolctl import threadpool_limits   # here: importing gearbox stays light
+        from threadpoolctl import threadpool_limits  # here: importing gearbox stays light
     except ImportError:                                # optional: then nothing is changed
         threadpool_limits = None
     _state.depth = 1

@@ -16,8 +16,8 @@ from ..core.fourier import FourierSeries
 from .patterns import (contact_length_cycle_coefficients, cycle_series, default_relief_length,
                        loaded_ste_cycle_coefficients)
 from .tables import table_functions, table_problems
-from .types import (FUNCTION_NAMES, GearErrors, GeometricExcitation, MeshExcitation,
-                    MeshFunctions, MeshKinematics)
+from .types import (FUNCTION_NAMES, GearErrors, GeometricExcitation, MeshExcitation, MeshFunctions,
+                    MeshKinematics)
 
 
 def _fold(k: int, amplitude: float, phase: float):

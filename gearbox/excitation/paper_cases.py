@@ -12,10 +12,10 @@ import math
 import numpy as np
 
 from ..core.errors import Problem, SpecError
-from .types import GearErrors, MeshExcitation, MeshFunctions, MeshKinematics
+from ..core.fourier import FourierSeries
 from .functions import gear_shaft_terms, modulated, modulation_series
 from .patterns import contact_length_cycle_coefficients, cycle_series
-from ..core.fourier import FourierSeries
+from .types import GearErrors, MeshExcitation, MeshFunctions, MeshKinematics
 
 CASES = ("I", "II", "III", "IV")
 # which functions carry shaft orders and sidebands: (stiffness, STE)

@@ -17,9 +17,9 @@ import math
 import numpy as np
 
 from ..core.errors import Problem, SpecError
-from .types import (DEFAULT_MAX_MESH_ORDER, FUNCTION_NAMES, MIN_TABLE_POINTS,
-                         ExcitationTable, MeshExcitation, MeshFunctions)
 from ..core.fourier import FourierSeries
+from .types import (DEFAULT_MAX_MESH_ORDER, FUNCTION_NAMES, MIN_TABLE_POINTS, ExcitationTable,
+                    MeshExcitation, MeshFunctions)
 
 
 def table_array_problems(angle_deg, columns: dict, path: str) -> list:

@@ -24,8 +24,8 @@ import tempfile
 import tomllib
 from pathlib import Path
 
-from ..io.description_file import description_text, parse_text, text_hash
 from ..core.errors import GearboxError, Problem, SpecError
+from ..io.description_file import description_text, parse_text, text_hash
 from .source_files import SOURCES
 
 __all__ = ["GEARBOX_FMU_SCRIPT", "MODULE_NAME", "BUILD_INFO", "DESCRIPTION_FILE", "build_fmu",

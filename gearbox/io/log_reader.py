@@ -27,7 +27,6 @@ from .log_scan import RECOVER_HINT, check_gearbox, open_log, verify_log
 from .recorder import DESCRIPTION_ATTACHMENT, FIELDS_KEY, RUN_END_METADATA, RUN_METADATA, sha256_hex
 
 
-
 @dataclass(frozen=True)
 class TopicData:
     """All messages of one numeric topic, in the order they were written.

@@ -31,8 +31,6 @@ from .mcap_records import LZ4, MAGIC, MESSAGE_PREFIX, ZSTD
 from .recorder import (FIELDS_KEY, LAYOUT_FLOAT64, LAYOUT_KEY, LOG_FORMAT, LOG_LEVELS, READ_FORMATS,
                        RUN_METADATA, TOPIC_LOG)
 
-
-
 _FOOTER_SIZE = 1 + 8 + 8 + 8 + 4
 _LEVEL_NAMES = {v: k for k, v in LOG_LEVELS.items()}
 RECOVER_HINT = "salvage the complete chunks with `gearbox log recover {path} FIXED.mcap`"

@@ -44,7 +44,7 @@ import numpy as np
 
 from ..core.errors import LogError, Problem, SpecError
 from .mcap_records import (CDR_HEADER, MAX_TIME_NS, MESSAGE_PREFIX, McapFile, idl_schema,
-                     sanitize_field_names, schema_name_for)
+                           sanitize_field_names, schema_name_for)
 
 _monotonic = time.monotonic  # bound once: write() is on the hot path
 

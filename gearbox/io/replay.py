@@ -26,15 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .description_file import parse_text, text_hash
 from ..core.errors import LogError, SpecError
+from .description_file import parse_text, text_hash
 from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
                        TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS)
-from .replay_checks import (check_description_files, check_fast_work, check_harmonics,
-                          check_inputs, check_solver, check_speeds)
+from .replay_checks import (check_description_files, check_fast_work, check_harmonics, check_inputs,
+                            check_solver, check_speeds)
+from .run_read import Run, load_run
 from .runlog import (STATE_ATTACHMENT, STATS_FIELDS, STE_MODES, input_fields, output_fields,
                      state_fields)
-from .run_read import Run, load_run
 
 __all__ = ["replay", "replay_run", "ReplayReport", "TopicComparison", "compare_arrays"]
 
@@ -181,8 +181,8 @@ def _check_names(run: Run, key: str, actual) -> None:
 
 
 def _replay_transient(run: Run, system):
-    from ..transient.stepper import StepInputs
     from ..transient.methods import create_stepper
+    from ..transient.stepper import StepInputs
 
     solver = check_solver(run)
     if solver.get("mode", "transient") != "transient":

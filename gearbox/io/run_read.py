@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import LogError
-from .log_reader import TopicData, read_log
 from ..model.settings import ModelSettings
+from .log_reader import TopicData, read_log
 from .recorder import TOPIC_STEADY_STATE_HARMONICS
 
 __all__ = ["KINDS", "Run", "load_run"]

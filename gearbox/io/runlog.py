@@ -66,12 +66,12 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import LogError, Problem, SolverError, SpecError
-from .log_points import PointOutputs
 from ..model.settings import ModelSettings
-from .run_read import KINDS
 from ..solve.speed_map import SpeedMapResult
+from .log_points import PointOutputs
 from .recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS, TOPIC_SPEED_MAP_POINTS,
                        TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS, Recorder)
+from .run_read import KINDS
 
 __all__ = ["KINDS", "STE_MODES", "STATE_ATTACHMENT", "TransientLog", "log_steady_state",
            "log_speed_map", "simulate", "SimulationSummary", "input_fields", "output_fields",
@@ -544,10 +544,10 @@ def simulate(path, description_text: str, *, speed_hz: float, duration_s: float,
     round(duration_s / step_s); ``duration_s`` must be a whole number of steps.
     ``progress(k, n)`` is called after each point.
     """
-    from .description_file import parse_text
     from ..model.settings import build
-    from ..transient.stepper import StepInputs
     from ..transient.methods import create_stepper
+    from ..transient.stepper import StepInputs
+    from .description_file import parse_text
 
     settings = model_settings or ModelSettings()
     problems = []

@@ -13,8 +13,8 @@ import numpy as np
 
 from ..core.errors import Problem, SpecError
 from ..core.fourier import FourierSeries
-from .kinematics import common_period_revs, mesh_geometry, speed_ratios
 from .description import Mesh, Shaft, Transmission
+from .kinematics import common_period_revs, mesh_geometry, speed_ratios
 from .system import LTVSystem, MeshTerm
 
 DOF_LABELS = ("x", "y", "z", "theta_x", "theta_y", "theta_z")

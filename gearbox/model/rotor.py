@@ -24,8 +24,7 @@ from .assembly import DOF_LABELS, gear_mass_matrix, mesh_mean_S, mesh_w_rows, sh
 from .description import Shaft, Transmission
 from .kinematics import speed_ratios
 from .modal import ModalSplit
-from .shaft_fe import (Section, cowper_shear_factor, disc_gyroscopic, mesh_positions,
-                       shaft_matrices)
+from .shaft_fe import Section, cowper_shear_factor, disc_gyroscopic, mesh_positions, shaft_matrices
 
 FE_MODELS = ("timoshenko",)
 

@@ -13,10 +13,9 @@ from ..core.errors import Problem, SolverError, SpecError
 from ..core.fields import FieldReader, is_finite_number
 from ..excitation.schema import excitation_from_dict
 from ..excitation.types import MeshExcitation
-from .kinematics import CENTRE_DISTANCE_RTOL, layout
 from .description import (MAX_NAME_LENGTH, MAX_TEETH, SHAFT_TERMS, Bearing, Gear, GearSeat, Mesh,
                           Shaft, Transmission)
-
+from .kinematics import CENTRE_DISTANCE_RTOL, layout
 
 # Bounds of the physical quantities (docs/description.md, "Limits"): wide enough for any real
 # transmission, narrow enough that the matrices stay finite and well conditioned in float64.

@@ -150,8 +150,8 @@ def _steady_state(run: Run, out: Path) -> list[Path]:
 
 def _speed_map(run: Run, out: Path) -> list[Path]:
     """The logged map drawn by the same routine as a computed one (:mod:`gearbox.plot.results`)."""
-    from .results import plot_speed_maps
     from ..solve.speed_map import SpeedMapResult
+    from .results import plot_speed_maps
 
     data = run.topic(TOPIC_SPEED_MAP_POINTS)
     dofs = run.solver.get("dofs", [])

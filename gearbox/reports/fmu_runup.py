@@ -21,12 +21,12 @@ STEP = 1e-4  # communication step [s]
 
 def run(out_dir, show: bool = False, quick: bool = False, fmu=None) -> dict:
     """Run the run-up; returns arrays, the peak speeds and the files written."""
-    from gearbox.solve import harmonic_balance as hb
+    from gearbox.fmi.build import build_fmu
+    from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy
     from gearbox.io import description_file as description_io
     from gearbox.model import settings as model
     from gearbox.model.assembly import mesh_base_orders
-    from gearbox.fmi.cosim import build_signal_source_fmu, run_with_fmpy
-    from gearbox.fmi.build import build_fmu
+    from gearbox.solve import harmonic_balance as hb
 
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import published as paper
 from ..io.description_file import load
 from ..solve.modes import modal_analysis
 from ..solve.reduced import frequency_map, pair_model
+from . import published as paper
 
 FIG5_RATIOS = (1.0, 1.25, 5.0)
 

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..solve import harmonic_balance as hb
 from ..io.description_file import embedded_text, parse_text
 from ..model.settings import CASES, ModelSettings, build
+from ..solve import harmonic_balance as hb
 from ..solve.harmonic_sets import paper_harmonic_set
 from ..solve.speed_map import speed_map
 
@@ -30,10 +30,10 @@ TABLE_6 = {8.14: {"LTV": (0.0, 2.745, 0.379, 66.773), "LTI": (0.0, 1.987, 0.0, 1
 
 def response_at_30hz(out: Path, text: str, quick: bool) -> dict:
     """Figs. 10-13: HB with (2, 2) and (4, 3) against time integration over one period."""
-    from ..plot.results import plot_response
     from ..io.runlog import log_steady_state
-    from ..transient.stepper import StepInputs
+    from ..plot.results import plot_response
     from ..transient.methods import create_stepper
+    from ..transient.stepper import StepInputs
 
     tx = parse_text(text)
     settings = ModelSettings(case="II", damping=1e-4)
@@ -72,8 +72,8 @@ def response_at_30hz(out: Path, text: str, quick: bool) -> dict:
 
 def speed_maps(out: Path, text: str, quick: bool) -> tuple[dict, list, dict]:
     """Figs. 16-17 for cases I-IV and the Table 6 values from the same maps."""
-    from ..plot.results import plot_speed_maps
     from ..io.runlog import log_speed_map
+    from ..plot.results import plot_speed_maps
 
     tx = parse_text(text)
     written, lines, table = {}, [], {}

@@ -33,8 +33,8 @@ import numpy as np
 
 from ..core.errors import Problem, SolverError, SpecError
 from ..model.system import LTVSystem
-from ..transient.integrators import (CoefficientTable, CollocationMatrices, ModalModel,
-                                     SubstepMaps, lobatto_nodes)
+from ..transient.integrators import (CoefficientTable, CollocationMatrices, ModalModel, SubstepMaps,
+                                     lobatto_nodes)
 from .periodic import rigid_elastic
 
 

@@ -35,9 +35,9 @@ from math import gcd
 import numpy as np
 
 from ..core.errors import Problem, SpecError
+from . import harmonic_balance as hb
 from .harmonic_sets import HarmonicSet, paper_harmonic_set
 from .periodic import excitation_orders, stiffness_orders
-from . import harmonic_balance as hb
 
 DEFAULT_TOLERANCE = 1e-3          # of the r.m.s., on the waveform of the chosen outputs
 DEFAULT_LEVELS = (2, 4, 6, 8, 10, 12)

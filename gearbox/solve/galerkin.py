@@ -162,7 +162,7 @@ def sparse_toeplitz(prep: Prepared, ks: np.ndarray):
     Only the orders of dS are stored: a few hundred thousand entries instead of (c r)^2 (e.g.
     90k against 6.4M at 631 base orders, case IV). Row block k, column block l.
     """
-    from scipy import sparse   # here: importing gearbox costs no scipy
+    from scipy import sparse  # here: importing gearbox costs no scipy
     r, c = prep.rank, ks.size
     orders = np.array([k for k in prep.S if k > 0], dtype=np.int64)
     if orders.size == 0 or c == 0:

@@ -45,15 +45,12 @@ import dataclasses
 
 import numpy as np
 
-from ..core.threads import small_matrix_work
-
 from ..core.errors import Problem, SolverError, SpecError
+from ..core.threads import small_matrix_work
 from ..model.system import LTVSystem
-
-from .periodic import (Prepared, check_speed, excitation_orders, prepare, stiffness_orders,
-                        two_sided)
 from .galerkin import force_matrix, one_sided, rigid_coordinates, solve_reduced
 from .harmonic_sets import HarmonicSet, SteadyState, as_set
+from .periodic import Prepared, check_speed, excitation_orders, prepare, stiffness_orders, two_sided
 
 __all__ = ["HarmonicSet", "SteadyState", "solve", "solve_full", "newton_iterate",
            "lti_response", "response_rms", "prepare", "stiffness_orders", "excitation_orders",
@@ -196,7 +193,7 @@ def solve_full(system: LTVSystem, speed_hz: float, harmonics, *, external_force=
     A[a0 * n:(a0 + 1) * n, n * nh:] = G
     A[n * nh:, a0 * n:(a0 + 1) * n] = G.T
     rhs = np.concatenate([force_matrix(prep, hs).T.ravel(), np.zeros(nr)])
-    import scipy.linalg       # here: importing gearbox costs no scipy (FMU hosts, start-up)
+    import scipy.linalg  # here: importing gearbox costs no scipy (FMU hosts, start-up)
     x = scipy.linalg.solve(A, rhs)
     Q = x[:n * nh].reshape(nh, n).T[:, one_sided(hs, H)]
     res, err = _diagnostics(prep, H, Q, w0)

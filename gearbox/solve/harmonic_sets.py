@@ -16,7 +16,6 @@ from ..core.errors import Problem, SpecError
 from ..model.assembly import mesh_base_orders
 from ..model.description import Transmission
 from ..model.system import LTVSystem
-
 from .periodic import excitation_orders, stiffness_orders, two_sided
 
 __all__ = ["HarmonicSet", "SteadyState", "as_set", "paper_harmonic_set"]

@@ -19,12 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.assembly import dof_names
-from ..model.settings import ModelSettings, build
+from ..model.description import Transmission
 from ..model.kinematics import mesh_geometry
 from ..model.modal import modal_split
-from ..model.description import Transmission
+from ..model.settings import ModelSettings, build
 from .modal_result import KINDS, ModalResult, Mode
 from .rotor_modes import rotor_modal_analysis
+
 
 def _loa_directions(tx: Transmission) -> dict[str, np.ndarray]:
     """In-plane line-of-action direction of each gear: that of its first mesh (the paper's

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.assembly import assemble_support, gear_dofs
-from ..model.kinematics import mesh_geometry
 from ..model.description import Transmission
+from ..model.kinematics import mesh_geometry
 
 
 @dataclass(frozen=True)

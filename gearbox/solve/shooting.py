@@ -21,12 +21,11 @@ from math import gcd
 
 import numpy as np
 
-from ..core.threads import small_matrix_work
-
-from .periodic import (check_speed, excitation_orders, external_force_coefficients, prepare,
-                        stiffness_orders)
 from ..core.errors import Problem, SolverError, SpecError
+from ..core.threads import small_matrix_work
 from ..model.system import LTVSystem
+from .periodic import (check_speed, excitation_orders, external_force_coefficients, prepare,
+                       stiffness_orders)
 
 __all__ = ["ShootingResult", "periodic_solution", "floquet_multipliers", "minimal_period"]
 
@@ -115,7 +114,7 @@ def _integrate(eq: _Equations, period: float, columns: int, rtol: float, rigid: 
     y0 = [np.eye(n2, columns).ravel()]
     if rigid:
         y0 += [np.zeros(n2), np.zeros(3 * nr)]
-    from scipy.integrate import solve_ivp   # here: importing gearbox costs no scipy
+    from scipy.integrate import solve_ivp  # here: importing gearbox costs no scipy
     sol = solve_ivp(rhs, (0.0, period), np.concatenate(y0), method="DOP853", rtol=rtol,
                     atol=rtol * 1e-3)
     if not sol.success:

@@ -16,14 +16,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..core.errors import Problem, SpecError
 from ..core.threads import small_matrix_work
-
+from ..model.description import Transmission
+from ..model.settings import ModelSettings, build
 from . import harmonic_balance as hb
 from .converged import DEFAULT_TOLERANCE, ESTIMATE_FACTOR, ConvergedSets, converged_rms
 from .harmonic_sets import paper_harmonic_set
-from ..core.errors import Problem, SpecError
-from ..model.settings import ModelSettings, build
-from ..model.description import Transmission
 
 DEFAULT_STABILITY = {"method": "collocation", "tolerance": 1e-6}
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+
 def _ranks(x: np.ndarray) -> np.ndarray:
     from scipy.stats import rankdata
     return rankdata(x)

@@ -38,7 +38,7 @@ class ScipyRKStepper(Stepper):
 
     def __init__(self, system, method, t0, theta0, q0, qdot0, options):
         super().__init__(system, method, t0, theta0, q0, qdot0, options)
-        from scipy.integrate import DOP853, RK45        # here: the fast path needs numpy only
+        from scipy.integrate import DOP853, RK45  # here: the fast path needs numpy only
         self._solver_class = {"rk45": RK45, "dop853": DOP853}[method]
         n = system.n_dof
         M = np.asarray(system.M, dtype=float)
