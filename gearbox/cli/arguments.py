@@ -22,6 +22,17 @@ MAX_STEPS = 10_000_000        # communication points of one simulate run
 MAX_REVOLUTIONS = 100_000     # reference-gear revolutions of one simulate run
 
 
+def add_paper_case_arguments(p) -> None:
+    """The options of the paper's Table 5 excitation cases (``--case``'s harmonics and
+    stiffness variation), the same on every command that takes ``--case``."""
+    p.add_argument("--case-mesh-harmonics", type=int, default=3,
+                   help="mesh harmonics of the paper cases' excitation (default 3)")
+    p.add_argument("--case-shaft-harmonics", type=int, default=4,
+                   help="shaft harmonics of the paper cases' excitation (default 4)")
+    p.add_argument("--stiffness-variation", type=float, default=0.4,
+                   help="peak-to-peak contact-length variation of the paper cases (default 0.4)")
+
+
 def _number(out, flag, v, *, lo=None, hi=None, lo_open=False, unit=""):
     u = f" [{unit}]" if unit else ""
     if v is None:

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .arguments import add_paper_case_arguments
+
 
 def mesh_order_per_rev(tx) -> dict:
     """Mesh order (events per reference-gear revolution) and gear i's speed ratio per mesh."""
@@ -94,12 +96,7 @@ def register(sub) -> None:
     p.add_argument("spec", help="TOML file or embedded name (config1, config2, config3)")
     p.add_argument("--case", choices=("I", "II", "III", "IV"),
                    help="the paper's Table 5 excitation case instead of the description's own")
-    p.add_argument("--case-mesh-harmonics", type=int, default=3,
-                   help="mesh harmonics of the paper cases' excitation (default 3)")
-    p.add_argument("--case-shaft-harmonics", type=int, default=4,
-                   help="shaft harmonics of the paper cases' excitation (default 4)")
-    p.add_argument("--stiffness-variation", type=float, default=0.4,
-                   help="peak-to-peak contact-length variation of the paper cases (default 0.4)")
+    add_paper_case_arguments(p)
     p.add_argument("--top", type=int, default=10, help="STE harmonics listed (largest)")
     p.add_argument("--points", type=int, default=4096,
                    help="least samples over the common period in the CSV")

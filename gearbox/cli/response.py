@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .arguments import add_paper_case_arguments
+
 
 def _settings(args):
     from ..model.settings import ModelSettings
@@ -334,12 +336,7 @@ def _common(p):
                         "sets chosen for --tolerance)")
     p.add_argument("--shaft-harmonics", type=int, default=None,
                    help="n_s of eq. 38 (default 4; for speedmap as --mesh-harmonics)")
-    p.add_argument("--case-mesh-harmonics", type=int, default=3,
-                   help="mesh harmonics of the paper cases' excitation (default 3)")
-    p.add_argument("--case-shaft-harmonics", type=int, default=4,
-                   help="shaft harmonics of the paper cases' excitation (default 4)")
-    p.add_argument("--stiffness-variation", type=float, default=0.4,
-                   help="peak-to-peak contact-length variation of the paper cases (default 0.4)")
+    add_paper_case_arguments(p)
     p.add_argument("--json", help="write the result as JSON")
     p.add_argument("--plot", help="write a PNG")
     p.add_argument("--log", help="write an MCAP log")
