@@ -31,7 +31,7 @@ MAGIC = b"\x89MCAP0\r\n"
 #: written into the environment of every command of a crafted case; must never be printed
 SECRET = "gearbox-fuzz-secret-7f3a9c"
 _RESERVED = ("format", "gearbox_version", "kind", "description_sha256", "fmu_sha256",
-             "fmu_name", "started_utc", "compression")
+             "fmu_name", "started_utc", "compression", "numeric_platform")
 
 
 def write_bases(folder) -> dict:

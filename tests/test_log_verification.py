@@ -201,8 +201,16 @@ def test_logs_of_the_previous_format_read_and_replay(kind):
     assert log.run["format"] == "gearbox-mcap/1"
     report = replay(path)
     assert report.points > 1
+    assert report.platform_differences is None       # these logs record no platform
     if kind == "transient":
-        assert report.bit_identical
+        # the time integration is bit-identical on the platform that wrote the log; these
+        # logs were written on another machine (numpy's sin/cos/exp and reductions have one
+        # kernel per instruction set), so here it must agree to rounding: every topic within
+        # 1e-13 of its largest logged value (the measured differences are 5e-15 of it)
+        if not report.bit_identical:
+            for c in report.topics:
+                scale = np.abs(log.topics[c.topic].values).max()
+                assert c.max_abs <= 1e-13 * scale, (c.topic, c.max_abs, scale)
     else:
         # these logs were written before the harmonic balance took its modal split from the one
         # shared routine (gearbox.model.modal: numpy's eigh of the mass-scaled stiffness rather

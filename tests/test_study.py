@@ -351,5 +351,7 @@ def test_campbell_diagram_as_a_study_computation(tmp_path):
         assert got["crossings"] == len(r.crossings) > 0
         assert got["first_crossing_rpm"] == pytest.approx(r.crossings[0]["speed_rpm"], rel=1e-12)
         assert got["f1_hz@6000rpm"] == pytest.approx(r.frequencies_hz[-1, 0], rel=1e-12)
-    # a stiffer mesh raises the mesh-dominated frequencies: the sample shows it
-    assert df["f4_hz@6000rpm"].iloc[1] > df["f4_hz@6000rpm"].iloc[0]
+    # a stiffer mesh raises the mesh-dominated frequency (mode 1, 72 % mesh strain energy) and
+    # leaves the pure shaft mode (mode 4, bending normal to the line of action) where it is
+    assert df["f1_hz@6000rpm"].iloc[1] > 1.05 * df["f1_hz@6000rpm"].iloc[0]
+    assert df["f4_hz@6000rpm"].iloc[1] == pytest.approx(df["f4_hz@6000rpm"].iloc[0], rel=1e-12)

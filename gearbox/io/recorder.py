@@ -43,6 +43,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ..core.errors import LogError, Problem, SpecError
+from ..core.version import numeric_platform
 from .mcap_records import (CDR_HEADER, MAX_TIME_NS, MESSAGE_PREFIX, McapFile, idl_schema,
                            sanitize_field_names, schema_name_for)
 
@@ -90,7 +91,7 @@ FOXGLOVE_LOG_SCHEMA = json.dumps({
 }, separators=(",", ":")).encode()
 
 _RESERVED_RUN_KEYS = ("format", "gearbox_version", "kind", "description_sha256", "fmu_sha256",
-                      "fmu_name", "started_utc", "compression")
+                      "fmu_name", "started_utc", "compression", "numeric_platform")
 def sha256_hex(data: bytes) -> str:
     """SHA-256 of ``data`` as 64 lower-case hex digits."""
     return hashlib.sha256(data).hexdigest()
@@ -367,7 +368,8 @@ class Recorder:
             raise LogError(f"cannot create log {self.path!r}: {exc.strerror}") from None
         header = {"format": LOG_FORMAT, "gearbox_version": VERSION, "kind": kind,
                   "started_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-                  "compression": self._file.compression}
+                  "compression": self._file.compression,
+                  "numeric_platform": json.dumps(numeric_platform(), sort_keys=True)}
         text = None if description_toml is None else description_toml.encode("utf-8")
         if text is not None:
             header["description_sha256"] = sha256_hex(text)

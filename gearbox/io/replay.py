@@ -19,6 +19,7 @@ copies of attached excitation tables.
 """
 from __future__ import annotations
 
+import json
 import math
 import tempfile
 from dataclasses import dataclass
@@ -75,6 +76,12 @@ class ReplayReport:
     bit_identical : bool
         Every compared value has the same bits.
     logged_version, replay_version : str
+    platform_differences : tuple of str or None
+        Fields of the numeric platform (machine, Python, numpy, BLAS, CPU features) that differ
+        between the logging and the replaying process; None when the log records none (logs
+        written before 0.1.0 recorded it). A replay is bit-identical on the same platform; on
+        another it agrees to rounding (numpy's kernels differ in the last bits between
+        instruction sets).
     """
 
     path: str
@@ -87,6 +94,7 @@ class ReplayReport:
     bit_identical: bool
     logged_version: str
     replay_version: str
+    platform_differences: tuple | None = None
 
     def within(self, rtol: float) -> bool:
         """True when the largest relative difference is at most ``rtol``."""
@@ -102,6 +110,15 @@ class ReplayReport:
                          f"{'  bit-identical' if c.bit_identical else ''}")
         lines.append(f"  overall: max |diff| {self.max_abs:.3e}, max rel {self.max_rel:.3e}, "
                      f"bit-identical: {'yes' if self.bit_identical else 'no'}")
+        if self.platform_differences is None:
+            lines.append("  numeric platform: not recorded in the log (bit identity is expected "
+                         "only on the platform that wrote it)")
+        elif self.platform_differences:
+            lines.append("  numeric platform differs from the log's in: "
+                         + ", ".join(self.platform_differences)
+                         + " (expect agreement to rounding, not to the bit)")
+        else:
+            lines.append("  numeric platform: same as the log's")
         return "\n".join(lines)
 
 
@@ -406,7 +423,23 @@ def replay_run(run: Run) -> ReplayReport:
             points, comparisons = _replay_speed_map(run, system)
     return ReplayReport(run.path, run.kind, run.status, points, tuple(comparisons),
                         max(c.max_abs for c in comparisons), max(c.max_rel for c in comparisons),
-                        all(c.bit_identical for c in comparisons), run.version, VERSION)
+                        all(c.bit_identical for c in comparisons), run.version, VERSION,
+                        platform_differences(run.run_metadata))
+
+
+def platform_differences(run_metadata: dict) -> tuple | None:
+    """Names of the numeric-platform fields that differ from this process's (see
+    :class:`ReplayReport`); None when the log records no platform or an unreadable one."""
+    from ..core.version import numeric_platform
+
+    try:
+        logged = json.loads(run_metadata["numeric_platform"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    if not isinstance(logged, dict):
+        return None
+    here = numeric_platform()
+    return tuple(sorted(k for k in set(logged) | set(here) if logged.get(k) != here.get(k)))
 
 
 def replay(path) -> ReplayReport:

@@ -13,8 +13,9 @@ import numpy as np
 
 from ..core.errors import Problem, SpecError
 from ..core.fourier import FourierSeries
-from .description import Mesh, Shaft, Transmission
+from .description import Mesh, Shaft, SupportDamping, Transmission
 from .kinematics import common_period_revs, mesh_geometry, speed_ratios
+from .modal import modal_split
 from .system import LTVSystem, MeshTerm
 
 DOF_LABELS = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
@@ -272,6 +273,106 @@ def assemble_support(tx: Transmission) -> np.ndarray:
     return K
 
 
+# ---------------------------------------------------------------------------------------------
+# bearing displacements and support damping (docs/model.md, "Damping")
+# ---------------------------------------------------------------------------------------------
+def bearing_displacement_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
+    """Rows U (n_bearings, 3, n_dof): the shaft's displacement at bearing k along global X, Y, Z
+    is U[k] q [m], q the gears' DOFs.
+
+    "fe" shafts: the bearing-node displacements of the massless Euler shaft follow from its
+    gear-node displacements by the static condensation that gives the shaft matrix
+    (:func:`shaft_fe_condensed`, before ``stiffness_scale``). "paper" shafts (eq. 19 in series
+    with eq. 17): the bearing spring carries the support force of the gear split by the statics
+    of the shaft (:func:`bearing_reaction_rows`), so its deflection is that force over its
+    stiffness (0 where the bearing is free).
+    """
+    n = 6 * len(tx.gears)
+    if shaft.model == "paper":
+        R = bearing_reaction_rows(tx, shaft)
+        k = np.array([b.stiffness for b in shaft.bearings], dtype=float)     # (n_b, 3)
+        inv = np.divide(1.0, k, out=np.zeros_like(k), where=k > 0)
+        return R * inv[:, :, None]
+    K, node, masters, others = shaft_fe_nodes(shaft)
+    nn = K.shape[0]
+    # node displacements u = T q_masters (massless shaft: no force on the other nodes)
+    T = np.zeros((nn, masters.size))
+    T[masters, np.arange(masters.size)] = 1.0
+    if others.size:
+        T[others] = -np.linalg.solve(K[np.ix_(others, others)], K[np.ix_(others, masters)])
+    gdofs = np.concatenate([gear_dofs(tx, s.gear) for s in shaft.gears])
+    rows = np.zeros((len(shaft.bearings), 3, n))
+    for k, b in enumerate(shaft.bearings):
+        j = 6 * node[b.position]
+        rows[k][:, gdofs] = T[j:j + 3]
+    return rows
+
+
+def bearing_reaction_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
+    """Lever-rule split of a "paper" shaft's support force K_s q onto its two bearings: rows
+    (n_bearings, 3, n_dof) of each bearing's spring force along X, Y, Z [N]; the axial force in
+    proportion to the bearings' axial stiffnesses."""
+    n = 6 * len(tx.gears)
+    seat = shaft.gears[0]
+    order = sorted(range(len(shaft.bearings)), key=lambda k: shaft.bearings[k].position)
+    k1, k2 = order[0], order[-1]
+    b1, b2 = shaft.bearings[k1], shaft.bearings[k2]
+    a, b = seat.position - b1.position, b2.position - seat.position
+    gears, Ks = shaft_matrix(shaft)
+    P = np.zeros((6, n))                  # force and moment the gear puts on the shaft: K_s q
+    P[:, gear_dofs(tx, seat.gear)] = Ks
+    L = a + b
+    rows = np.zeros((len(shaft.bearings), 3, n))
+    # equilibrium of the massless shaft about the gear centre, bearings at z = -a and z = +b:
+    # R1 + R2 = P_f,  sum z_k e_z x R_k = P_m  ->  x: -a R1x + b R2x = My;  y: a R1y - b R2y = Mx
+    rows[k1, 0] = (b * P[0] - P[4]) / L
+    rows[k2, 0] = (a * P[0] + P[4]) / L
+    rows[k1, 1] = (b * P[1] + P[3]) / L
+    rows[k2, 1] = (a * P[1] - P[3]) / L
+    kz1, kz2 = b1.stiffness[2], b2.stiffness[2]
+    if kz1 + kz2 > 0:
+        rows[k1, 2] = kz1 / (kz1 + kz2) * P[2]
+        rows[k2, 2] = kz2 / (kz1 + kz2) * P[2]
+    return rows
+
+
+def assemble_bearing_damping(tx: Transmission) -> np.ndarray:
+    """C_b = sum over bearings of U_k^T diag(c_b) U_k on the gears' DOFs [N s/m, N s, N m s].
+
+    The shafts are massless, so their bearing nodes carry no inertia: the damper is applied on
+    the static deflection shape of the shaft (the displacement rows of
+    :func:`bearing_displacement_rows`). That is exact to first order in the damping, i.e. while
+    c_b omega is small against the bearing and shaft stiffness it acts through; a damper as
+    stiff as the spring beside it would also change the shape, which a massless shaft cannot
+    show (a Timoshenko shaft keeps its bearing nodes, where the damper is exact).
+    """
+    n = 6 * len(tx.gears)
+    C = np.zeros((n, n))
+    for s in tx.shafts:
+        c = np.array([b.damping for b in s.bearings], dtype=float)
+        if not np.any(c > 0):
+            continue
+        U = bearing_displacement_rows(tx, s)
+        for k in range(len(s.bearings)):
+            C += U[k].T @ (c[k][:, None] * U[k])
+    return 0.5 * (C + C.T)
+
+
+def rayleigh_matrix(sd: SupportDamping, M: np.ndarray, K_support: np.ndarray,
+                    K_mean: np.ndarray, dof_names) -> np.ndarray:
+    """alpha M_e + beta K_support, M_e = M - M R R^T M with R the M-orthonormal rigid-body modes
+    of the mean stiffness K_mean (a free train's rotation is not damped; K_support has them in
+    its null space already). [N s/m, N s, N m s]"""
+    C = np.zeros_like(M)
+    if sd.alpha > 0:
+        R = modal_split(M, K_mean, dof_names).rigid
+        MR = M @ R
+        C += sd.alpha * (M - MR @ MR.T)
+    if sd.beta > 0:
+        C += sd.beta * K_support
+    return 0.5 * (C + C.T)
+
+
 def assemble_mesh(tx: Transmission) -> np.ndarray:
     """Global mean mesh stiffness K_m,o (eq. 25), scattered block by block: a mesh only touches
     the 12 DOFs of its two gears, which keeps a 200-gear chain cheap."""
@@ -325,7 +426,13 @@ def build_system(tx: Transmission, mesh_functions: dict | None = None) -> LTVSys
     ratios = speed_ratios(tx)
     N = common_period_revs(ratios)
     terms = mesh_terms(tx, mesh_functions, N, lambda m: mesh_w_rows(tx, m))
-    return LTVSystem(dof_names=dof_names(tx), M=assemble_mass(tx), K_support=assemble_support(tx),
+    M, K_support, names = assemble_mass(tx), assemble_support(tx), dof_names(tx)
+    C = assemble_bearing_damping(tx)
+    if tx.support_damping.active:
+        K_mean = K_support + sum(t.W.T @ t.S_mean() @ t.W for t in terms)
+        C = C + rayleigh_matrix(tx.support_damping, M, K_support, K_mean, names)
+    return LTVSystem(dof_names=names, M=M, K_support=K_support,
+                     C_support=C if np.any(C) else None,
                      meshes=tuple(terms), period_revs=N,
                      speed_ratios=np.array([float(ratios[g]) for g in tx.gear_names]),
                      gear_names=tx.gear_names, reference_gear=tx.reference)

@@ -118,7 +118,8 @@ class Gear:
 
 @dataclass(frozen=True)
 class Bearing:
-    """A bearing on a shaft: three translational stiffnesses along global X, Y, Z (eq. 17).
+    """A bearing on a shaft: three translational springs along global X, Y, Z (eq. 17), each with
+    a viscous damper in parallel.
 
     Attributes
     ----------
@@ -126,10 +127,14 @@ class Bearing:
         Axial position along the shaft from its start. [m]
     stiffness : tuple of 3 float
         (K_b1, K_b2, K_b3) along X, Y and the shaft axis Z; 0 = free in that direction. [N/m]
+    damping : tuple of 3 float
+        (c_b1, c_b2, c_b3) along X, Y, Z: the bearing's force is K_b u + c_b u' with u the
+        shaft's displacement at the bearing (docs/model.md, "Damping"). [N s/m]
     """
 
     position: float
     stiffness: tuple = (1e11, 1e11, 0.0)
+    damping: tuple = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -271,11 +276,52 @@ class Mesh:
 
 
 @dataclass(frozen=True)
+class SupportDamping:
+    """Rayleigh damping of the support structure: C = alpha M_e + beta K_support.
+
+    M_e is the mass matrix with the rigid-body modes projected out (a free train's rotation is
+    not damped) and K_support the shaft and bearing stiffness (eqs. 17-20, 26-27). A mode of
+    frequency omega whose strain energy lies in the shafts and bearings gets the damping ratio
+    zeta = alpha / (2 omega) + beta omega / 2; a mode that also strains the meshes gets the
+    alpha term and the beta term weighted by the support's share of its strain energy.
+
+    Attributes
+    ----------
+    alpha : float
+        Mass-proportional coefficient. [1/s]
+    beta : float
+        Stiffness-proportional coefficient. [s]
+    """
+
+    alpha: float = 0.0
+    beta: float = 0.0
+
+    @classmethod
+    def from_ratios(cls, ratios, frequencies_hz) -> "SupportDamping":
+        """alpha and beta that give damping ratios zeta_1, zeta_2 at f_1, f_2 [Hz]:
+        alpha = 2 w1 w2 (z1 w2 - z2 w1) / (w2^2 - w1^2), beta = 2 (z2 w2 - z1 w1) / (w2^2 - w1^2)."""
+        (z1, z2), (f1, f2) = ratios, frequencies_hz
+        w1, w2 = 2 * math.pi * f1, 2 * math.pi * f2
+        d = w2 * w2 - w1 * w1
+        return cls(alpha=2 * w1 * w2 * (z1 * w2 - z2 * w1) / d, beta=2 * (z2 * w2 - z1 * w1) / d)
+
+    def ratio(self, frequency_hz):
+        """zeta at a frequency for strain energy all in the support [-]."""
+        w = 2 * math.pi * frequency_hz
+        return self.alpha / (2 * w) + self.beta * w / 2
+
+    @property
+    def active(self) -> bool:
+        return self.alpha > 0 or self.beta > 0
+
+
+@dataclass(frozen=True)
 class Transmission:
     """A whole fixed-centre external gear train.
 
     ``reference_gear`` is the gear whose angle theta drives every mesh function and whose speed is
-    the input speed (default: the first gear).
+    the input speed (default: the first gear). ``support_damping``: Rayleigh damping of the
+    shafts and bearings, in addition to the bearings' dampers and the meshes' c_d.
     """
 
     name: str
@@ -284,6 +330,7 @@ class Transmission:
     meshes: tuple
     reference_gear: str = ""
     description: str = ""
+    support_damping: SupportDamping = field(default_factory=SupportDamping)
 
     def gear(self, name: str) -> Gear:
         for g in self.gears:

@@ -42,6 +42,8 @@ class ReducedRotor:
     M, K_support, K_mesh, G1 : ndarray (n_r, n_r)
         Reduced mass, shaft-bearing stiffness, mean mesh stiffness and gyroscopic matrix per
         unit input speed (see :class:`gearbox.model.rotor.RotorModel`).
+    C_support : ndarray (n_r, n_r) or None
+        Reduced support damping T^T C T.
     T : ndarray (n_full, n_r)
         q_full = T q_reduced.
     shaft_modes : dict
@@ -60,6 +62,7 @@ class ReducedRotor:
     shaft_modes: dict
     cutoff_hz: float
     rotor: RotorModel
+    C_support: np.ndarray | None = None
 
     @property
     def n_dof(self) -> int:
@@ -116,7 +119,9 @@ def craig_bampton(tx: Transmission, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
     return ReducedRotor(dof_names=gear_names + tuple(names), M=sym(T.T @ M @ T),
                         K_support=sym(T.T @ K @ T), K_mesh=sym(T.T @ rotor.K_mesh @ T),
                         G1=T.T @ rotor.G1 @ T, T=T, shaft_modes=shaft_modes,
-                        cutoff_hz=float(cutoff_hz), rotor=rotor)
+                        cutoff_hz=float(cutoff_hz), rotor=rotor,
+                        C_support=None if rotor.C_support is None
+                        else sym(T.T @ rotor.C_support @ T))
 
 
 def build_reduced_system(tx: Transmission, mesh_functions: dict | None = None,
@@ -134,7 +139,7 @@ def build_reduced_system(tx: Transmission, mesh_functions: dict | None = None,
     N = common_period_revs(ratios)
     terms = mesh_terms(tx, mesh_functions, N, lambda m: red.rotor.mesh_rows[m.name][0] @ red.T)
     return LTVSystem(dof_names=red.dof_names, M=red.M, K_support=red.K_support,
-                     meshes=tuple(terms), period_revs=N,
+                     C_support=red.C_support, meshes=tuple(terms), period_revs=N,
                      speed_ratios=np.array([float(ratios[g]) for g in tx.gear_names]),
                      gear_names=tx.gear_names, reference_gear=tx.reference)
 

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import SolverError
-from .assembly import DOF_LABELS, gear_mass_matrix, mesh_mean_S, mesh_w_rows, shaft_matrix
+from .assembly import (DOF_LABELS, bearing_displacement_rows, gear_mass_matrix, mesh_mean_S,
+                       mesh_w_rows, shaft_matrix)
 from .description import Shaft, Transmission
 from .kinematics import speed_ratios
 from .modal import ModalSplit
@@ -68,6 +69,9 @@ class RotorModel:
     shafts : tuple of ShaftNodes
     mesh_rows : dict
         Mesh name -> (W (2 x n), S (2 x 2)) of eq. 15 on the global DOFs.
+    C_support : ndarray (n, n) or None
+        Support damping: bearing dampers (at their nodes on FE shafts, on the static deflection
+        shape of massless shafts) and Rayleigh support damping [N s/m, N s, N m s].
     """
 
     dof_names: tuple
@@ -78,6 +82,7 @@ class RotorModel:
     gear_dofs: dict
     shafts: tuple
     mesh_rows: dict
+    C_support: np.ndarray | None = None
 
     @property
     def K(self) -> np.ndarray:
@@ -165,8 +170,9 @@ def build_rotor(tx: Transmission, element_length: float | None = None) -> RotorM
                 gear_at[g.gear] = row
         layout.append((s, pos, table, r))
     n = len(dofs.names)
-    M, Ks, G1 = np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n))
+    M, Ks, G1, Cs = (np.zeros((n, n)) for _ in range(4))
     nodes = []
+    gear_cols = {g.name: np.arange(6 * k, 6 * k + 6) for k, g in enumerate(tx.gears)}
     for s, pos, table, r in layout:
         if s.model in FE_MODELS:
             k_s, m_s, g_s = shaft_matrices(pos, shaft_section(s), torsion=s.torsion)
@@ -180,10 +186,19 @@ def build_rotor(tx: Transmission, element_length: float | None = None) -> RotorM
             for b in s.bearings:
                 row = table[int(np.argmin(np.abs(pos - b.position)))]
                 Ks[np.ix_(row[:3], row[:3])] += np.diag(b.stiffness)
+                Cs[np.ix_(row[:3], row[:3])] += np.diag(b.damping)
         else:
             gears, Kc = shaft_matrix(s)
             idx = np.concatenate([gear_at[g] for g in gears])
             Ks[np.ix_(idx, idx)] += Kc
+            if any(any(b.damping) for b in s.bearings):
+                # bearing dampers on the massless shaft's static deflection shape, as in
+                # gearbox.model.assembly.assemble_bearing_damping
+                U = bearing_displacement_rows(tx, s)
+                cols = np.concatenate([gear_cols[g] for g in gears])
+                for k, b in enumerate(s.bearings):
+                    Uk = U[k][:, cols]
+                    Cs[np.ix_(idx, idx)] += Uk.T @ (np.asarray(b.damping)[:, None] * Uk)
         nodes.append(ShaftNodes(s.name, pos, table, r))
     for g in tx.gears:
         idx = gear_at[g.name]
@@ -192,7 +207,6 @@ def build_rotor(tx: Transmission, element_length: float | None = None) -> RotorM
         G1[np.ix_(idx, idx)] += r * disc_gyroscopic(g.inertia()[2])
     Km = np.zeros((n, n))
     rows = {}
-    gear_cols = {g.name: np.arange(6 * k, 6 * k + 6) for k, g in enumerate(tx.gears)}
     for m in tx.meshes:
         Wg = mesh_w_rows(tx, m)
         W = np.zeros((2, n))
@@ -201,9 +215,20 @@ def build_rotor(tx: Transmission, element_length: float | None = None) -> RotorM
         S = mesh_mean_S(m)
         rows[m.name] = (W, S)
         Km += W.T @ S @ W
-    return RotorModel(dof_names=tuple(dofs.names), M=0.5 * (M + M.T), K_support=0.5 * (Ks + Ks.T),
+    M, Ks = 0.5 * (M + M.T), 0.5 * (Ks + Ks.T)
+    sd = tx.support_damping
+    if sd.active:
+        # alpha M_e + beta K_support as in gearbox.model.assembly.rayleigh_matrix, with the
+        # rigid modes found by rotor_split (light nodes on stiff bearings, see there)
+        if sd.alpha > 0:
+            split = rotor_split(M, Ks + Km)
+            MR = M @ split.rigid
+            Cs += sd.alpha * (M - MR @ MR.T)
+        Cs += sd.beta * Ks
+    Cs = 0.5 * (Cs + Cs.T)
+    return RotorModel(dof_names=tuple(dofs.names), M=M, K_support=Ks,
                       K_mesh=Km, G1=G1, gear_dofs={g: np.asarray(v) for g, v in gear_at.items()},
-                      shafts=tuple(nodes), mesh_rows=rows)
+                      shafts=tuple(nodes), mesh_rows=rows, C_support=Cs if np.any(Cs) else None)
 
 
 #: strain energy / its scale below which a mode of a model with shaft nodes is rigid

@@ -8,6 +8,7 @@ with, for each mesh m (eq. 15 in the closed form of docs/model.md §2),
     C(theta)   = sum_m c_d,m K_m(theta)                                  (eq. 21)
     F_ste      = sum_m W_m^T [a0 e, a1 e]^T                              (eq. 11)
     K(theta)   = K_support + sum_m K_m(theta)                            (eqs. 22-29)
+    C(theta)  += C_support, constant: bearing dampers and Rayleigh support damping
 
 so the whole time variation has rank 2 per mesh. theta is the angle of the reference gear [rad];
 the coefficient functions are :class:`~gearbox.core.fourier.FourierSeries` over the train's common
@@ -72,6 +73,10 @@ class LTVSystem:
         Mass matrix [kg, kg m^2] (eqs. 16, 28).
     K_support : ndarray (n, n)
         Shaft and bearing stiffness, constant (eqs. 17-20, 26-27) [N/m, N, N m].
+    C_support : ndarray (n, n) or None
+        Constant damping of the shafts and bearings (bearing dampers, Rayleigh support damping;
+        docs/model.md, "Damping") [N s/m, N s, N m s]; None: none. It must not damp the rigid-body
+        modes (the periodic solvers check).
     meshes : tuple of MeshTerm
     period_revs : int
         Reference-gear revolutions in the common period of all mesh functions.
@@ -87,6 +92,7 @@ class LTVSystem:
     speed_ratios: np.ndarray = field(default_factory=lambda: np.ones(1))
     gear_names: tuple = ()
     reference_gear: str = ""
+    C_support: np.ndarray | None = None
 
     @property
     def n_dof(self) -> int:
@@ -117,8 +123,15 @@ class LTVSystem:
             K += m.W.T @ m.S_mean() @ m.W
         return K
 
+    def support_damping(self) -> np.ndarray:
+        """C_support as an (n, n) array (zeros when the system has none)."""
+        if self.C_support is None:
+            return np.zeros_like(self.M, dtype=float)
+        return np.asarray(self.C_support, dtype=float)
+
     def mean_damping(self) -> np.ndarray:
-        C = np.zeros_like(self.M)
+        """C_support + sum_m c_d,m W_m^T mean(S_m) W_m (eq. 21 averaged)."""
+        C = self.support_damping().copy()
         for m in self.meshes:
             C += m.damping * (m.W.T @ m.S_mean() @ m.W)
         return C
@@ -130,7 +143,7 @@ class LTVSystem:
         return K
 
     def damping(self, theta: float) -> np.ndarray:
-        C = np.zeros_like(self.M)
+        C = self.support_damping().copy()
         for m in self.meshes:
             C += m.damping * (m.W.T @ m.S(theta) @ m.W)
         return C

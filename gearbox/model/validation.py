@@ -14,7 +14,7 @@ from ..core.fields import FieldReader, is_finite_number
 from ..excitation.schema import excitation_from_dict
 from ..excitation.types import MeshExcitation
 from .description import (MAX_NAME_LENGTH, MAX_TEETH, SHAFT_TERMS, Bearing, Gear, GearSeat, Mesh,
-                          Shaft, Transmission)
+                          Shaft, SupportDamping, Transmission)
 from .kinematics import CENTRE_DISTANCE_RTOL, layout
 
 # Bounds of the physical quantities (docs/description.md, "Limits"): wide enough for any real
@@ -29,6 +29,9 @@ _MASS = (1e-9, 1e9)             # kg
 _INERTIA = (1e-15, 1e12)        # kg m^2
 _STIFFNESS = 1e20               # N/m, N/m^2: largest mesh and bearing stiffness ("rigid")
 _SCALE = (1e-6, 1e6)            # stiffness_scale factors
+_BEARING_DAMPING = 1e9          # N s/m: largest bearing damper (zeta ~ 1e3 for a 1 kg gear on
+                                #    1e8 N/m: beyond it a damper is a rigid link, not a damper)
+_RAYLEIGH_RATIO = 1.0           # largest support damping ratio at a stated frequency
 
 _GEAR_KEYS = ("name", "teeth", "face_width", "helix_angle_deg", "pressure_angle_deg", "module",
               "base_diameter", "blank_diameter", "blank_thickness", "bore_diameter", "density",
@@ -134,7 +137,7 @@ def _read_shaft(r: FieldReader, d, path) -> Shaft | None:
     bearings = []
     for k, bd in enumerate(bearing_items):
         bp = f"{path}.bearings[{k}]"
-        bd = r.table(bd, bp, ("position", "stiffness")) or {}
+        bd = r.table(bd, bp, ("position", "stiffness", "damping")) or {}
         pos = r.number(bd, "position", bp, non_negative=True, unit="m")
         if length is not None and pos is not None and pos > length:
             r.bad(f"{bp}.position", f"bearing outside its shaft: must be <= length {length} m", pos)
@@ -148,8 +151,21 @@ def _read_shaft(r: FieldReader, d, path) -> Shaft | None:
         elif st[0] <= 0 or st[1] <= 0:
             r.bad(f"{bp}.stiffness", "radial stiffnesses (X, Y) must be > 0", st)
             ok = False
+        damp = bd.get("damping", [0.0, 0.0, 0.0])
+        if not (isinstance(damp, list) and len(damp) == 3 and all(
+                is_finite_number(x) and 0 <= x <= _BEARING_DAMPING for x in damp)):
+            r.bad(f"{bp}.damping", f"must be 3 finite numbers in [0, {_BEARING_DAMPING:g}] "
+                  "[N s/m] (X, Y, axial)", damp)
+            ok = False
+        elif ok and any(c > 0 and k == 0 for c, k in zip(damp, st)):
+            # the solvers keep the rigid-body modes undamped; a damper without a spring would
+            # hold the shaft only by its velocity (it drifts under a static load)
+            r.bad(f"{bp}.damping", "a damper needs the bearing's stiffness in its direction "
+                  "(> 0); a shaft held by a damper alone drifts", damp)
+            ok = False
         if pos is not None and ok:
-            bearings.append(Bearing(pos, tuple(float(x) for x in st)))
+            bearings.append(Bearing(pos, tuple(float(x) for x in st),
+                                    tuple(float(x) for x in damp)))
     spots = sorted({s.position for s in seats} | {b.position for b in bearings})
     close = [(a, b) for a, b in zip(spots, spots[1:]) if b - a < _MIN_SPACING]
     if close:
@@ -217,6 +233,48 @@ def _read_mesh(r: FieldReader, d, path, base_dir=None) -> Mesh | None:
                 excitation=exc, centre_distance=centre)
 
 
+def _read_support_damping(r: FieldReader, d) -> SupportDamping | None:
+    """``[support_damping]``: either ``alpha`` [1/s] and ``beta`` [s], or the damping ratios
+    ``ratios`` at two frequencies ``frequencies_hz`` [Hz] (docs/description.md)."""
+    path = "support_damping"
+    d = r.table(d, path, ("alpha", "beta", "ratios", "frequencies_hz"))
+    if not d:
+        return None
+    direct = "alpha" in d or "beta" in d
+    by_ratio = "ratios" in d or "frequencies_hz" in d
+    if direct and by_ratio:
+        r.bad(path, "give alpha and beta, or ratios and frequencies_hz, not both", sorted(d))
+        return None
+    if direct:
+        alpha = r.number(d, "alpha", path, default=0.0, non_negative=True, hi=1e6, unit="1/s")
+        beta = r.number(d, "beta", path, default=0.0, non_negative=True, hi=1.0, unit="s")
+        return None if None in (alpha, beta) else SupportDamping(alpha, beta)
+    ratios, freqs = d.get("ratios"), d.get("frequencies_hz")
+    ok = True
+    if not (isinstance(ratios, list) and len(ratios) == 2 and all(
+            is_finite_number(x) and 0 <= x <= _RAYLEIGH_RATIO for x in ratios)):
+        r.bad(f"{path}.ratios", f"must be 2 damping ratios in [0, {_RAYLEIGH_RATIO:g}]", ratios)
+        ok = False
+    if not (isinstance(freqs, list) and len(freqs) == 2 and all(
+            is_finite_number(x) and 0 < x <= 1e6 for x in freqs)):
+        r.bad(f"{path}.frequencies_hz", "must be 2 frequencies in (0, 1e6] [Hz]", freqs)
+        ok = False
+    elif not freqs[0] < freqs[1]:
+        r.bad(f"{path}.frequencies_hz", "must be two increasing frequencies [Hz]", freqs)
+        ok = False
+    if not ok:
+        return None
+    sd = SupportDamping.from_ratios([float(x) for x in ratios], [float(x) for x in freqs])
+    if sd.alpha < 0 or sd.beta < 0:
+        # zeta(f) = alpha / (2 w) + beta w / 2 cannot fall faster than 1/f nor rise faster than f
+        r.bad(f"{path}.ratios", "give a negative Rayleigh coefficient (alpha = "
+              f"{sd.alpha:.4g} 1/s, beta = {sd.beta:.4g} s: negative damping outside the two "
+              "frequencies); the ratio at the higher frequency must lie between "
+              "zeta_1 f_1 / f_2 and zeta_1 f_2 / f_1", ratios)
+        return None
+    return sd
+
+
 def transmission_from_dict(data: dict[str, Any], source: str = "",
                            base_dir: str | None = None) -> Transmission:
     """Build and validate a :class:`Transmission` from a plain dict (e.g. parsed TOML).
@@ -235,7 +293,7 @@ def transmission_from_dict(data: dict[str, Any], source: str = "",
     r = FieldReader(problems)
     data = r.table(data, source or "transmission",
                    ("name", "description", "reference_gear", "gears", "shafts", "meshes",
-                    "units")) or {}
+                    "units", "support_damping")) or {}
     gears = [g for k, gd in enumerate(r.array(data, "gears", "")) if
              (g := _read_gear(r, gd, f"gears[{k}]")) is not None]
     shafts = [s for k, sd in enumerate(r.array(data, "shafts", "")) if
@@ -251,9 +309,11 @@ def transmission_from_dict(data: dict[str, Any], source: str = "",
     ref = r.string(data, "reference_gear", "", default="", max_length=MAX_NAME_LENGTH)
     if not isinstance(data.get("description", ""), str):
         r.bad("description", "must be a string", data.get("description"))
-    tx = Transmission(name=name or "transmission", gears=tuple(gears), shafts=tuple(shafts), meshes=tuple(meshes),
-                      reference_gear=ref if isinstance(ref, str) else "",
-                      description=str(data.get("description", "")))
+    support = _read_support_damping(r, data.get("support_damping", {}))
+    tx = Transmission(name=name or "transmission", gears=tuple(gears), shafts=tuple(shafts),
+                      meshes=tuple(meshes), reference_gear=ref if isinstance(ref, str) else "",
+                      description=str(data.get("description", "")),
+                      support_damping=support or SupportDamping())
     if not problems:
         problems.extend(check_transmission(tx))
     if not problems:

@@ -88,6 +88,15 @@ class CollocationShooting:
             if system.meshes else np.zeros((0, system.n_dof))
         B = np.abs(W @ elastic)
         touched = B.max(axis=0, initial=0.0) > 1e-12 * max(B.max(initial=0.0), 1e-300)
+        # ... unless the damping couples them to a mode a mesh deflects (non-proportional
+        # support damping): then they move with it and stay in
+        Cm = np.abs(elastic.T @ system.mean_damping() @ elastic)
+        coupled = Cm > 1e-12 * max(Cm.max(initial=0.0), 1e-300)
+        while True:
+            grown = touched | coupled[touched].any(axis=0)
+            if grown.sum() == touched.sum():
+                break
+            touched = grown
         elastic = elastic[:, touched]
         n = system.n_dof
         PeTM = elastic.T @ np.asarray(system.M, dtype=float)

@@ -2,7 +2,8 @@
 
 At constant reference speed f_ref [Hz] (Omega = 2 pi f_ref, theta = Omega t) every coefficient of
 
-    M q'' + C(theta) q' + K(theta) q = F(theta),    K = K_support + W^T S(theta) W,  C = W^T D S W
+    M q'' + C(theta) q' + K(theta) q = F(theta),    K = K_support + W^T S(theta) W,
+                                                    C = C_support + W^T D S(theta) W
 
 is periodic with the common period T = period_revs / f_ref, base angular frequency
 w0 = Omega / period_revs. The response is sought as
@@ -142,7 +143,7 @@ def _diagnostics(prep: Prepared, H: np.ndarray, Q: np.ndarray, w0: float):
     Qt[:, inH] = Q[:, np.searchsorted(H, targets[inH])]
     kw = targets * w0
     R = (force_matrix(prep, targets) - prep.K_support @ Qt + (kw ** 2) * (prep.M @ Qt)
-         - _mesh_force(prep, hs, Qs, w0, targets))
+         - 1j * kw * (prep.C_support @ Qt) - _mesh_force(prep, hs, Qs, w0, targets))
     F = force_matrix(prep, targets)
     weight = np.where(targets == 0, 1.0, 2.0)
     MR, MF = np.linalg.solve(prep.M, R), np.linalg.solve(prep.M, F)
@@ -180,7 +181,8 @@ def solve_full(system: LTVSystem, speed_hz: float, harmonics, *, external_force=
     A = np.zeros((n * nh + nr, n * nh + nr), dtype=complex)
     WT = prep.W.T
     for a, k in enumerate(hs):
-        A[a * n:(a + 1) * n, a * n:(a + 1) * n] += prep.K_support - (k * w0) ** 2 * prep.M
+        A[a * n:(a + 1) * n, a * n:(a + 1) * n] += (prep.K_support - (k * w0) ** 2 * prep.M
+                                                     + 1j * k * w0 * prep.C_support)
         for b, l in enumerate(hs):
             j = int(k - l)
             Sj = prep.S.get(abs(j))

@@ -21,6 +21,9 @@ class Mode:
     kinetic_shares : {kind: share of kinetic energy}, sums to 1
     strain_shares : {"mesh:<name>" | "shafts": share of strain energy}, sums to 1 (empty if rigid)
     shape : mass-normalised mode shape (n_dof,)
+    damping_ratio : phi^T C phi / (2 omega) with C the mean damping (meshes' c_d, bearing dampers,
+        support damping) [-]: the ratio of the mode when the damping couples the modes little
+        (exact for proportional damping); 0 for a rigid mode
     """
 
     index: int
@@ -31,10 +34,11 @@ class Mode:
     shape: np.ndarray = field(repr=False)
     label: str = ""
     mesh_loa_shares: dict = field(default_factory=dict)
+    damping_ratio: float = 0.0
 
     def as_dict(self, dof_names=None) -> dict:
         out = {"index": self.index, "frequency_hz": self.frequency_hz, "kind": self.kind,
-               "label": self.label, "kinetic_shares": self.kinetic_shares,
+               "label": self.label, "damping_ratio": self.damping_ratio, "kinetic_shares": self.kinetic_shares,
                "strain_shares": self.strain_shares, "mesh_loa_shares": self.mesh_loa_shares}
         if dof_names is not None:
             out["shape"] = dict(zip(dof_names, self.shape.tolist()))
@@ -52,6 +56,11 @@ class ModalResult:
     @property
     def frequencies_hz(self) -> np.ndarray:
         return np.array([m.frequency_hz for m in self.modes])
+
+    @property
+    def damping_ratios(self) -> np.ndarray:
+        """Modal damping ratio of each mode (see :class:`Mode`) [-]."""
+        return np.array([m.damping_ratio for m in self.modes])
 
     @property
     def shapes(self) -> np.ndarray:
@@ -77,3 +86,10 @@ class ModalResult:
         (:func:`gearbox.plot.results.plot_mode_shapes`); returns the figure."""
         from ..plot.results import plot_mode_shapes
         return plot_mode_shapes(self, modes, path)
+
+
+def modal_damping_ratios(C: np.ndarray, shapes: np.ndarray, omega2: np.ndarray) -> np.ndarray:
+    """phi_k^T C phi_k / (2 omega_k) for mass-normalised shapes (n, modes); 0 where omega = 0."""
+    w = np.sqrt(np.maximum(omega2, 0.0))
+    d = ((C @ shapes) * shapes).sum(0)
+    return np.divide(d, 2.0 * w, out=np.zeros_like(d), where=w > 0)

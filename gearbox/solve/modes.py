@@ -23,7 +23,7 @@ from ..model.description import Transmission
 from ..model.kinematics import mesh_geometry
 from ..model.modal import modal_split
 from ..model.settings import ModelSettings, build
-from .modal_result import KINDS, ModalResult, Mode
+from .modal_result import KINDS, ModalResult, Mode, modal_damping_ratios
 from .rotor_modes import rotor_modal_analysis
 
 
@@ -79,6 +79,8 @@ def modal_analysis(tx: Transmission) -> ModalResult:
               "axial": (m6[:, 2, None] * P[:, 2] ** 2).sum(0)}
     total_T = sum(ke_all.values())
     per_mesh = _mesh_loa_energy(tx, P, m6)
+    zeta = modal_damping_ratios(system.mean_damping(), phi, np.where(np.arange(lam.size) < n_rigid,
+                                                                     0.0, lam))
     modes = []
     for k in range(lam.size):
         ke = {kind: float(ke_all[kind][k] / total_T[k]) for kind in KINDS}
@@ -89,7 +91,8 @@ def modal_analysis(tx: Transmission) -> ModalResult:
         modes.append(Mode(index=k + 1, frequency_hz=f, kind=kind, kinetic_shares=ke,
                           strain_shares=se, shape=phi[:, k].copy(), label=_label(kind, se),
                           mesh_loa_shares={n: float(v[k] / total_T[k])
-                                           for n, v in per_mesh.items()}))
+                                           for n, v in per_mesh.items()},
+                          damping_ratio=float(zeta[k])))
     return ModalResult(modes=tuple(modes), dof_names=dof_names(tx), rigid_modes=n_rigid)
 
 
@@ -138,14 +141,15 @@ def _label(kind: str, strain: dict) -> str:
 
 def format_table(result: ModalResult) -> str:
     """Plain-text table: index, frequency, kind, largest kinetic and strain shares."""
-    lines = [f"{'mode':>4} {'f [Hz]':>10}  {'motion (kinetic energy)':<19} {'KE share':>8}  "
-             f"strain energy"]
+    lines = [f"{'mode':>4} {'f [Hz]':>10} {'zeta [%]':>8}  {'motion (kinetic energy)':<19} "
+             f"{'KE share':>8}  strain energy"]
     for m in result.modes:
         share = m.kinetic_shares.get(m.kind, 1.0) if m.kind != "rigid" else 1.0
         se = ", ".join(f"{k} {v:.0%}" for k, v in sorted(m.strain_shares.items(),
                                                          key=lambda kv: -kv[1]) if v >= 0.05)
         tag = f"  -> {m.label.split(':')[0]}" if m.kind != "rigid" else ""
-        lines.append(f"{m.index:>4} {m.frequency_hz:>10.1f}  {m.kind:<19} {share:>8.0%}  "
+        zeta = f"{100 * m.damping_ratio:8.3f}" if m.kind != "rigid" else f"{'':8}"
+        lines.append(f"{m.index:>4} {m.frequency_hz:>10.1f} {zeta}  {m.kind:<19} {share:>8.0%}  "
                      f"{se}{tag}")
     lines.append(f"rigid modes: {result.rigid_modes}")
     return "\n".join(lines)

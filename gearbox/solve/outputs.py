@@ -14,7 +14,8 @@ Q_(n-m) + d_n, a finite convolution (no sampling, no aliasing). Names:
 - ``<mesh>.force``: dynamic mesh force a0 (w0 q - e) + a1 w1 q + c_d (a0 w0 q' + a1 w1 q') [N],
   the formula of the time steppers (:func:`gearbox.transient.stepper.mesh_outputs`);
 - ``<shaft>.bearing<k>.force_<x|y|z>``: force of bearing k (description order) into the housing,
-  along global X, Y, Z [N]: the bearing spring times the shaft's displacement at the bearing.
+  along global X, Y, Z [N]: the bearing spring times the shaft's displacement at the bearing, plus
+  the bearing damper times its velocity.
 
 Bearing forces. "fe" shafts: the bearing-node displacements of the massless Euler shaft follow
 from its gear-node displacements by the same static condensation that gives the shaft matrix
@@ -33,7 +34,7 @@ import numpy as np
 
 from ..core.errors import Problem, SpecError
 from ..core.fourier import FourierSeries
-from ..model.assembly import gear_dofs, shaft_fe_nodes, shaft_matrix
+from ..model.assembly import bearing_displacement_rows, bearing_reaction_rows
 from ..model.description import Shaft, Transmission
 from ..model.system import LTVSystem
 
@@ -132,10 +133,13 @@ def define_outputs(tx: Transmission | None, system: LTVSystem, names) -> tuple:
             continue
         shaft, bearing, comp = name.split(".")
         if shaft not in bearings:
-            bearings[shaft] = bearing_force_rows(tx, next(s for s in tx.shafts
-                                                          if s.name == shaft))
-        row = bearings[shaft][int(bearing[len("bearing"):])][_AXES.index(comp[-1])]
-        out.append(Output(name, "N", (OutputTerm(one, row),), zero, "bearing_force"))
+            s = next(s for s in tx.shafts if s.name == shaft)
+            bearings[shaft] = (bearing_force_rows(tx, s), bearing_damper_rows(tx, s))
+        k, a = int(bearing[len("bearing"):]), _AXES.index(comp[-1])
+        spring, damper = bearings[shaft][0][k][a], bearings[shaft][1][k][a]
+        terms = (OutputTerm(one, spring),) + ((OutputTerm(one, damper, 1),) if np.any(damper)
+                                              else ())
+        out.append(Output(name, "N", terms, zero, "bearing_force"))
     return tuple(out)
 
 
@@ -154,49 +158,20 @@ def _static_load(mesh) -> float:
 # bearing forces
 # ---------------------------------------------------------------------------------------------
 def bearing_force_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
-    """Rows B (n_bearings, 3, n_dof): force of each bearing of ``shaft`` into the housing along
-    global X, Y, Z is B[k] q [N] (see the module docstring)."""
-    n = 6 * len(tx.gears)
+    """Rows B (n_bearings, 3, n_dof): the spring force of each bearing of ``shaft`` into the
+    housing along global X, Y, Z is B[k] q [N] (see the module docstring)."""
     if shaft.model == "paper":
-        return _paper_rows(tx, shaft, n)
-    K, node, masters, others = shaft_fe_nodes(shaft)
-    nn = K.shape[0]
-    # node displacements u = T q_masters (massless shaft: no force on the other nodes)
-    T = np.zeros((nn, masters.size))
-    T[masters, np.arange(masters.size)] = 1.0
-    if others.size:
-        T[others] = -np.linalg.solve(K[np.ix_(others, others)], K[np.ix_(others, masters)])
-    gdofs = np.concatenate([gear_dofs(tx, s.gear) for s in shaft.gears])
-    rows = np.zeros((len(shaft.bearings), 3, n))
-    for k, b in enumerate(shaft.bearings):
-        j = 6 * node[b.position]
-        rows[k][:, gdofs] = np.diag(b.stiffness) @ T[j:j + 3]
-    return rows
+        return bearing_reaction_rows(tx, shaft)
+    k = np.array([b.stiffness for b in shaft.bearings], dtype=float)
+    return bearing_displacement_rows(tx, shaft) * k[:, :, None]
 
 
-def _paper_rows(tx: Transmission, shaft: Shaft, n: int) -> np.ndarray:
-    """Lever-rule split of the gear's support force onto the two bearings ("paper" shafts)."""
-    seat = shaft.gears[0]
-    order = sorted(range(len(shaft.bearings)), key=lambda k: shaft.bearings[k].position)
-    k1, k2 = order[0], order[-1]
-    b1, b2 = shaft.bearings[k1], shaft.bearings[k2]
-    a, b = seat.position - b1.position, b2.position - seat.position
-    gears, Ks = shaft_matrix(shaft)
-    P = np.zeros((6, n))                  # force and moment the gear puts on the shaft: K_s q
-    P[:, gear_dofs(tx, seat.gear)] = Ks
-    L = a + b
-    rows = np.zeros((len(shaft.bearings), 3, n))
-    # equilibrium of the massless shaft about the gear centre, bearings at z = -a and z = +b:
-    # R1 + R2 = P_f,  sum z_k e_z x R_k = P_m  ->  x: -a R1x + b R2x = My;  y: a R1y - b R2y = Mx
-    rows[k1, 0] = (b * P[0] - P[4]) / L
-    rows[k2, 0] = (a * P[0] + P[4]) / L
-    rows[k1, 1] = (b * P[1] + P[3]) / L
-    rows[k2, 1] = (a * P[1] - P[3]) / L
-    kz1, kz2 = b1.stiffness[2], b2.stiffness[2]
-    if kz1 + kz2 > 0:
-        rows[k1, 2] = kz1 / (kz1 + kz2) * P[2]
-        rows[k2, 2] = kz2 / (kz1 + kz2) * P[2]
-    return rows
+def bearing_damper_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
+    """Rows (n_bearings, 3, n_dof): the damper force of each bearing is this times q' [N]."""
+    c = np.array([b.damping for b in shaft.bearings], dtype=float)
+    if not np.any(c):
+        return np.zeros((len(shaft.bearings), 3, 6 * len(tx.gears)))
+    return bearing_displacement_rows(tx, shaft) * c[:, :, None]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -116,7 +116,9 @@ class Prepared:
     omega2 : ndarray (n_e,)
         Their squared natural frequencies [rad^2/s^2].
     C_modal : ndarray (n_e, n_e)
-        Mean damping in elastic modal coordinates (not diagonal in general).
+        Mean damping (meshes and support) in elastic modal coordinates (not diagonal in general).
+    C_support : ndarray (n, n)
+        Constant support damping (bearing dampers, Rayleigh) in physical coordinates.
     W : ndarray (r, n)
         Stacked mesh rows, r = 2 n_mesh. B = W elastic, shape (r, n_e).
     D : ndarray (r,)
@@ -138,6 +140,7 @@ class Prepared:
     elastic: np.ndarray
     omega2: np.ndarray
     C_modal: np.ndarray
+    C_support: np.ndarray
     W: np.ndarray
     B: np.ndarray
     D: np.ndarray
@@ -182,6 +185,14 @@ def rigid_elastic(system: LTVSystem):
         if leak > 1e-7 * np.linalg.norm(m.W) * max(np.linalg.norm(rigid), 1e-300):
             raise SolverError(f"mesh {m.name!r}: a zero-frequency mode of the mean stiffness "
                               f"deflects the mesh (|W phi| = {leak:.3e}); it is not a rigid mode")
+    C = system.support_damping()
+    if rigid.size and np.any(C):
+        # a damped rigid-body mode would not decouple: its rate would be coupled to the elastic
+        # motion (validation keeps dampers beside springs and Rayleigh M projected)
+        leak = np.linalg.norm(C @ rigid)
+        if leak > 1e-9 * np.linalg.norm(C) * max(np.linalg.norm(rigid), 1e-300):
+            raise SolverError(f"the support damping damps a zero-frequency (rigid-body) mode "
+                              f"(|C phi| = {leak:.3e}); dampers need a spring beside them")
     return rigid, elastic, split.elastic_omega2
 
 
@@ -222,7 +233,8 @@ def prepare(system: LTVSystem, external_force=None) -> Prepared:
         if k > 0:
             g = gcd(g, int(k))
     B = W @ elastic
-    C_modal = B.T @ (D[:, None] * S[0].real) @ B
+    C_support = system.support_damping()
+    C_modal = B.T @ (D[:, None] * S[0].real) @ B + elastic.T @ C_support @ elastic
     n_e = elastic.shape[1]
     A = np.block([[np.zeros((n_e, n_e)), np.eye(n_e)], [-np.diag(omega2), -C_modal]])
     lam, V = np.linalg.eig(A)
@@ -232,4 +244,4 @@ def prepare(system: LTVSystem, external_force=None) -> Prepared:
         modal = (lam, V[:n_e], Vinv[:, n_e:])
     return Prepared(M=np.asarray(system.M, dtype=float), K_support=np.asarray(system.K_support,
                     dtype=float), rigid=rigid, elastic=elastic, omega2=omega2, C_modal=C_modal,
-                    W=W, B=B, D=D, S=S, force=force, order_gcd=g, modal=modal)
+                    C_support=C_support, W=W, B=B, D=D, S=S, force=force, order_gcd=g, modal=modal)

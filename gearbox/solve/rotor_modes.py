@@ -15,7 +15,7 @@ import numpy as np
 from ..model.description import Transmission
 from ..model.kinematics import mesh_geometry
 from ..model.rotor import RotorModel, build_rotor, rotor_split
-from .modal_result import KINDS, ModalResult, Mode
+from .modal_result import KINDS, ModalResult, Mode, modal_damping_ratios
 
 
 def _loa_rotate(tx: Transmission, rotor: RotorModel, v: np.ndarray) -> np.ndarray:
@@ -72,6 +72,11 @@ def rotor_modal_analysis(tx: Transmission, element_length: float | None = None) 
                 for name, (W, S) in rotor.mesh_rows.items()}
     energies["shafts"] = ((rotor.K_support @ phi) * phi).sum(0)
     total_U = ((K @ phi) * phi).sum(0)
+    C = rotor.C_support.copy() if rotor.C_support is not None else np.zeros_like(M)
+    for m in tx.meshes:
+        W, S = rotor.mesh_rows[m.name]
+        C += m.damping * (W.T @ S @ W)
+    zeta = modal_damping_ratios(C, phi, np.where(np.arange(lam.size) < n_rigid, 0.0, lam))
     modes = []
     for k in range(lam.size):
         ke = {kind: float(ke_all[kind][k] / total_T[k]) for kind in KINDS}
@@ -79,6 +84,7 @@ def rotor_modal_analysis(tx: Transmission, element_length: float | None = None) 
         se = {} if rigid else {name: float(v[k] / total_U[k]) for name, v in energies.items()}
         modes.append(Mode(index=k + 1, frequency_hz=0.0 if rigid else float(np.sqrt(lam[k]) / (2 * np.pi)),
                           kind="rigid" if rigid else max(ke, key=ke.get), kinetic_shares=ke,
-                          strain_shares=se, shape=phi[:, k].copy()))
+                          strain_shares=se, shape=phi[:, k].copy(),
+                          damping_ratio=float(zeta[k])))
     return RotorModes(ModalResult(modes=tuple(modes), dof_names=rotor.dof_names,
                                   rigid_modes=n_rigid), rotor)

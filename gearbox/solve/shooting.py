@@ -65,6 +65,7 @@ class _Equations:
         self.N = system.period_revs
         P = self.prep.elastic
         self.K_support_modal = P.T @ np.asarray(system.K_support, dtype=float) @ P
+        self.C_support_modal = P.T @ system.support_damping() @ P
         self.B_mesh = [np.asarray(m.W, dtype=float) @ P for m in system.meshes]
 
     def force(self, theta: float) -> np.ndarray:
@@ -78,7 +79,7 @@ class _Equations:
         th = self.Omega * t
         w, ne = self.omega, self.omega.size
         # K = K_support + sum W^T S(theta) W evaluated in the time domain (eqs. 15, 21, 29)
-        Ke, Ce = self.K_support_modal.copy(), np.zeros((ne, ne))
+        Ke, Ce = self.K_support_modal.copy(), self.C_support_modal.copy()
         F = np.zeros(self.system.n_dof)
         for m, Bm in zip(self.system.meshes, self.B_mesh):
             Sm = m.S(th)

@@ -180,12 +180,14 @@ def theta_profile(theta0: float, speed0_hz: float, speed1_hz: float, duration: f
     return theta0 + 2.0 * math.pi * tau * (speed0_hz + 0.5 * (speed1_hz - speed0_hz) * tau / duration)
 
 
-def ltv_rhs(W, cd, K_support, M_inv, table, torque_dofs, t0, t1, theta0, inputs):
+def ltv_rhs(W, cd, K_support, M_inv, table, torque_dofs, t0, t1, theta0, inputs,
+            C_support=None):
     """Right-hand side f(t, x) of eq. (29) in first-order form over one interval [t0, t1].
 
     Written straight from the system matrices (no modal basis, no exponentials) so that the
     scipy methods are an independent check of the exponential method. x = [q; q'];
     theta(t) follows :func:`theta_profile`; inputs are a :class:`gearbox.transient.stepper.StepInputs`.
+    ``C_support``: the constant support damping (None: none).
     """
     n = K_support.shape[0]
     Q = np.zeros(n)
@@ -203,7 +205,10 @@ def ltv_rhs(W, cd, K_support, M_inv, table, torque_dofs, t0, t1, theta0, inputs)
         g = np.empty(W.shape[0])
         g[0::2] = a0 * (z[0::2] - e) + a1 * z[1::2]     # S (W q + c_d W q' - [e; 0])
         g[1::2] = a1 * (z[0::2] - e) + a2 * z[1::2]
-        return np.concatenate([v, M_inv @ (Q - K_support @ q - W.T @ g)])
+        f = Q - K_support @ q - W.T @ g
+        if C_support is not None:
+            f = f - C_support @ v
+        return np.concatenate([v, M_inv @ f])
     return rhs
 
 
