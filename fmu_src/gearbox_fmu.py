@@ -234,7 +234,8 @@ class Gearbox(Fmi2Slave):
         p, out = self._params, []
         choices = {"model": ("LTV", "LTI"), "mode": ("transient", "steady_state"),
                    "ste_mode": ("add", "replace"), "case": ("", "I", "II", "III", "IV"),
-                   "method": tuple(sorted(METHODS)), "start": ("rest", "static", "steady")}
+                   "method": tuple(sorted(METHODS)), "start": ("rest", "static", "steady"),
+                   "gyroscopic": ("", "on", "off")}
         for key, allowed in choices.items():
             if p[key] not in allowed:
                 out.append(f"parameter {key}: must be one of {list(allowed)}, got {p[key]!r}")
@@ -281,7 +282,9 @@ class Gearbox(Fmi2Slave):
         p = self._params
         self._settings = gm.ModelSettings(model=p["model"],
                                           damping=None if p["damping"] < 0 else float(p["damping"]),
-                                          case=p["case"] or None)
+                                          case=p["case"] or None,
+                                          gyroscopic={"": None, "on": True,
+                                                      "off": False}[p["gyroscopic"]])
         self._system = gm.build(tx, self._settings, base_dir=base_dir)
         self._tx, self._description_text, self._description_label = tx, text, label
         self._base_dir = base_dir

@@ -22,6 +22,20 @@ MAX_STEPS = 10_000_000        # communication points of one simulate run
 MAX_REVOLUTIONS = 100_000     # reference-gear revolutions of one simulate run
 
 
+def add_gyroscopic_argument(p) -> None:
+    """``--gyroscopic on|off`` (default: the model's own choice, ModelSettings.gyroscopic)."""
+    p.add_argument("--gyroscopic", choices=("on", "off"),
+                   help="the gyroscopic term of the spinning gears and shafts in the equations "
+                        "of motion (default: on for trains with timoshenko shafts, off for the "
+                        "massless readings, as the paper)")
+
+
+def gyroscopic_setting(args):
+    """ModelSettings.gyroscopic from ``--gyroscopic`` (None: the default rule)."""
+    value = getattr(args, "gyroscopic", None)
+    return None if value is None else value == "on"
+
+
 def add_paper_case_arguments(p) -> None:
     """The options of the paper's Table 5 excitation cases (``--case``'s harmonics and
     stiffness variation), the same on every command that takes ``--case``."""

@@ -9,6 +9,8 @@ import json
 import sys
 from pathlib import Path
 
+from .arguments import add_gyroscopic_argument, gyroscopic_setting
+
 
 def cmd_log_info(args) -> int:
     from ..io.log_salvage import format_info, log_info
@@ -63,7 +65,8 @@ def cmd_simulate(args) -> int:
     check_output_paths(log=args.log)
     text, label = description_text(args.spec)
     base_dir = None if label.startswith("embedded:") else str(Path(label).resolve().parent)
-    settings = ModelSettings(model=args.model, damping=args.damping, case=args.case)
+    settings = ModelSettings(model=args.model, damping=args.damping, case=args.case,
+                             gyroscopic=gyroscopic_setting(args))
     options = {}
     names = [n.strip() for n in (args.out or "").split(",") if n.strip()]
     tx = system = None
@@ -168,6 +171,7 @@ def register(sub) -> None:
                    help="the paper's Table 5 excitation case for every mesh")
     p.add_argument("--model", default="LTV", choices=("LTV", "LTI"))
     p.add_argument("--damping", type=float, help="mesh damping c_d of every mesh [s]")
+    add_gyroscopic_argument(p)
     p.add_argument("--log", required=True, help="MCAP log to write")
     p.add_argument("--flush-interval", type=float, default=1.0,
                    help="largest wall time between flushes of the log [s] (default 1)")

@@ -11,13 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .arguments import add_paper_case_arguments
+from .arguments import add_gyroscopic_argument, add_paper_case_arguments, gyroscopic_setting
 
 
 def _settings(args):
     from ..model.settings import ModelSettings
     return ModelSettings(model=args.model if args.model != "both" else "LTV",
                          damping=args.damping, case=args.case,
+                         gyroscopic=gyroscopic_setting(args),
                          n_mesh_harmonics=args.case_mesh_harmonics,
                          n_shaft_harmonics=args.case_shaft_harmonics,
                          stiffness_variation=args.stiffness_variation)
@@ -229,7 +230,8 @@ def cmd_response(args) -> int:
                       shaft_harmonics=4 if args.shaft_harmonics is None else args.shaft_harmonics,
                       system=system)
     oh = steady_outputs(tx, system, st, names)
-    print(f"{label} at {args.speed:g} Hz = {args.speed * 60:g} rpm ({settings.model}): "
+    gyro = ", gyroscopic" if system.has_gyroscopic else ""
+    print(f"{label} at {args.speed:g} Hz = {args.speed * 60:g} rpm ({settings.model}{gyro}): "
           f"{len(st.harmonics)} harmonic orders, period {st.period_revs} revolutions; eq. 37 "
           f"residual {st.residual_norm:.2e}, truncation error estimate {st.error_estimate:.2e}")
     for i, name in enumerate(names):
@@ -331,6 +333,7 @@ def _common(p):
     p.add_argument("--case", choices=("I", "II", "III", "IV"),
                    help="the paper's Table 5 excitation case instead of the description's own")
     p.add_argument("--damping", type=float, help="mesh damping c_d of every mesh [s]")
+    add_gyroscopic_argument(p)
     p.add_argument("--mesh-harmonics", type=int, default=None,
                    help="n_m of eq. 38 (default 4; for speedmap: the paper's fixed set instead of "
                         "sets chosen for --tolerance)")

@@ -74,6 +74,9 @@ PARAMETERS = (
     ("log_overwrite", "Boolean", False, "",
      "replace an existing file at log_path that this instance did not create (a symbolic "
      "link at log_path is never followed)"),
+    ("gyroscopic", "String", "", "",
+     "'' the model's rule (on for timoshenko shafts, off for massless ones), on or off: the "
+     "gyroscopic term of the spinning gears and shafts"),
 )
 
 

@@ -16,6 +16,7 @@ from ..core.fourier import FourierSeries
 from .description import Mesh, Shaft, SupportDamping, Transmission
 from .kinematics import common_period_revs, mesh_geometry, speed_ratios
 from .modal import modal_split
+from .shaft_fe import disc_gyroscopic
 from .system import LTVSystem, MeshTerm
 
 DOF_LABELS = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
@@ -412,7 +413,21 @@ def mesh_terms(tx: Transmission, mesh_functions, period_revs: int, w_rows) -> li
     return terms
 
 
-def build_system(tx: Transmission, mesh_functions: dict | None = None) -> LTVSystem:
+def assemble_gyroscopic(tx: Transmission) -> np.ndarray:
+    """G1 of the gears: each a disc spinning at r_g Omega about Z (r_g its signed speed ratio),
+    J_p r_g on (theta_x, theta_y) (:func:`gearbox.model.shaft_fe.disc_gyroscopic`); per unit
+    reference speed [kg m^2]. Massless shafts carry no gyroscopic term of their own."""
+    ratios = speed_ratios(tx)
+    n = 6 * len(tx.gears)
+    G = np.zeros((n, n))
+    for g in tx.gears:
+        idx = gear_dofs(tx, g.name)
+        G[np.ix_(idx, idx)] += float(ratios[g.name]) * disc_gyroscopic(g.inertia()[2])
+    return G
+
+
+def build_system(tx: Transmission, mesh_functions: dict | None = None,
+                 gyroscopic: bool = False) -> LTVSystem:
     """Assemble the low-rank LTV system of a train (eq. 29).
 
     Parameters
@@ -422,6 +437,9 @@ def build_system(tx: Transmission, mesh_functions: dict | None = None) -> LTVSys
         ``{mesh name: (contact_length, offset, ste)}`` as FourierSeries over the common period
         (see :mod:`gearbox.excitation.functions`). Meshes not listed keep their mean Gamma, h and no STE:
         the LTI system.
+    gyroscopic : bool
+        Include the gears' gyroscopic term Omega G1 q' (:func:`assemble_gyroscopic`); the paper
+        leaves it out.
     """
     ratios = speed_ratios(tx)
     N = common_period_revs(ratios)
@@ -433,6 +451,7 @@ def build_system(tx: Transmission, mesh_functions: dict | None = None) -> LTVSys
         C = C + rayleigh_matrix(tx.support_damping, M, K_support, K_mean, names)
     return LTVSystem(dof_names=names, M=M, K_support=K_support,
                      C_support=C if np.any(C) else None,
+                     G1=assemble_gyroscopic(tx) if gyroscopic else None,
                      meshes=tuple(terms), period_revs=N,
                      speed_ratios=np.array([float(ratios[g]) for g in tx.gear_names]),
                      gear_names=tx.gear_names, reference_gear=tx.reference)

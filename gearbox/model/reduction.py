@@ -126,12 +126,14 @@ def craig_bampton(tx: Transmission, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
 
 def build_reduced_system(tx: Transmission, mesh_functions: dict | None = None,
                          cutoff_hz: float = DEFAULT_CUTOFF_HZ,
-                         element_length: float | None = None) -> LTVSystem:
+                         element_length: float | None = None,
+                         gyroscopic: bool = True) -> LTVSystem:
     """The LTV system (eq. 29) of a train with FE shafts on its Craig-Bampton coordinates.
 
     The gears' 6 DOFs come first in gear order with the names of the massless model, so
     torques, mesh compressions and gear outputs are where they always are; the shaft modal
-    coordinates follow. M is not diagonal. The gyroscopic term is not part of the LTV system.
+    coordinates follow. M is not diagonal. ``gyroscopic``: the reduced G1 = T^T G1 T of the
+    discs and shaft elements (each shaft at its own speed ratio) in the equations of motion.
     ``mesh_functions`` as in :func:`gearbox.model.assembly.build_system`.
     """
     red = craig_bampton(tx, cutoff_hz, element_length)
@@ -139,7 +141,8 @@ def build_reduced_system(tx: Transmission, mesh_functions: dict | None = None,
     N = common_period_revs(ratios)
     terms = mesh_terms(tx, mesh_functions, N, lambda m: red.rotor.mesh_rows[m.name][0] @ red.T)
     return LTVSystem(dof_names=red.dof_names, M=red.M, K_support=red.K_support,
-                     C_support=red.C_support, meshes=tuple(terms), period_revs=N,
+                     C_support=red.C_support, G1=red.G1 if gyroscopic else None,
+                     meshes=tuple(terms), period_revs=N,
                      speed_ratios=np.array([float(ratios[g]) for g in tx.gear_names]),
                      gear_names=tx.gear_names, reference_gear=tx.reference)
 

@@ -51,6 +51,11 @@ class ModelSettings:
         so less). The paper's LDP curves (Fig. 8) give no amplitude. With 0.4 and c_d = 1e-5 s
         configuration 1 has its principal parametric instability near 27 f_s = 2 f_n2
         (47.8-49.3 Hz); with 0.2 the damping suppresses it.
+    gyroscopic : bool or None
+        The gyroscopic term Omega G1 q' of the spinning gears (and shafts) in the equations of
+        motion. None (default): on for trains with "timoshenko" shafts (a rotor model, whose
+        Campbell diagram has it), off for the massless readings (the paper's model, whose
+        published results leave it out).
     """
 
     model: str = "LTV"
@@ -59,6 +64,7 @@ class ModelSettings:
     n_mesh_harmonics: int = 3
     n_shaft_harmonics: int = 4
     stiffness_variation: float = 0.4
+    gyroscopic: bool | None = None
 
     def problems(self) -> list:
         out = []
@@ -78,13 +84,22 @@ class ModelSettings:
         v = self.stiffness_variation
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v < 1):
             out.append(Problem("stiffness_variation", "must be in [0, 1)", v))
+        if self.gyroscopic is not None and not isinstance(self.gyroscopic, bool):
+            out.append(Problem("gyroscopic", "must be true, false or unset (auto)",
+                               self.gyroscopic))
         return out
+
+    def gyroscopic_for(self, tx: Transmission) -> bool:
+        """Whether the gyroscopic term is in the equations of motion of ``tx``."""
+        if self.gyroscopic is not None:
+            return self.gyroscopic
+        return any(s.model == "timoshenko" for s in tx.shafts)
 
     def as_dict(self) -> dict:
         return {"model": self.model, "damping": self.damping, "case": self.case,
                 "n_mesh_harmonics": self.n_mesh_harmonics,
                 "n_shaft_harmonics": self.n_shaft_harmonics,
-                "stiffness_variation": self.stiffness_variation}
+                "stiffness_variation": self.stiffness_variation, "gyroscopic": self.gyroscopic}
 
 
 def mesh_kinematics(tx: Transmission, mesh: Mesh):
@@ -160,7 +175,8 @@ def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None
     if settings.damping is not None:
         tx = replace(tx, meshes=tuple(replace(m, damping=float(settings.damping))
                                       for m in tx.meshes))
-    system = build_system(tx, mesh_functions_of(tx, settings))
+    system = build_system(tx, mesh_functions_of(tx, settings),
+                          gyroscopic=settings.gyroscopic_for(tx))
     if settings.model == "LTI":
         system = system.time_averaged()
     return system

@@ -9,6 +9,8 @@ with, for each mesh m (eq. 15 in the closed form of docs/model.md §2),
     F_ste      = sum_m W_m^T [a0 e, a1 e]^T                              (eq. 11)
     K(theta)   = K_support + sum_m K_m(theta)                            (eqs. 22-29)
     C(theta)  += C_support, constant: bearing dampers and Rayleigh support damping
+    C(theta)  += Omega G1 with Omega the reference speed [rad/s]: gyroscopic coupling of the
+                 spinning gears (and shafts), skew-symmetric, linear in the speed
 
 so the whole time variation has rank 2 per mesh. theta is the angle of the reference gear [rad];
 the coefficient functions are :class:`~gearbox.core.fourier.FourierSeries` over the train's common
@@ -77,6 +79,10 @@ class LTVSystem:
         Constant damping of the shafts and bearings (bearing dampers, Rayleigh support damping;
         docs/model.md, "Damping") [N s/m, N s, N m s]; None: none. It must not damp the rigid-body
         modes (the periodic solvers check).
+    G1 : ndarray (n, n) or None
+        Gyroscopic matrix per unit reference speed [kg m^2] (skew-symmetric; each body's spin
+        ratio included): the term Omega G1 q' of the equations of motion at reference speed
+        Omega [rad/s] (docs/model.md §3). None: no gyroscopic term (the paper's model).
     meshes : tuple of MeshTerm
     period_revs : int
         Reference-gear revolutions in the common period of all mesh functions.
@@ -93,6 +99,7 @@ class LTVSystem:
     gear_names: tuple = ()
     reference_gear: str = ""
     C_support: np.ndarray | None = None
+    G1: np.ndarray | None = None
 
     @property
     def n_dof(self) -> int:
@@ -128,6 +135,16 @@ class LTVSystem:
         if self.C_support is None:
             return np.zeros_like(self.M, dtype=float)
         return np.asarray(self.C_support, dtype=float)
+
+    @property
+    def has_gyroscopic(self) -> bool:
+        return self.G1 is not None and bool(np.any(self.G1))
+
+    def gyroscopic(self, speed_hz: float) -> np.ndarray:
+        """Omega G1 at a reference speed [Hz] (Omega = 2 pi speed_hz) [N s/m, N s, N m s]."""
+        if self.G1 is None:
+            return np.zeros_like(self.M, dtype=float)
+        return (2.0 * np.pi * float(speed_hz)) * np.asarray(self.G1, dtype=float)
 
     def mean_damping(self) -> np.ndarray:
         """C_support + sum_m c_d,m W_m^T mean(S_m) W_m (eq. 21 averaged)."""

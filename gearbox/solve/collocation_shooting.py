@@ -91,6 +91,8 @@ class CollocationShooting:
         # ... unless the damping couples them to a mode a mesh deflects (non-proportional
         # support damping): then they move with it and stay in
         Cm = np.abs(elastic.T @ system.mean_damping() @ elastic)
+        if system.has_gyroscopic:
+            Cm = Cm + np.abs(elastic.T @ np.asarray(system.G1, dtype=float) @ elastic)
         coupled = Cm > 1e-12 * max(Cm.max(initial=0.0), 1e-300)
         while True:
             grown = touched | coupled[touched].any(axis=0)
@@ -117,8 +119,9 @@ class CollocationShooting:
     def _maps(self, period: float, speed_hz: float, forced: bool):
         n_sub = self.substeps(period, speed_hz)
         h = period / n_sub
-        mats = CollocationMatrices(self.model, h, self.nodes)
-        maps = SubstepMaps(mats, self.model.Cz, len(self.system.meshes), self.table.means)
+        model = self.model.at_speed(float(speed_hz))      # Omega G1 at this speed, if any
+        mats = CollocationMatrices(model, h, self.nodes)
+        maps = SubstepMaps(mats, model.Cz, len(self.system.meshes), self.table.means)
         a = 2.0 * math.pi * float(speed_hz)
         ste = np.zeros(len(self.system.meshes))
         torque = np.zeros(0)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.errors import SolverError
 from .krylov import gmres_batched
-from .periodic import Prepared
+from .periodic import Prepared, at_base_frequency
 
 _MEMORY_ELEMENTS = 4_000_000  # complex elements per batched block matrix chunk (~64 MB)
 ITERATIVE_MIN_SIZE = 96       # classes with fewer reduced unknowns are always solved directly
@@ -203,6 +203,11 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     blocks, to a relative residual ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds
     that do not get there are solved by LU. ``statistics`` (a dict) receives the counts.
     """
+    if prep.speed_dependent:
+        # the gyroscopic mean system (its receptance) differs per speed: one speed at a time
+        return np.concatenate([solve_reduced(at_base_frequency(prep, w), hs, np.array([w]),
+                                             C_out, F_hs, tolerance, statistics)
+                               for w in np.asarray(w0, dtype=float)], axis=0)
     S, o = w0.size, C_out.shape[0]
     out = np.zeros((S, o, hs.size), dtype=complex)
     f_eta_all = (prep.elastic.T @ F_hs).T                             # (n_hs, n_e)

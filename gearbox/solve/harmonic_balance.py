@@ -3,7 +3,7 @@
 At constant reference speed f_ref [Hz] (Omega = 2 pi f_ref, theta = Omega t) every coefficient of
 
     M q'' + C(theta) q' + K(theta) q = F(theta),    K = K_support + W^T S(theta) W,
-                                                    C = C_support + W^T D S(theta) W
+                                                    C = C_support + Omega G1 + W^T D S(theta) W
 
 is periodic with the common period T = period_revs / f_ref, base angular frequency
 w0 = Omega / period_revs. The response is sought as
@@ -51,7 +51,8 @@ from ..core.threads import small_matrix_work
 from ..model.system import LTVSystem
 from .galerkin import force_matrix, one_sided, rigid_coordinates, solve_reduced
 from .harmonic_sets import HarmonicSet, SteadyState, as_set
-from .periodic import Prepared, check_speed, excitation_orders, prepare, stiffness_orders, two_sided
+from .periodic import (Prepared, at_base_frequency, check_speed, excitation_orders, prepare,
+                       stiffness_orders, two_sided)
 
 __all__ = ["HarmonicSet", "SteadyState", "solve", "solve_full", "newton_iterate",
            "lti_response", "response_rms", "prepare", "stiffness_orders", "excitation_orders",
@@ -90,6 +91,7 @@ def solve(system: LTVSystem, speed_hz: float, harmonics, *, external_force=None,
     f = float(check_speed(speed_hz))
     prep = prepared if prepared is not None else prepare(system, external_force)
     w0 = np.array([2.0 * np.pi * f / system.period_revs])
+    prep = at_base_frequency(prep, w0[0])          # the gyroscopic term at this speed
     hs = two_sided(H)
     F_hs = force_matrix(prep, hs)
     eta = solve_reduced(prep, hs, w0, np.eye(prep.n_elastic), F_hs, _tolerance(tolerance))[0]
@@ -174,8 +176,8 @@ def solve_full(system: LTVSystem, speed_hz: float, harmonics, *, external_force=
     """
     H = as_set(harmonics).orders
     f = float(check_speed(speed_hz))
-    prep = prepare(system, external_force)
     w0 = 2.0 * np.pi * f / system.period_revs
+    prep = at_base_frequency(prepare(system, external_force), w0)
     hs = two_sided(H)
     n, nh, nr = prep.n_dof, hs.size, prep.n_rigid
     A = np.zeros((n * nh + nr, n * nh + nr), dtype=complex)
@@ -226,9 +228,9 @@ def newton_iterate(system: LTVSystem, speed_hz: float, harmonics, *, external_fo
     """
     H = as_set(harmonics).orders
     f = float(check_speed(speed_hz))
-    prep = prepare(system, external_force)
     N = system.period_revs
     w0 = 2.0 * np.pi * f / N
+    prep = at_base_frequency(prepare(system, external_force), w0)
     s_max = max(prep.S) if prep.S else 0
     m = int(samples) if samples is not None else 2 * int(H.max()) + int(s_max) + 2
     kpos = H[H > 0]
@@ -246,7 +248,8 @@ def newton_iterate(system: LTVSystem, speed_hz: float, harmonics, *, external_fo
     Pe = prep.elastic
     theta = 2.0 * np.pi * f * t
     Kj = np.array([Pe.T @ system.stiffness(th) @ Pe for th in theta])             # (m, ne, ne)
-    Cj = np.array([Pe.T @ system.damping(th) @ Pe for th in theta])
+    Cg = system.gyroscopic(f)
+    Cj = np.array([Pe.T @ (system.damping(th) + Cg) @ Pe for th in theta])
     # the force is sampled with all its orders: those outside H are part of the residual
     ks_f = two_sided(np.unique(np.concatenate([[0], sorted(prep.force)])).astype(np.int64))
     F_hs = force_matrix(prep, ks_f)

@@ -6,7 +6,7 @@ speeds and external forces. Pure numerics, no I/O.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from math import gcd
 
 import numpy as np
@@ -119,6 +119,11 @@ class Prepared:
         Mean damping (meshes and support) in elastic modal coordinates (not diagonal in general).
     C_support : ndarray (n, n)
         Constant support damping (bearing dampers, Rayleigh) in physical coordinates.
+    G_modal, G_support : ndarray (n_e, n_e), (n, n) or None
+        Gyroscopic matrix per unit *base* angular frequency w0 = Omega / period_revs (so
+        period_revs G1), in elastic modal and physical coordinates; None without gyroscopic
+        term. The speed-dependent parts: :func:`at_base_frequency` adds w0 G to C_modal and
+        C_support for one speed.
     W : ndarray (r, n)
         Stacked mesh rows, r = 2 n_mesh. B = W elastic, shape (r, n_e).
     D : ndarray (r,)
@@ -148,6 +153,13 @@ class Prepared:
     force: dict
     order_gcd: int
     modal: tuple | None
+    G_modal: np.ndarray | None = None
+    G_support: np.ndarray | None = None
+
+    @property
+    def speed_dependent(self) -> bool:
+        """True when the mean system depends on the speed (gyroscopic term not yet applied)."""
+        return self.G_modal is not None
 
     @property
     def n_dof(self) -> int:
@@ -186,13 +198,16 @@ def rigid_elastic(system: LTVSystem):
             raise SolverError(f"mesh {m.name!r}: a zero-frequency mode of the mean stiffness "
                               f"deflects the mesh (|W phi| = {leak:.3e}); it is not a rigid mode")
     C = system.support_damping()
+    if system.has_gyroscopic:
+        C = C + np.asarray(system.G1, dtype=float)
     if rigid.size and np.any(C):
         # a damped rigid-body mode would not decouple: its rate would be coupled to the elastic
         # motion (validation keeps dampers beside springs and Rayleigh M projected)
         leak = np.linalg.norm(C @ rigid)
         if leak > 1e-9 * np.linalg.norm(C) * max(np.linalg.norm(rigid), 1e-300):
-            raise SolverError(f"the support damping damps a zero-frequency (rigid-body) mode "
-                              f"(|C phi| = {leak:.3e}); dampers need a spring beside them")
+            raise SolverError(f"the support damping or the gyroscopic term acts on a "
+                              f"zero-frequency (rigid-body) mode (|C phi| = {leak:.3e}); "
+                              "dampers need a spring beside them")
     return rigid, elastic, split.elastic_omega2
 
 
@@ -235,13 +250,35 @@ def prepare(system: LTVSystem, external_force=None) -> Prepared:
     B = W @ elastic
     C_support = system.support_damping()
     C_modal = B.T @ (D[:, None] * S[0].real) @ B + elastic.T @ C_support @ elastic
-    n_e = elastic.shape[1]
-    A = np.block([[np.zeros((n_e, n_e)), np.eye(n_e)], [-np.diag(omega2), -C_modal]])
-    lam, V = np.linalg.eig(A)
-    modal = None
-    if n_e and np.linalg.cond(V) < CONDITION_LIMIT:
-        Vinv = np.linalg.inv(V)
-        modal = (lam, V[:n_e], Vinv[:, n_e:])
+    G_modal = G_support = None
+    if system.has_gyroscopic:
+        G_support = system.period_revs * np.asarray(system.G1, dtype=float)
+        G_modal = elastic.T @ G_support @ elastic
     return Prepared(M=np.asarray(system.M, dtype=float), K_support=np.asarray(system.K_support,
                     dtype=float), rigid=rigid, elastic=elastic, omega2=omega2, C_modal=C_modal,
-                    C_support=C_support, W=W, B=B, D=D, S=S, force=force, order_gcd=g, modal=modal)
+                    C_support=C_support, W=W, B=B, D=D, S=S, force=force, order_gcd=g,
+                    modal=None if G_modal is not None else damped_modes(omega2, C_modal),
+                    G_modal=G_modal, G_support=G_support)
+
+
+def damped_modes(omega2: np.ndarray, C_modal: np.ndarray):
+    """Eigen-decomposition of the damped state matrix [[0, I], [-Omega^2, -C_modal]] for the
+    receptances (see :class:`Prepared`); None when its eigenvectors are ill-conditioned."""
+    n_e = omega2.size
+    A = np.block([[np.zeros((n_e, n_e)), np.eye(n_e)], [-np.diag(omega2), -C_modal]])
+    lam, V = np.linalg.eig(A)
+    if n_e and np.linalg.cond(V) < CONDITION_LIMIT:
+        Vinv = np.linalg.inv(V)
+        return (lam, V[:n_e], Vinv[:, n_e:])
+    return None
+
+
+def at_base_frequency(prep: Prepared, w0: float) -> Prepared:
+    """The mean system of one speed: w0 G added to the damping (w0 = Omega / period_revs, the
+    base angular frequency [rad/s]); ``prep`` itself when it has no gyroscopic term."""
+    if prep.G_modal is None:
+        return prep
+    C_modal = prep.C_modal + float(w0) * prep.G_modal
+    return replace(prep, C_modal=C_modal,
+                   C_support=prep.C_support + float(w0) * prep.G_support,
+                   modal=damped_modes(prep.omega2, C_modal), G_modal=None, G_support=None)

@@ -65,7 +65,7 @@ class _Equations:
         self.N = system.period_revs
         P = self.prep.elastic
         self.K_support_modal = P.T @ np.asarray(system.K_support, dtype=float) @ P
-        self.C_support_modal = P.T @ system.support_damping() @ P
+        self.C_support_modal = P.T @ (system.support_damping() + system.gyroscopic(speed_hz)) @ P
         self.B_mesh = [np.asarray(m.W, dtype=float) @ P for m in system.meshes]
 
     def force(self, theta: float) -> np.ndarray:

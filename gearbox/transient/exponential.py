@@ -76,9 +76,13 @@ class ExponentialStepper(Stepper):
         super().__init__(system, method, t0, theta0, q0, qdot0, options)
         self.nodes = lobatto_nodes(options["order"])
         self.model = ModalModel(system, self.torque_dofs)
+        # with a gyroscopic term the mean system depends on the speed: one model per speed
+        self._gyroscopic = system.has_gyroscopic
+        self._models = OrderedDict()
         self._cache = OrderedDict()
         self._tau_cache = {}
-        self._last_maps = (None, None, None)    # (h, ulp(t_end), SubstepMaps) of the last lookup
+        # (h, ulp(t_end), SubstepMaps, speed key) of the last lookup
+        self._last_maps = (None, None, None, None)
         self._phase_cache = {}      # (2 pi speed, n_sub, h) -> CoefficientTable.phase_factors
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
@@ -109,22 +113,57 @@ class ExponentialStepper(Stepper):
         digits = 12 if rel <= 1e-12 else max(6, min(12, int(-math.log10(rel))))
         return float(f"{h:.{digits}g}")
 
-    def _matrices(self, h: float, t_end: float = 0.0) -> SubstepMaps:
+    def _model_at(self, speed_key) -> ModalModel:
+        """The mean system at a speed: the gyroscopic term Omega G1 joins the damping."""
+        if speed_key is None:
+            return self.model
+        model = self._models.get(speed_key)
+        if model is None:
+            model = self._models[speed_key] = self.model.at_speed(speed_key)
+            if len(self._models) > self._CACHE_SIZE:
+                self._models.popitem(last=False)
+        return model
+
+    #: significant digits of the speed the gyroscopic term of a step is taken at
+    GYROSCOPIC_SPEED_DIGITS = 5
+
+    def speed_key(self, speed_hz: float, speed_hz_end: float | None = None,
+                  digits: int | None = None):
+        """The speed [Hz] the gyroscopic term of an interval is taken at, None for a system
+        without one: the interval's mean speed rounded to :attr:`GYROSCOPIC_SPEED_DIGITS`
+        significant digits (the gyroscopic term within 5e-5 of its own size; exact for a speed
+        of five significant digits, e.g. 200 or 1234.5 Hz). The mean system and its sub-step
+        matrices are rebuilt for every new value (about 2 ms for a pair): a run-up pays that
+        once per 1e-4 of relative speed change, a constant speed once. Over a ramp the mean
+        speed of the interval stands for the speed of the moment (measured on a helical pair,
+        200 -> 220 Hz in 30 ms at 1e-4 s steps: the tilt within 6e-5 of RK45 against 5e-5
+        without gyroscopic term, tests/test_gyroscopic_ltv.py). The Floquet scan's
+        :meth:`transition_matrix` uses the exact speed.
+        """
+        if not self._gyroscopic:
+            return None
+        end = speed_hz if speed_hz_end is None else speed_hz_end
+        d = self.GYROSCOPIC_SPEED_DIGITS if digits is None else digits
+        return float(f"{0.5 * (speed_hz + end):.{d}g}")
+
+    def _matrices(self, h: float, t_end: float = 0.0, speed_key=None) -> SubstepMaps:
         last = self._last_maps            # the same h as last step (a fixed communication step)
-        if last[0] == h and last[1] == math.ulp(abs(t_end)):
+        if last[0] == h and last[1] == math.ulp(abs(t_end)) and last[3] == speed_key:
             return last[2]
-        key = self.matrix_key(h, t_end)
+        hk = self.matrix_key(h, t_end)
+        key = hk if speed_key is None else (hk, speed_key)
         maps = self._cache.get(key)
         if maps is None:
-            mats = CollocationMatrices(self.model, key, self.nodes)
-            maps = (SubstepMaps(mats, self.model.Cz, self.n_mesh, self.table.means)
+            model = self._model_at(speed_key)
+            mats = CollocationMatrices(model, hk, self.nodes)
+            maps = (SubstepMaps(mats, model.Cz, self.n_mesh, self.table.means)
                     if self.n_mesh else mats)
             self._cache[key] = maps
             if len(self._cache) > self._CACHE_SIZE:
                 self._cache.popitem(last=False)
         else:
             self._cache.move_to_end(key)
-        self._last_maps = (h, math.ulp(abs(t_end)), maps)
+        self._last_maps = (h, math.ulp(abs(t_end)), maps, speed_key)
         return maps
 
     def _node_times(self, n_sub: int, hs: float) -> np.ndarray:
@@ -152,7 +191,7 @@ class ExponentialStepper(Stepper):
         """
         n_sub = self.substeps(duration, speed_hz)
         h = duration / n_sub
-        maps = self._matrices(h)
+        maps = self._matrices(h, 0.0, self.speed_key(speed_hz, digits=15))   # the exact speed
         if self.n_mesh == 0:
             return np.linalg.matrix_power(maps.E, n_sub)
         Phi = np.eye(2 * self._n_dof)
@@ -170,7 +209,7 @@ class ExponentialStepper(Stepper):
         dt = t1 - t0
         n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
         hs = dt / n_sub
-        maps = self._matrices(hs, t1)
+        maps = self._matrices(hs, t1, self.speed_key(inputs.speed_hz, inputs.end_speed_hz))
         s = self.nodes.size
         if self.n_mesh == 0:
             bt = maps.Ht @ inputs.torque

@@ -18,6 +18,7 @@ Nothing here knows about communication steps, inputs or state handling.
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -181,13 +182,15 @@ def theta_profile(theta0: float, speed0_hz: float, speed1_hz: float, duration: f
 
 
 def ltv_rhs(W, cd, K_support, M_inv, table, torque_dofs, t0, t1, theta0, inputs,
-            C_support=None):
+            C_support=None, G1=None):
     """Right-hand side f(t, x) of eq. (29) in first-order form over one interval [t0, t1].
 
     Written straight from the system matrices (no modal basis, no exponentials) so that the
     scipy methods are an independent check of the exponential method. x = [q; q'];
     theta(t) follows :func:`theta_profile`; inputs are a :class:`gearbox.transient.stepper.StepInputs`.
-    ``C_support``: the constant support damping (None: none).
+    ``C_support``: the constant support damping (None: none); ``G1``: the gyroscopic matrix
+    per unit reference speed (None: none), applied at the speed of the moment (the ramp of
+    :func:`theta_profile`).
     """
     n = K_support.shape[0]
     Q = np.zeros(n)
@@ -208,6 +211,9 @@ def ltv_rhs(W, cd, K_support, M_inv, table, torque_dofs, t0, t1, theta0, inputs,
         f = Q - K_support @ q - W.T @ g
         if C_support is not None:
             f = f - C_support @ v
+        if G1 is not None:
+            speed = inputs.speed_hz + (inputs.end_speed_hz - inputs.speed_hz) * (t - t0) / dt
+            f = f - (2.0 * math.pi * speed) * (G1 @ v)
         return np.concatenate([v, M_inv @ f])
     return rhs
 
@@ -337,9 +343,13 @@ class ModalModel:
     T_in : (2n, 2n) y = T_in x;      T_out : (2n, 2n) x = T_out y
     Cz : (r, 2n)   z = Cz x = W q + c_d W q', the quantity the mesh variation multiplies
     lam, Phi : modal eigenvalues [rad^2/s^2] and shapes
+
+    ``speed_hz``: the reference speed of the gyroscopic term Omega G1 (systems that have one);
+    the basis is the undamped one, the same at every speed, so models of different speeds act
+    on the same physical state.
     """
 
-    def __init__(self, system, torque_dofs: np.ndarray):
+    def __init__(self, system, torque_dofs: np.ndarray, speed_hz: float = 0.0):
         n = system.n_dof
         M = np.asarray(system.M, dtype=float)
         split = modal_split(M, system.mean_stiffness(), system.dof_names)
@@ -348,7 +358,8 @@ class ModalModel:
         positive = omega[omega > 0]
         omega_ref = float(positive.min()) if positive.size else 1.0
         scale = np.where(omega > 0, omega, omega_ref)
-        Cm = Phi.T @ system.mean_damping() @ Phi
+        # the gyroscopic term at this (constant) speed joins the mean damping: 0 without one
+        Cm = Phi.T @ (system.mean_damping() + system.gyroscopic(speed_hz)) @ Phi
         A = np.zeros((2 * n, 2 * n))
         A[:n, n:] = np.diag(scale)
         A[n:, :n] = -np.diag(lam / scale)
@@ -365,6 +376,21 @@ class ModalModel:
         self.T_out = np.block([[Phi / scale[None, :], Z], [Z, Phi]])
         self.Cz = np.hstack([W, cd[:, None] * W])
         self.lam, self.Phi = lam, Phi
+        self._speed_hz = float(speed_hz)
+        self._G = (Phi.T @ np.asarray(system.G1, dtype=float) @ Phi
+                   if system.has_gyroscopic else None)
+
+    def at_speed(self, speed_hz: float) -> "ModalModel":
+        """The same model with the gyroscopic term at another speed: only the damping block of
+        A changes (the basis is the undamped one), so no eigen-analysis is repeated."""
+        if self._G is None:
+            return self
+        out = copy.copy(self)
+        out.A = self.A.copy()
+        out.A[self.lam.size:, self.lam.size:] -= (2.0 * math.pi * (float(speed_hz)
+                                                                  - self._speed_hz)) * self._G
+        out._speed_hz = float(speed_hz)
+        return out
 
 
 def _solver():

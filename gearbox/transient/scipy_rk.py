@@ -45,6 +45,7 @@ class ScipyRKStepper(Stepper):
         self._Minv = np.linalg.inv(M)
         self._Ks = np.asarray(system.K_support, dtype=float)
         self._Cs = None if system.C_support is None else system.support_damping()
+        self._G1 = np.asarray(system.G1, dtype=float) if system.has_gyroscopic else None
         problems = []
         if not (isinstance(options["rtol"], float) and 0 < options["rtol"] < 1):
             problems.append(("options.rtol", "must be a float in (0, 1)", options["rtol"]))
@@ -62,7 +63,7 @@ class ScipyRKStepper(Stepper):
 
     def _step_impl(self, t0, t1, x, theta0, inputs) -> StepReport:
         rhs = ltv_rhs(self._W, self._cd, self._Ks, self._Minv, self.table, self.torque_dofs,
-                      t0, t1, theta0, inputs, self._Cs)
+                      t0, t1, theta0, inputs, self._Cs, self._G1)
         h = self.next_step
         first = None if h is None else min(h, t1 - t0)
         solver = self._solver_class(rhs, t0, x, t1, rtol=self.options["rtol"], atol=self._atol,
