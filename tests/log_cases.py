@@ -48,7 +48,9 @@ def write_bases(folder) -> dict:
     H = hb.HarmonicSet.paper(1, 1, 27 * 34, [34, 27])
     log_steady_state(paths["steady_state"], hb.solve(system, 33.0, H), description_text=TEXT,
                      model_settings=SETTINGS)
-    log_speed_map(paths["speed_map"], speed_map_of_system(system, [28.0, 45.0], H, ["pinion.y"]),
+    # with the description: the map tracks the mesh and shaft orders (/speed_map/order_tracks)
+    log_speed_map(paths["speed_map"], speed_map_of_system(system, [28.0, 45.0], H, ["pinion.y"],
+                                                          tx=parse_text(TEXT)),
                   description_text=TEXT, model_settings=SETTINGS)
     return paths
 
@@ -273,6 +275,29 @@ def crafted(bases: dict, folder) -> list:
     cases.append(("speed map points shortened", sm, {"topics": {
         "/speed_map/points": lambda d: (d.times_ns[:1], d.values[:1])}}))
     cases.append(("speed map fields renamed", sm, {"rename": ("pinion.y.rms", "gear.y.rms")}))
+    for label, upd in [("tracked_orders a string", {"tracked_orders": "1x mesh"}),
+                       ("tracked_orders order 0", {"tracked_orders": [["1x mesh", 0]]}),
+                       ("tracked_orders order a float", {"tracked_orders": [["1x mesh", 27.5]]}),
+                       ("tracked_orders label a number", {"tracked_orders": [[1, 27]]}),
+                       ("tracked_orders 1e6 orders", {"tracked_orders": [[f"k{i}", i + 1]
+                                                                         for i in range(10**6)]}),
+                       ("tracked_orders empty with the topic", {"tracked_orders": []}),
+                       ("tracked_orders relabelled", {"tracked_orders": lambda t: [
+                           [lab + "x", k] for lab, k in t]}),
+                       ("tracked_orders other orders", {"tracked_orders": lambda t: [
+                           [lab, k + 1] for lab, k in t]}),
+                       ("period_revs wrong", {"period_revs": 17})]:
+        if callable(upd.get("tracked_orders")):
+            fn = upd["tracked_orders"]
+            upd = (lambda fn: lambda d: json.dumps({**d, "tracked_orders": fn(
+                d["tracked_orders"])}))(fn)
+        cases.append((f"speed map {label}", sm, {"run_fn": _settings("solver_settings", upd)}))
+    cases.append(("speed map order track altered", sm, {"topics": {
+        "/speed_map/order_tracks": _column("pinion.y.1x_mesh", 1e-3, slice(1, 2))}}))
+    cases.append(("speed map order tracks shortened", sm, {"topics": {
+        "/speed_map/order_tracks": lambda d: (d.times_ns[:1], d.values[:1])}}))
+    cases.append(("speed map order track fields renamed", sm, {"rename": ("pinion.y.1x_mesh",
+                                                                          "pinion.y.5x_mesh")}))
 
     out = []
     for i, (label, base, kw) in enumerate(cases):

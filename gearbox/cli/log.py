@@ -45,7 +45,8 @@ def cmd_log_plot(args) -> int:
 
 def cmd_replay(args) -> int:
     from ..io.replay import replay
-    report = replay(args.log)
+    from .progress import Progress
+    report = replay(args.log, progress=Progress.for_args("replay", args))
     print(report.format())
     if report.within(args.rtol):
         return 0
@@ -145,7 +146,8 @@ def register(sub) -> None:
     q.add_argument("src", help="interrupted MCAP log")
     q.add_argument("dst", help="new, finished and indexed log (never the source)")
     q.set_defaults(func=cmd_log_recover)
-    q = logsub.add_parser("plot", help="time histories, spectra or speed maps as PNG")
+    q = logsub.add_parser("plot", help="time histories, spectra, speed maps and order tracks "
+                          "as PNG")
     q.add_argument("log", help="MCAP log")
     q.add_argument("--out", help="output folder (default: the log's name without .mcap)")
     q.set_defaults(func=cmd_log_plot)
@@ -155,6 +157,7 @@ def register(sub) -> None:
     p.add_argument("--rtol", type=float, default=1e-9,
                    help="largest relative difference accepted (default 1e-9; the same version "
                         "is expected to be bit-identical)")
+    p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("simulate", help="logged time integration at constant speed")

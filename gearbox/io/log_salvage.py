@@ -12,13 +12,15 @@ import json
 import os
 import struct
 
+import numpy as np
 from mcap.opcode import Opcode
 
 from ..core.errors import LogError
 from .log_scan import (check_gearbox, decompress_chunk, float_width, open_log, read_footer,
                        scan_data_section, verify_log, walk_chunk)
 from .mcap_records import McapFile
-from .recorder import FIELDS_KEY, RUN_END_METADATA, RUN_METADATA
+from .recorder import (FIELDS_KEY, RUN_END_METADATA, RUN_METADATA, TOPIC_SPEED_MAP_ORDER_TRACKS,
+                       TOPIC_SPEED_MAP_POINTS)
 
 __all__ = ["log_info", "format_info", "recover"]
 
@@ -86,7 +88,9 @@ def log_info(path) -> dict:
         ``library``, ``gearbox`` (has run metadata), ``status`` (run-end status or None),
         ``metadata`` (dict of dicts), ``attachments`` ({name: {media_type, size_bytes}}),
         ``chunks``, ``topics`` ({topic: {messages, fields, schema, encoding, start_ns,
-        end_ns}}) and, for an unfinished file, ``salvageable_bytes`` and ``stopped_because``.
+        end_ns}}), ``order_tracks`` (a speed map's tracked orders and the largest track of
+        each output, :func:`_order_tracks`; None for other logs and older maps) and, for an
+        unfinished file, ``salvageable_bytes`` and ``stopped_because``.
     """
     f, size = open_log(path)
     with f:
@@ -144,7 +148,56 @@ def log_info(path) -> dict:
     info.update(gearbox=str(metadata.get(RUN_METADATA, {}).get("format", "")).startswith(
         "gearbox-mcap/"), status=None if end is None else end.get("status"), metadata=metadata,
         attachments=attachments, topics=topics)
+    values = {}
+    if walk is not None:                 # verified: the data are at hand
+        for cid, (_, parts) in walk["parts"].items():
+            topic = channels[cid].topic if cid in channels else None
+            if topic in (TOPIC_SPEED_MAP_POINTS, TOPIC_SPEED_MAP_ORDER_TRACKS) and parts:
+                values[topic] = np.concatenate(parts)
+    info["order_tracks"] = _order_tracks(metadata.get(RUN_METADATA, {}), topics, values)
     return info
+
+
+def _order_tracks(run: dict, topics: dict, values: dict):
+    """What a speed-map log's order tracks are (None for other logs and for logs without
+    tracks): ``topic``, ``messages``, ``outputs``, ``units``, ``period_revs``, ``orders``
+    ([{label, base_order, per_reference_rev}]) and, for a verified log, ``largest``
+    ({output: {order, rms, speed_hz}}: the largest order track of each output over the
+    speeds not flagged parametrically unstable)."""
+    if run.get("kind") != "speed_map" or TOPIC_SPEED_MAP_ORDER_TRACKS not in topics:
+        return None
+    try:
+        solver = json.loads(run.get("solver_settings", "{}"))
+        tracked = [(str(lab), int(k)) for lab, k in solver["tracked_orders"]]
+        outputs = [str(d) for d in solver["dofs"]]
+        units = {str(k): str(v) for k, v in dict(solver.get("units", {})).items()}
+        period = int(solver.get("period_revs", 1))
+    except (ValueError, TypeError, KeyError, AttributeError, RecursionError):
+        return {"topic": TOPIC_SPEED_MAP_ORDER_TRACKS, "problem": "the solver settings do not "
+                "name the tracked orders (tracked_orders, dofs)"}
+    out = {"topic": TOPIC_SPEED_MAP_ORDER_TRACKS,
+           "messages": topics[TOPIC_SPEED_MAP_ORDER_TRACKS]["messages"], "outputs": outputs,
+           "units": units, "period_revs": period,
+           "orders": [{"label": lab, "base_order": k, "per_reference_rev": k / max(period, 1)}
+                      for lab, k in tracked]}
+    tracks, points = values.get(TOPIC_SPEED_MAP_ORDER_TRACKS), values.get(TOPIC_SPEED_MAP_POINTS)
+    if tracks is None or not tracked or tracks.shape[1] != 2 + len(outputs) * len(tracked):
+        return out
+    speeds = tracks[:, 1]
+    ok = np.ones(len(tracks), dtype=bool)
+    fields = topics.get(TOPIC_SPEED_MAP_POINTS, {}).get("fields") or []
+    if points is not None and "stable" in fields and len(points) == len(tracks):
+        ok = points[:, fields.index("stable")] != 0.0
+    cube = tracks[:, 2:].reshape(len(tracks), len(outputs), len(tracked))
+    largest = {}
+    for i, name in enumerate(outputs):
+        block = np.where(ok[:, None] & np.isfinite(cube[:, i]), cube[:, i], -np.inf)
+        if block.size and np.max(block) > -np.inf:
+            j, k = np.unravel_index(int(np.argmax(block)), block.shape)
+            largest[name] = {"order": tracked[k][0], "rms": float(block[j, k]),
+                             "speed_hz": float(speeds[j])}
+    out["largest"] = largest
+    return out
 
 
 def format_info(info: dict) -> str:
@@ -167,6 +220,9 @@ def format_info(info: dict) -> str:
             f", t = {t['start_ns'] * 1e-9:.9g} .. {t['end_ns'] * 1e-9:.9g} s"
         width = "" if t["fields"] is None else f", {len(t['fields'])} fields"
         lines.append(f"    {topic}: {t['messages']:,} messages{width}{span} [{t['schema']}]")
+    tracks = info.get("order_tracks")
+    if tracks is not None:
+        lines.extend(_format_order_tracks(tracks))
     if info["verified"]:
         lines.append("  verified: every CRC (chunks, attachments, data section, summary), record "
                      "length, message index and count checked")
@@ -178,6 +234,20 @@ def format_info(info: dict) -> str:
                      f"{info['path']} FIXED.mcap` keeps every complete chunk that passes its CRC "
                      "check up to there")
     return "\n".join(lines)
+
+
+def _format_order_tracks(t: dict) -> list:
+    if "problem" in t:
+        return [f"  order tracks ({t['topic']}): {t['problem']}"]
+    lines = [f"  order tracks ({t['topic']}, {t['messages']:,} speeds): {len(t['outputs'])} "
+             f"output(s) x {len(t['orders'])} orders, r.m.s. of each order [output unit]",
+             "    orders per reference-gear revolution: " + ", ".join(
+                 f"{o['label']} {o['per_reference_rev']:.6g}" for o in t["orders"])]
+    for name, big in t.get("largest", {}).items():
+        unit = t["units"].get(name, "")
+        lines.append(f"    {name}: largest {big['order']} {big['rms']:.4g} {unit} at "
+                     f"{big['speed_hz']:.5g} Hz ({60 * big['speed_hz']:.5g} rpm)")
+    return lines
 
 
 def recover(src, dst) -> dict:

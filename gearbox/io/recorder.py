@@ -50,7 +50,8 @@ _monotonic = time.monotonic  # bound once: write() is on the hot path
 
 __all__ = ["Recorder", "Channel", "CDR_HEADER", "TOPIC_INPUTS", "TOPIC_STATE", "TOPIC_OUTPUTS",
            "TOPIC_SOLVER_STATS", "TOPIC_LOG", "TOPIC_SPEED_MAP_POINTS",
-           "TOPIC_STEADY_STATE_HARMONICS", "sanitize_field_names", "sha256_hex"]
+           "TOPIC_SPEED_MAP_ORDER_TRACKS", "TOPIC_STEADY_STATE_HARMONICS", "sanitize_field_names",
+           "sha256_hex"]
 
 TOPIC_INPUTS = "/gear/inputs"
 TOPIC_STATE = "/gear/state"
@@ -58,6 +59,7 @@ TOPIC_OUTPUTS = "/gear/outputs"
 TOPIC_SOLVER_STATS = "/solver/stats"
 TOPIC_LOG = "/sim/log"
 TOPIC_SPEED_MAP_POINTS = "/speed_map/points"
+TOPIC_SPEED_MAP_ORDER_TRACKS = "/speed_map/order_tracks"
 TOPIC_STEADY_STATE_HARMONICS = "/steady_state/harmonics"
 
 RUN_METADATA = "run"

@@ -5,8 +5,9 @@ from the attached description and the recorded model settings, re-creating the s
 the recorded method and options, restoring its exact initial state (``stepper_state.bin``) and
 advancing it to each logged end time ``t`` with the logged inputs; every logged output, state
 and solver counter is compared with the replayed one (wall times excepted). Steady-state and
-speed-map logs are recomputed from the recorded harmonic sets and compared. With the same
-gearbox version on the same machine a replay is expected to be bit-identical.
+speed-map logs are recomputed from the recorded harmonic sets (and a map's tracked orders)
+and compared, order tracks included. With the same gearbox version on the same machine a
+replay is expected to be bit-identical.
 
 A recovered (salvaged) log is replayed on the part that survived: every topic is compared on
 the points it holds. A log is untrusted input (:mod:`gearbox.io.replay_checks`): its settings are
@@ -29,12 +30,13 @@ import numpy as np
 from ..core.errors import LogError, SpecError
 from .description_file import parse_text, text_hash
 from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
-                       TOPIC_SPEED_MAP_POINTS, TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS)
+                       TOPIC_SPEED_MAP_ORDER_TRACKS, TOPIC_SPEED_MAP_POINTS, TOPIC_STATE,
+                       TOPIC_STEADY_STATE_HARMONICS)
 from .replay_checks import (check_description_files, check_fast_work, check_harmonics, check_inputs,
                             check_solver, check_speeds)
-from .run_read import Run, load_run
-from .runlog import (STATE_ATTACHMENT, STATS_FIELDS, STE_MODES, input_fields, output_fields,
-                     state_fields)
+from .run_read import Run, load_run, logged_tracked_orders
+from .runlog import (STATE_ATTACHMENT, STATS_FIELDS, STE_MODES, input_fields, order_track_fields,
+                     output_fields, state_fields)
 
 __all__ = ["replay", "replay_run", "ReplayReport", "TopicComparison", "compare_arrays"]
 
@@ -180,7 +182,7 @@ def _check_names(run: Run, key: str, actual) -> None:
                        f"{logged}; the description no longer gives the logged model")
 
 
-def _replay_transient(run: Run, system):
+def _replay_transient(run: Run, system, progress=None):
     from ..transient.methods import create_stepper
     from ..transient.stepper import StepInputs
 
@@ -270,6 +272,8 @@ def _replay_transient(run: Run, system):
         state[k, 0] = o.t
         state[k, 1:1 + nd], state[k, 1 + nd:] = o.displacement, o.velocity
         stats[k] = (o.t, stepper.steps, stepper.rhs_evaluations, stepper.rejected_steps)
+        if progress is not None and (k % 64 == 0 or k == n - 1):
+            progress(k + 1, n)
     comparisons = []
     for name, replayed in ((TOPIC_OUTPUTS, out), (TOPIC_STATE, state)):
         data = logged[name]
@@ -327,7 +331,7 @@ def _replay_steady_state(run: Run, system):
     return len(st.harmonics), comparisons
 
 
-def _replay_speed_map(run: Run, system):
+def _replay_speed_map(run: Run, system, progress=None):
     from ..solve.speed_map import speed_map_of_system
 
     solver = check_solver(run)
@@ -372,11 +376,27 @@ def _replay_speed_map(run: Run, system):
         if lookup.setdefault(s_, sets[int(i)]) != sets[int(i)]:
             raise LogError(f"{run.path}: speed {s_!r} Hz is logged with two harmonic sets")
     harmonics = sets[0] if len(sets) == 1 else (lambda s: lookup[float(s)])
+    tracked = logged_tracked_orders(run)
+    has_tracks = TOPIC_SPEED_MAP_ORDER_TRACKS in run.topics
+    if bool(tracked) != has_tracks:
+        raise LogError(f"{run.path}: " + ("solver_settings.tracked_orders names orders but the "
+                       f"log has no {TOPIC_SPEED_MAP_ORDER_TRACKS}" if tracked else
+                       f"the log has {TOPIC_SPEED_MAP_ORDER_TRACKS} but its solver settings "
+                       "name no tracked_orders"))
+    if tracked:
+        _check_layout(run, TOPIC_SPEED_MAP_ORDER_TRACKS,
+                      order_track_fields(dofs, [lab for lab, _ in tracked]), len(speeds))
+        period = solver.get("period_revs")
+        if period != system.period_revs:
+            raise LogError(f"{run.path}: solver_settings.period_revs is {str(period)[:20]!r}, "
+                           f"the rebuilt model's common period {system.period_revs} "
+                           "revolutions; the tracked orders would not mean the same")
     # the description too: bearing-force outputs need the shafts' geometry
     tx = parse_text(run.description, run.description_label or DESCRIPTION_ATTACHMENT)
     try:
         result = speed_map_of_system(system, speeds, harmonics, dofs, model=model,
-                                     stability=stability, tx=tx)
+                                     stability=stability, tx=tx, tracked=tracked,
+                                     progress=progress)
     except SpecError as err:
         raise LogError(f"{run.path}: the logged speed-map settings are not accepted: "
                        + "; ".join(map(str, err.problems))) from None
@@ -388,29 +408,42 @@ def _replay_speed_map(run: Run, system):
                 "max_multiplier": result.max_multiplier,
                 **{f"{d}.rms": result.rms[:, j] for j, d in enumerate(dofs)}}
     replayed = np.column_stack([replayed[f] for f in data.field_names])
-    return len(speeds), [compare_arrays(TOPIC_SPEED_MAP_POINTS, data.field_names, data.values,
-                                        replayed)]
+    comparisons = [compare_arrays(TOPIC_SPEED_MAP_POINTS, data.field_names, data.values,
+                                  replayed)]
+    if tracked:
+        logged = run.topic(TOPIC_SPEED_MAP_ORDER_TRACKS)
+        replayed = np.column_stack([np.arange(len(speeds), dtype=float), result.speeds_hz,
+                                    result.order_rms.reshape(len(speeds), -1)])
+        comparisons.append(compare_arrays(TOPIC_SPEED_MAP_ORDER_TRACKS, logged.field_names,
+                                          logged.values, replayed))
+    return len(speeds), comparisons
 
 
-def replay_run(run: Run) -> ReplayReport:
+def replay_run(run: Run, progress=None) -> ReplayReport:
     """Replay a loaded :class:`~gearbox.io.run_read.Run` (see :func:`replay`)."""
     from ..core.version import VERSION
 
     with tempfile.TemporaryDirectory(prefix="gearbox-replay-") as tmp:
         system = _build_system(run, tmp)
         if run.kind in ("transient", "fmu"):
-            points, comparisons = _replay_transient(run, system)
+            points, comparisons = _replay_transient(run, system, progress)
         elif run.kind == "steady_state":
             points, comparisons = _replay_steady_state(run, system)
+            if progress is not None:
+                progress(1, 1)
         else:
-            points, comparisons = _replay_speed_map(run, system)
+            points, comparisons = _replay_speed_map(run, system, progress)
     return ReplayReport(run.path, run.kind, run.status, points, tuple(comparisons),
                         max(c.max_abs for c in comparisons), max(c.max_rel for c in comparisons),
                         all(c.bit_identical for c in comparisons), run.version, VERSION)
 
 
-def replay(path) -> ReplayReport:
+def replay(path, progress=None) -> ReplayReport:
     """Rebuild the model from a log, re-drive (or recompute) it and compare with the log.
+
+    ``progress(done, total)``, when given, is called as the replay goes: after blocks of
+    communication points of a time integration, after each chunk of speeds of a speed map,
+    once for a steady state.
 
     Raises
     ------
@@ -421,4 +454,4 @@ def replay(path) -> ReplayReport:
     SolverError
         The replayed stepper failed where the logged run went on.
     """
-    return replay_run(load_run(path))
+    return replay_run(load_run(path), progress)

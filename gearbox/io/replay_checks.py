@@ -16,7 +16,8 @@ work starts:
   log records;
 - steady states and speed maps: speeds finite, > 0 and <= ``MAX_SPEED_HZ``; harmonic sets
   non-empty lists of integer orders >= 0, at most ``MAX_HARMONICS`` orders each; the logged
-  ``harmonic_set`` of every point an index into them;
+  ``harmonic_set`` of every point an index into them; a map's ``tracked_orders`` at most
+  ``MAX_TRACKED_ORDERS`` [label, order >= 1] pairs (:mod:`gearbox.io.run_read`);
 - no message quotes file contents: values are shown shortened (``_short``).
 
 Pure checks, no I/O.
@@ -42,8 +43,10 @@ MAX_SPEED_HZ = 1e5
 MAX_SUBSTEPS_PER_POINT = 1_000_000
 #: largest number of stepper steps of a whole replay
 MAX_REPLAY_STEPS = 2_000_000_000
-#: largest number of base orders of one harmonic set
-MAX_HARMONICS = 4096
+#: largest number of base orders of one harmonic set: twice the largest set a speed map
+#: chooses for a pair (n_m = n_s = 12 with shaft-order stiffness: 7813 orders for config1
+#: case IV), so that every map the library writes replays
+MAX_HARMONICS = 16384
 
 
 def _short(value, n: int = 60) -> str:

@@ -16,11 +16,20 @@ import numpy as np
 from ..core.errors import LogError
 from ..model.settings import ModelSettings
 from .log_reader import TopicData, read_log
-from .recorder import TOPIC_STEADY_STATE_HARMONICS
+from .recorder import (TOPIC_SPEED_MAP_ORDER_TRACKS, TOPIC_SPEED_MAP_POINTS,
+                       TOPIC_STEADY_STATE_HARMONICS)
 
-__all__ = ["KINDS", "Run", "load_run"]
+__all__ = ["KINDS", "Run", "load_run", "order_track_fields", "logged_tracked_orders",
+           "MAX_TRACKED_ORDERS"]
 
 KINDS = ("transient", "steady_state", "speed_map", "fmu")
+
+
+def order_track_fields(outputs, labels) -> list[str]:
+    """Fields of ``/speed_map/order_tracks``: ``point``, ``speed_hz``, then
+    ``<output>.<label>`` (spaces as ``_``) for every output and, within it, every order."""
+    return ["point", "speed_hz"] + [f"{o}.{lab.replace(' ', '_')}" for o in outputs
+                                    for lab in labels]
 
 
 @dataclass(frozen=True)
@@ -109,6 +118,81 @@ class Run:
                            f"not valid ({type(exc).__name__})") from None
 
 
+    def speed_map(self):
+        """The logged :class:`~gearbox.solve.speed_map.SpeedMapResult` (speed-map logs): speeds,
+        r.m.s., harmonic sets, stability flags and, when the log has them, the order tracks
+        (``order_labels``, ``order_base``, ``order_rms`` (n_speeds, n_outputs, n_orders)
+        [output units], ``period_revs``, ``units``). A log written before order tracks were
+        logged gives ``order_labels == ()`` and ``order_rms`` None."""
+        from ..solve.speed_map import SpeedMapResult
+
+        if self.kind != "speed_map":
+            raise LogError(f"{self.path} is a {self.kind} log, not a speed map")
+        solver = self.solver
+        dofs, model = solver.get("dofs", []), solver.get("model", "LTV")
+        sets = solver.get("harmonic_sets", [])
+        if not (isinstance(dofs, list) and dofs and all(isinstance(d, str) for d in dofs)
+                and isinstance(sets, list) and all(isinstance(h, list) for h in sets)
+                and model in ("LTV", "LTI")):
+            raise LogError(f"{self.path}: the speed-map solver settings (dofs, harmonic_sets, "
+                           "model) are not valid")
+        dofs = tuple(dofs)
+        data = self.topic(TOPIC_SPEED_MAP_POINTS)
+        tracked = logged_tracked_orders(self)
+        units = solver.get("units", {})
+        units = tuple(str(units.get(d, "")) for d in dofs) if isinstance(units, dict) and \
+            units else ()
+        period = solver.get("period_revs", 1)
+        if isinstance(period, bool) or not isinstance(period, int) or period < 1:
+            raise LogError(f"{self.path}: solver_settings.period_revs must be an integer >= 1")
+        order_rms = None
+        if tracked:
+            tracks = self.topic(TOPIC_SPEED_MAP_ORDER_TRACKS)
+            want = order_track_fields(dofs, [lab for lab, _ in tracked])
+            if list(tracks.field_names) != want or len(tracks) != len(data):
+                raise LogError(f"{self.path}: {TOPIC_SPEED_MAP_ORDER_TRACKS} must have "
+                               f"{len(data)} messages of the fields {want[:4]}..., it has "
+                               f"{len(tracks)} of {list(tracks.field_names)[:4]}...")
+            order_rms = tracks.values[:, 2:].reshape(len(data), len(dofs), len(tracked))
+        return SpeedMapResult(data.column("speed_hz"),   # column(): LogError if a field is gone
+                              np.column_stack([data.column(f"{d}.rms") for d in dofs]),
+                              dofs, tuple(tuple(h) for h in sets), data.column("harmonic_set"),
+                              data.column("stable"), data.column("max_multiplier"), model,
+                              stability=_object(solver.get("stability")),
+                              solver=_object(solver.get("linear_solver")), units=units,
+                              order_labels=tuple(lab for lab, _ in tracked),
+                              order_base=tuple(k for _, k in tracked), order_rms=order_rms,
+                              period_revs=period)
+
+
+def _object(value):
+    return value if isinstance(value, dict) else None
+
+
+def logged_tracked_orders(run) -> list:
+    """``[(label, base order), ...]`` of a speed-map log's solver settings (empty for a log
+    without order tracks); LogError for anything but a list of [string, integer >= 1] pairs
+    with distinct labels."""
+    tracked = run.solver.get("tracked_orders", [])
+    ok = isinstance(tracked, list) and len(tracked) <= MAX_TRACKED_ORDERS
+    out = []
+    for item in tracked if ok else ():
+        if not (isinstance(item, list) and len(item) == 2 and isinstance(item[0], str)
+                and 0 < len(item[0]) <= 80 and isinstance(item[1], int)
+                and not isinstance(item[1], bool) and 1 <= item[1] <= 10**9):
+            ok = False
+            break
+        out.append((item[0], item[1]))
+    if not ok or len({lab for lab, _ in out}) != len(out):
+        raise LogError(f"{run.path}: solver_settings.tracked_orders must be a list of at most "
+                       f"{MAX_TRACKED_ORDERS} [label, base order >= 1] pairs with distinct "
+                       f"labels, got {str(tracked)[:60]!r}")
+    return out
+
+
+#: largest number of tracked orders a speed-map log may name
+MAX_TRACKED_ORDERS = 1024
+
 #: the topics of a time integration, one message per communication point each
 _POINT_TOPICS = ("/gear/inputs", "/gear/outputs", "/gear/state", "/solver/stats")
 
@@ -126,7 +210,9 @@ def _check_points(path, kind: str, log) -> None:
         raise LogError(f"{path}: run_end points is not an integer: {end['points'][:20]!r}") \
             from None
     topics = _POINT_TOPICS if kind in ("transient", "fmu") else \
-        (TOPIC_STEADY_STATE_HARMONICS,) if kind == "steady_state" else ("/speed_map/points",)
+        (TOPIC_STEADY_STATE_HARMONICS,) if kind == "steady_state" else \
+        (TOPIC_SPEED_MAP_POINTS,) + ((TOPIC_SPEED_MAP_ORDER_TRACKS,)
+                                     if TOPIC_SPEED_MAP_ORDER_TRACKS in log.topics else ())
     for topic in topics:
         n = len(log.topics[topic]) if topic in log.topics else 0
         if n != points:

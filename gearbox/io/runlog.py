@@ -39,11 +39,21 @@ attachments
     ``point`` (0, 1, 2, ...), ``speed_hz``, ``<dof>.rms`` per mapped DOF, ``harmonic_set``
     (index into the solver settings' ``harmonic_sets``), ``stable`` (1, 0, NaN = not
     computed), ``max_multiplier`` (max |Floquet multiplier|, NaN = not computed).
-    These two are not time series: their log time is the run's wall clock (UTC nanoseconds
-    since 1970 when the result was logged) plus k ns for message k, so Foxglove shows them at
-    the moment of the run in their order; the order or point index is a field. (Logs of
-    format ``gearbox-mcap/1`` used the order or the point index itself as log time and had
-    no ``point`` field; they read and replay the same.)
+``/speed_map/order_tracks``  (speed map with tracked orders; one message per speed)
+    ``point``, ``speed_hz``, then ``<output>.<order label>`` (spaces as ``_``, e.g.
+    ``mesh.force.1x_mesh``, ``pinion.y.2x_pinion``) for every output and every tracked order,
+    output by output: the r.m.s. sqrt(2) |Y_k| of that order of the output at that speed
+    [the output's unit: m, rad or N] (:mod:`gearbox.solve.order_tracks`). The solver
+    settings name the orders: ``tracked_orders`` [[label, base order k], ...] (k events per
+    ``period_revs`` reference revolutions), and give ``period_revs`` and the ``units`` of the
+    outputs. Logs written before order tracks were logged have neither; they read, plot and
+    replay without tracks.
+    These three are not time series: their log time is the run's wall clock (UTC nanoseconds
+    since 1970 when the result was logged) plus k ns for message k (the same times for a
+    speed on both speed-map topics), so Foxglove shows them at the moment of the run in their
+    order; the order or point index is a field. (Logs of format ``gearbox-mcap/1`` used the
+    order or the point index itself as log time and had no ``point`` field; they read and
+    replay the same.)
 ``run_end`` metadata
     ``status`` (``ok``, ``error``, ``solver_error``, ``recovered``) and results such as
     ``residual_norm``.
@@ -69,13 +79,14 @@ from ..core.errors import LogError, Problem, SolverError, SpecError
 from ..model.settings import ModelSettings
 from ..solve.speed_map import SpeedMapResult
 from .log_points import PointOutputs
-from .recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS, TOPIC_SPEED_MAP_POINTS,
-                       TOPIC_STATE, TOPIC_STEADY_STATE_HARMONICS, Recorder)
-from .run_read import KINDS
+from .recorder import (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
+                       TOPIC_SPEED_MAP_ORDER_TRACKS, TOPIC_SPEED_MAP_POINTS, TOPIC_STATE,
+                       TOPIC_STEADY_STATE_HARMONICS, Recorder)
+from .run_read import KINDS, order_track_fields
 
 __all__ = ["KINDS", "STE_MODES", "STATE_ATTACHMENT", "TransientLog", "log_steady_state",
            "log_speed_map", "simulate", "SimulationSummary", "input_fields", "output_fields",
-           "state_fields", "STATS_FIELDS"]
+           "state_fields", "order_track_fields", "STATS_FIELDS"]
 
 STE_MODES = ("add", "replace")                # encoded as their index in /gear/inputs
 STATE_ATTACHMENT = "stepper_state.bin"
@@ -625,19 +636,26 @@ def log_steady_state(path, steady_state, *, description_text: str,
 def log_speed_map(path, result: SpeedMapResult, *, description_text: str,
                   model_settings: ModelSettings, description_label: str = "", base_dir=None,
                   metadata=None, **recorder_options) -> None:
-    """Log a speed map (:class:`SpeedMapResult`, e.g. from :func:`speed_map_of_system`)."""
+    """Log a speed map (:class:`SpeedMapResult`, e.g. from :func:`speed_map_of_system`): its
+    points and, when it tracks orders, its order tracks (``/speed_map/order_tracks``)."""
     r = result
     n = len(r.speeds_hz)
+    tracked = list(zip(r.order_labels, r.order_base)) if r.order_rms is not None else []
     shapes = {"rms": (np.shape(r.rms), (n, len(r.dofs))), "set_index": (np.shape(r.set_index),
               (n,)), "stable": (np.shape(r.stable), (n,)),
               "max_multiplier": (np.shape(r.max_multiplier), (n,))}
+    if tracked:
+        shapes["order_rms"] = (np.shape(r.order_rms), (n, len(r.dofs), len(tracked)))
     bad = [Problem(f"result.{k}", f"must have shape {want}", got)
            for k, (got, want) in shapes.items() if tuple(got) != want]
     if bad:
         raise SpecError(bad)
     solver = {"method": "harmonic_balance", "function": "speed_map", "model": r.model,
               "dofs": list(r.dofs), "harmonic_sets": [list(s) for s in r.harmonic_sets],
-              "stability": r.stability, "linear_solver": r.solver}
+              "stability": r.stability, "linear_solver": r.solver,
+              "tracked_orders": [[str(lab), int(k)] for lab, k in tracked],
+              "period_revs": int(r.period_revs),
+              "units": dict(zip(r.dofs, r.units)) if r.units else {}}
     meta = _common_metadata("speed_map", description_label, model_settings, solver, {},
                             metadata)
     fields = (["point", "speed_hz"] + [f"{d}.rms" for d in r.dofs]
@@ -648,5 +666,12 @@ def log_speed_map(path, result: SpeedMapResult, *, description_text: str,
     with Recorder(path, kind="speed_map", metadata=meta, description_toml=description_text,
                   attachments=_referenced_files(description_text, base_dir),
                   **recorder_options) as rec:
-        rec.add_channel(TOPIC_SPEED_MAP_POINTS, fields).write_many(_wall_times(n), rows)
+        times = _wall_times(n)
+        rec.add_channel(TOPIC_SPEED_MAP_POINTS, fields).write_many(times, rows)
+        if tracked:
+            # output by output, each output's orders in the order of tracked_orders
+            tracks = np.column_stack([np.arange(n, dtype=float), r.speeds_hz,
+                                      np.reshape(r.order_rms, (n, -1))])
+            rec.add_channel(TOPIC_SPEED_MAP_ORDER_TRACKS, order_track_fields(
+                r.dofs, [lab for lab, _ in tracked])).write_many(times, tracks)
         rec.finish("ok", {"points": n})

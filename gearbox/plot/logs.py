@@ -1,4 +1,5 @@
-"""Figures of a logged run (``gearbox log plot``): time histories, spectra, speed maps as PNG.
+"""Figures of a logged run (``gearbox log plot``): time histories, spectra, speed maps and order
+tracks as PNG.
 
 Drawing only: the data come from :func:`gearbox.io.run_read.load_run`; figures are made without
 pyplot and without choosing a backend (:func:`gearbox.plot.results.new_figure`), so no display
@@ -10,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import LogError
-from ..io.recorder import TOPIC_OUTPUTS, TOPIC_SPEED_MAP_POINTS
+from ..io.recorder import TOPIC_OUTPUTS
 from ..io.run_read import Run
 from .results import new_figure
 
@@ -149,27 +149,23 @@ def _steady_state(run: Run, out: Path) -> list[Path]:
 
 
 def _speed_map(run: Run, out: Path) -> list[Path]:
-    """The logged map drawn by the same routine as a computed one (:mod:`gearbox.plot.results`)."""
-    from ..solve.speed_map import SpeedMapResult
-    from .results import plot_speed_maps
+    """The logged map drawn by the same routines as a computed one (:mod:`gearbox.plot.results`):
+    r.m.s. of every output, and the order tracks of each output when the log has them."""
+    from .results import plot_order_tracks, plot_speed_maps
 
-    data = run.topic(TOPIC_SPEED_MAP_POINTS)
-    dofs = run.solver.get("dofs", [])
-    model = run.solver.get("model", "LTV")
-    sets = run.solver.get("harmonic_sets", [])
-    if not (isinstance(dofs, list) and dofs and all(isinstance(d, str) for d in dofs)
-            and isinstance(sets, list) and all(isinstance(h, list) for h in sets)
-            and model in ("LTV", "LTI")):
-        raise LogError(f"{run.path}: the speed-map solver settings (dofs, harmonic_sets, model) "
-                       "are not valid")
-    dofs = tuple(dofs)
-    result = SpeedMapResult(data.column("speed_hz"),     # column(): LogError if a field is gone
-                            np.column_stack([data.column(f"{d}.rms") for d in dofs]),
-                            dofs, tuple(tuple(h) for h in sets), data.column("harmonic_set"),
-                            data.column("stable"), data.column("max_multiplier"), model)
+    result = run.speed_map()
+    label = f" ({run.description_label})" if run.description_label else ""
     path = out / "speed_map.png"
-    plot_speed_maps({model: result}, path, f"speed map, {model} model")
-    return [path]
+    plot_speed_maps({result.model: result}, path, f"speed map, {result.model} model{label}")
+    written = [path]
+    if result.order_labels:
+        for name in result.dofs:
+            safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in name)
+            path = out / f"order_tracks_{safe}.png"
+            plot_order_tracks(result, path, f"order tracks of {name}, {result.model} model"
+                              f"{label}", outputs=[name])
+            written.append(path)
+    return written
 
 
 def plot_run(run: Run, out_dir) -> list[Path]:

@@ -169,7 +169,8 @@ def draw_order_tracks(result, output: str, ax=None, top: int | None = 6):
     ax.set_xlabel("reference-gear speed [Hz]")
     ax.set_ylabel(f"r.m.s. of {output} [{unit}]")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    # beside the axes: inside, the legend of up to nine curves hides resonances
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return ax
 
 
@@ -289,11 +290,11 @@ def plot_speed_maps(results: dict, path=None, title: str = ""):
     return fig
 
 
-def plot_order_tracks(result, path=None, title: str = "", top: int | None = 6):
-    """Order tracks of every output of a speed map (:func:`draw_order_tracks`), one panel per
-    output, with rpm and mesh-frequency axes. Returns the figure."""
-    names = list(result.dofs)
-    fig = new_figure((8, 1.2 + 3.8 * len(names)))
+def plot_order_tracks(result, path=None, title: str = "", top: int | None = 6, outputs=None):
+    """Order tracks of every output of a speed map (or of ``outputs``) (:func:`draw_order_tracks`),
+    one panel per output, with rpm and mesh-frequency axes. Returns the figure."""
+    names = list(outputs or result.dofs)
+    fig = new_figure((10.5, 1.2 + 3.8 * len(names)))
     axes = np.atleast_1d(fig.subplots(len(names), 1, squeeze=False)[:, 0])
     for ax, name in zip(axes, names):
         draw_order_tracks(result, name, ax, top=top)
