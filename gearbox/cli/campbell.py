@@ -34,9 +34,13 @@ def _check(args):
 def cmd_campbell(args) -> int:
     _check(args)
     from ..solve.campbell import campbell
+    from .progress import Progress, check_output_paths
+    check_output_paths(json=args.json, csv=args.csv, crossings_csv=args.crossings_csv,
+                       plot=args.plot)
     tx = _load(args.spec)
     res = campbell(tx, args.speed_from, args.speed_to, args.points, n_modes=args.modes,
-                   basis=args.basis, mesh_harmonics=args.mesh_harmonics)
+                   basis=args.basis, mesh_harmonics=args.mesh_harmonics,
+                   progress=Progress.for_args("campbell", args))
     print(f"{tx.name}: Campbell diagram {args.speed_from:g}-{args.speed_to:g} rpm input speed, "
           f"{args.points} speeds, {res.frequencies_hz.shape[1]} modes from a basis of "
           f"{res.basis} undamped modes")
@@ -79,6 +83,8 @@ def _mode_list(text):
 
 def cmd_mode_shapes(args) -> int:
     from ..solve.mode_shapes import mode_shapes, shapes_csv_text
+    from .progress import check_output_paths
+    check_output_paths(json=args.json, csv=args.csv, plot=args.plot)
     try:
         picks = None if args.modes is None else _mode_list(args.modes)
     except ValueError:
@@ -124,6 +130,7 @@ def register(sub) -> None:
     p.add_argument("--csv", help="write frequencies and whirl indices per speed as CSV")
     p.add_argument("--crossings-csv", help="write the crossings as CSV")
     p.add_argument("--plot", help="write the diagram (PNG, PDF, SVG)")
+    p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     p.set_defaults(func=cmd_campbell)
     p = sub.add_parser("mode-shapes", help="mode shapes along each shaft and gear energy shares")
     p.add_argument("spec", help="TOML file or embedded name")

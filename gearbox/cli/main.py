@@ -90,8 +90,9 @@ def _write_shapes_csv(path, result) -> None:
 def cmd_paper(args) -> int:
     """Main job on the embedded default: the paper's tables, Fig. 5 and the plots."""
     from ..reports import paper as paper_report
+    from .progress import Progress
     out = Path(args.out)
-    paper_report.run(out, quick=args.quick)
+    paper_report.run(out, quick=args.quick, progress=Progress.for_args("paper", args))
     return 0
 
 
@@ -123,7 +124,8 @@ def _register_core(sub):
     p.set_defaults(func=cmd_modes)
     p = sub.add_parser("paper", help="reproduce the paper's tables and figures into a folder")
     p.add_argument("--out", default="out", help="output folder (default: out)")
-    p.add_argument("--quick", action="store_true", help="fewer speed-map points")
+    p.add_argument("--quick", action="store_true", help="fewer points of the Fig. 5 maps")
+    p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     p.set_defaults(func=cmd_paper)
     p = sub.add_parser("demo", help="main job end to end on the embedded default (config1)")
     p.add_argument("--out", default="out", help="output folder (default: out)")

@@ -17,7 +17,7 @@ class Progress:
     """A one-line progress bar on stderr: ``label [#####.....] done/total  elapsed``.
 
     Call it as ``progress(done, total)``; it redraws at most 10 times a second and ends the
-    line when done == total.
+    line when done == total. It writes to stderr only, so JSON or CSV on stdout stays clean.
     """
 
     def __init__(self, label: str, enabled: bool):
@@ -38,8 +38,9 @@ class Progress:
         self._last = now
         width = 30
         n = int(width * min(done, total) / total)
+        # done may be fractional (a speed map counts each pass over its speeds in part)
         sys.stderr.write(f"\r{self.label} [{'#' * n}{'.' * (width - n)}] "
-                         f"{done:g}/{total:g}  {now - self._start:.0f} s")
+                         f"{int(done)}/{int(total)}  {now - self._start:.0f} s")
         if done >= total:
             sys.stderr.write("\n")
         sys.stderr.flush()

@@ -62,7 +62,8 @@ def _plot(args) -> int:
         if unknown:
             raise SpecError([Problem("--result", "not a column of the results (known: "
                                      + ", ".join(df.columns) + ")", n) for n in unknown])
-    for p in plot_study(df, out, names):
+    from .progress import Progress
+    for p in plot_study(df, out, names, progress=Progress.for_args("study plot", args)):
         print(f"written {p}")
     return 0
 
@@ -83,6 +84,7 @@ def register(sub):
     p.add_argument("--workers", type=int, help="local cluster size (default: every core)")
     p.add_argument("--batch-size", type=int, help="samples per task (default: about four "
                    "batches per worker, at most 64, at most 400 batches)")
-    p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
+    p.add_argument("--progress", action="store_true",
+                   help="progress bar even when not a tty (a study and its plots)")
     p.add_argument("--result", action="append", help="plot: only this result (repeatable)")
     p.set_defaults(func=cmd_study)

@@ -36,20 +36,30 @@ def tables_text() -> tuple[str, dict]:
     return "\n\n".join(blocks), rows_by
 
 
-def run(out: Path, quick: bool = False) -> dict:
+def run(out: Path, quick: bool = False, progress=None) -> dict:
+    """Write the tables, the modes of configuration 1 and Fig. 5 into ``out``; print the
+    tables and where the files went. ``progress(done, 4)`` is called after each of the four
+    stages (tables, Fig. 5 map, and the two figures, which take most of the time); the text
+    is printed after the last, so that a progress bar on stderr ends before it."""
     from ..plot import results as plots
+    tick = progress or (lambda done, total: None)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    tick(0, 4)
     text, rows_by = tables_text()
     (out / "tables.txt").write_text(text + "\n")
-    print(text)
     (out / "modes_config1.json").write_text(json.dumps(modal_analysis(load("config1")).as_dict(),
                                                        indent=1))
+    tick(1, 4)
     kbar = np.logspace(-2, 2, 60 if quick else 200)
     maps = {r: frequency_map(r, kbar) for r in FIG5_RATIOS}
+    tick(2, 4)
     written = {"tables": out / "tables.txt", "modes": out / "modes_config1.json",
                "tables_png": out / "tables.png", "fig5": out / "fig5.png"}
     plots.plot_modes_table(rows_by, written["tables_png"])
+    tick(3, 4)
     plots.plot_fig5(maps, kbar, written["fig5"])
+    tick(4, 4)
+    print(text)
     print("\nwritten:\n" + "\n".join(f"  {k}: {v}" for k, v in written.items()))
     return written

@@ -239,7 +239,7 @@ def gyroscopic_modes(tx: Transmission, n_modes: int = 12, basis: int | None = No
 
 def campbell(tx: Transmission, speed_from_rpm: float, speed_to_rpm: float, points: int = 200,
              n_modes: int = 12, basis: int | None = None, mesh_harmonics: int = 3,
-             element_length: float | None = None) -> CampbellResult:
+             element_length: float | None = None, progress=None) -> CampbellResult:
     """Campbell diagram of a train between two input speeds [rpm].
 
     Parameters
@@ -255,6 +255,8 @@ def campbell(tx: Transmission, speed_from_rpm: float, speed_to_rpm: float, point
         Undamped modes in the reduction basis (default max(3 n_modes, 30)).
     mesh_harmonics : int
         Mesh-order lines 1..mesh_harmonics of every mesh.
+    progress : callable, optional
+        ``progress(done, points)``, called after each speed.
     """
     gm = gyroscopic_modes(tx, n_modes, basis, element_length)
     speeds = np.linspace(speed_from_rpm, speed_to_rpm, points)
@@ -263,6 +265,8 @@ def campbell(tx: Transmission, speed_from_rpm: float, speed_to_rpm: float, point
     Wi = np.empty((points, k))
     for i, s in enumerate(speeds):
         F[i], Wi[i] = gm.at(s * RPM, k)
+        if progress is not None:
+            progress(i + 1, points)
     lines = excitation_lines(tx, mesh_harmonics)
     return CampbellResult(speeds, F, Wi, lines, find_crossings(speeds, F, Wi, lines),
                           gm.omega.size, tx.name)

@@ -118,9 +118,11 @@ def _difference(q_small, hs_small, q_big, hs_big):
 
 
 def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep=None,
-                  statistics: dict | None = None, tolerance_solver=hb.SPEED_MAP_TOLERANCE):
+                  statistics: dict | None = None, tolerance_solver=hb.SPEED_MAP_TOLERANCE,
+                  progress=None):
     """r.m.s. of each output at each speed from the smallest set of ``family`` that meets its
-    tolerance.
+    tolerance. ``progress(k)``, when given, is called with the number of speeds settled after
+    each set (those that met the tolerance; after the last set, the rest).
 
     Returns
     -------
@@ -163,4 +165,6 @@ def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep
         estimate[pending] = e
         ok = e <= family.tolerance
         pending, q_prev, hs_prev = pending[~ok], q[~ok], hs
+        if progress is not None:
+            progress(int(ok.sum()) if pending.size and j < len(sets) - 1 else int(ok.size))
     return rms, set_index, estimate, estimate <= family.tolerance

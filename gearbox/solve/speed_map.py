@@ -169,6 +169,22 @@ def check_speeds(speeds) -> np.ndarray:
     return s
 
 
+class _Ticker:
+    """Progress of a map counted in speeds: each pass over the speeds (choosing the harmonic
+    sets, solving, the Floquet scan) moves a speed 1/passes of the way; ``progress(done,
+    total)`` gets the speeds done so far (a float) and the number of speeds."""
+
+    def __init__(self, progress, n: int, passes: int):
+        self.progress, self.n, self.passes, self.done = progress, n, max(passes, 1), 0.0
+
+    def __call__(self, speeds) -> None:
+        if self.progress is None:
+            return
+        self.done += speeds / self.passes
+        # the last pass ends on exactly n (the float sum may fall short by a rounding)
+        self.progress(min(self.done, self.n) if self.done < self.n - 1e-6 else self.n, self.n)
+
+
 @small_matrix_work
 def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
                       stability: dict | None = None, progress=None,
@@ -181,7 +197,8 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     ``<mesh>.force``, and with ``tx`` bearing forces). ``harmonics`` is a HarmonicSet, a
     sequence of orders, or a callable speed -> set. ``tracked``: ((label, base order), ...)
     of the order tracks (default with ``tx``: :func:`order_tracks.named_orders`).
-    ``progress(done, total)`` is called after each chunk of speeds.
+    ``progress(done, total)`` is called as the speeds are solved and scanned (``done``: speeds
+    done, a float that counts each pass over the speeds in part; ``total``: the speeds).
     """
     from .order_tracks import named_orders, output_map
     from .outputs import define_outputs
@@ -191,6 +208,9 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     if isinstance(harmonics, ConvergedSets):
         return _converged_map(system, speeds, harmonics, dofs, model=model, stability=stability,
                               progress=progress, chunk=chunk, tx=tx, tracked=tracked)
+    scanner, stability = _scanner(system, model, stability)
+    tick = progress if isinstance(progress, _Ticker) else \
+        _Ticker(progress, speeds.size, 1 + (scanner is not None))
     solved = system.time_averaged() if model == "LTI" else system
     outputs = define_outputs(tx, solved, dofs)
     if tracked is None:
@@ -214,7 +234,6 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     rms = np.empty((speeds.size, len(dofs)))
     stable = np.full(speeds.size, np.nan)
     mmax = np.full(speeds.size, np.nan)
-    scanner, stability = _scanner(system, model, stability)
     # shaft-order stiffness couples every harmonic: the map then uses the preconditioned
     # iterative solve to a stated residual (LU fallback); its statistics go with the result
     solver = {"tolerance": hb.SPEED_MAP_TOLERANCE, "iterative_solves": 0, "direct_fallbacks": 0,
@@ -231,12 +250,12 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
             _merge_statistics(solver, stats)
             rms[sel], order_rms[sel], mean[sel], unload[sel] = (
                 got["rms"], got["orders"], got["mean"], got["unloading"])
+            tick(sel.size)
         if scanner is not None:
             for j in js:
                 mmax[j] = scanner.max_multiplier(float(speeds[j]))
                 stable[j] = 1.0 if mmax[j] <= 1.0 + stability["tolerance"] else 0.0
-        if progress is not None:
-            progress(int(js[-1]) + 1, speeds.size)
+                tick(1)
     return SpeedMapResult(speeds, rms, dofs, tuple(tuple(s) for s in sets), index, stable, mmax,
                           model, stability if scanner is not None else None, solver,
                           units=tuple(o.unit for o in outputs),
@@ -272,13 +291,16 @@ def _converged_map(system, speeds, family, dofs, *, model, stability, progress, 
     est = np.empty(speeds.size)
     step = max(int(chunk), 1) * 5
     prep = hb.prepare(sys_)
+    # three passes over the speeds: choosing the sets, solving, the Floquet scan
+    scanned = stability is not None and model == "LTV"
+    tick = _Ticker(progress, speeds.size, 2 + scanned)
     for j0 in range(0, speeds.size, step):
         js = np.arange(j0, min(speeds.size, j0 + step))
         _, index[js], est[js], _ = converged_rms(sys_, speeds[js], family, idx, prep=prep,
-                                                 statistics=stats)
+                                                 statistics=stats, progress=tick)
     chosen = {float(f): family.sets[int(k)] for f, k in zip(speeds, index)}
     result = speed_map_of_system(system, speeds, lambda f: chosen[float(f)], dofs, model=model,
-                                 stability=stability, progress=progress, chunk=chunk, tx=tx,
+                                 stability=stability, progress=tick, chunk=chunk, tx=tx,
                                  tracked=tracked)
     accuracy = {"tolerance": family.tolerance, "estimate_factor": ESTIMATE_FACTOR,
                 "unconverged": int(np.sum(~(est <= family.tolerance))),

@@ -111,8 +111,9 @@ def plot_result(df, inputs, result: str, path: Path, title: str = "") -> Path:
     return path
 
 
-def plot_study(df, out_dir: Path, results=None) -> list:
-    """A PNG per kept numeric result (or per name in ``results``); returns the paths."""
+def plot_study(df, out_dir: Path, results=None, progress=None) -> list:
+    """A PNG per kept numeric result (or per name in ``results``); returns the paths.
+    ``progress(done, total)`` is called after each figure."""
     from .store import FIXED
     fixed = {n for n, _ in FIXED}
     inputs = [c for c in df.attrs.get("inputs", [])] or _inputs_of(df)
@@ -120,10 +121,14 @@ def plot_study(df, out_dir: Path, results=None) -> list:
                         and df[c].dtype.kind == "f"]
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
+    if progress is not None:
+        progress(0, len(names))
     for name in names:
         safe = "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in name)
         paths.append(plot_result(df, inputs, name, out_dir / f"{safe}.png",
                                  title=f"{df.attrs.get('name', '')}: {name}".strip(": ")))
+        if progress is not None:
+            progress(len(paths), len(names))
     return paths
 
 
