@@ -37,8 +37,10 @@ def cmd_log_recover(args) -> int:
 def cmd_log_plot(args) -> int:
     from ..io.run_read import load_run
     from ..plot.logs import plot_run
+    from .progress import Progress
     out = Path(args.out) if args.out else Path(args.log).with_suffix("")
-    for path in plot_run(load_run(args.log), out):
+    for path in plot_run(load_run(args.log), out,
+                         progress=Progress.for_args("log plot (figures)", args)):
         print(path)
     return 0
 
@@ -150,6 +152,7 @@ def register(sub) -> None:
                           "as PNG")
     q.add_argument("log", help="MCAP log")
     q.add_argument("--out", help="output folder (default: the log's name without .mcap)")
+    q.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     q.set_defaults(func=cmd_log_plot)
 
     p = sub.add_parser("replay", help="rebuild the model from a log, re-drive it, compare")

@@ -378,12 +378,13 @@ def _replay_speed_map(run: Run, system, progress=None):
     harmonics = sets[0] if len(sets) == 1 else (lambda s: lookup[float(s)])
     tracked = logged_tracked_orders(run)
     has_tracks = TOPIC_SPEED_MAP_ORDER_TRACKS in run.topics
-    if bool(tracked) != has_tracks:
-        raise LogError(f"{run.path}: " + ("solver_settings.tracked_orders names orders but the "
-                       f"log has no {TOPIC_SPEED_MAP_ORDER_TRACKS}" if tracked else
-                       f"the log has {TOPIC_SPEED_MAP_ORDER_TRACKS} but its solver settings "
-                       "name no tracked_orders"))
-    if tracked:
+    if has_tracks and not tracked:
+        raise LogError(f"{run.path}: the log has {TOPIC_SPEED_MAP_ORDER_TRACKS} but its solver "
+                       "settings name no tracked_orders")
+    if tracked and not has_tracks and run.status != "recovered":   # salvaged: may be lost
+        raise LogError(f"{run.path}: solver_settings.tracked_orders names orders but the log "
+                       f"has no {TOPIC_SPEED_MAP_ORDER_TRACKS}")
+    if has_tracks:
         _check_layout(run, TOPIC_SPEED_MAP_ORDER_TRACKS,
                       order_track_fields(dofs, [lab for lab, _ in tracked]), len(speeds))
         period = solver.get("period_revs")
@@ -410,12 +411,13 @@ def _replay_speed_map(run: Run, system, progress=None):
     replayed = np.column_stack([replayed[f] for f in data.field_names])
     comparisons = [compare_arrays(TOPIC_SPEED_MAP_POINTS, data.field_names, data.values,
                                   replayed)]
-    if tracked:
+    if has_tracks:
         logged = run.topic(TOPIC_SPEED_MAP_ORDER_TRACKS)
         replayed = np.column_stack([np.arange(len(speeds), dtype=float), result.speeds_hz,
                                     result.order_rms.reshape(len(speeds), -1)])
+        m = len(logged)                  # all of them, but in a salvaged log
         comparisons.append(compare_arrays(TOPIC_SPEED_MAP_ORDER_TRACKS, logged.field_names,
-                                          logged.values, replayed))
+                                          logged.values, replayed[:m]))
     return len(speeds), comparisons
 
 

@@ -146,6 +146,9 @@ class Run:
         if isinstance(period, bool) or not isinstance(period, int) or period < 1:
             raise LogError(f"{self.path}: solver_settings.period_revs must be an integer >= 1")
         order_rms = None
+        tracks = self.topics.get(TOPIC_SPEED_MAP_ORDER_TRACKS)
+        if tracked and self.status == "recovered" and (tracks is None or len(tracks) != len(data)):
+            tracked = []                 # salvaged: the tracks did not all survive
         if tracked:
             tracks = self.topic(TOPIC_SPEED_MAP_ORDER_TRACKS)
             want = order_track_fields(dofs, [lab for lab, _ in tracked])

@@ -148,16 +148,19 @@ def _steady_state(run: Run, out: Path) -> list[Path]:
     return [path]
 
 
-def _speed_map(run: Run, out: Path) -> list[Path]:
+def _speed_map(run: Run, out: Path, tick) -> list[Path]:
     """The logged map drawn by the same routines as a computed one (:mod:`gearbox.plot.results`):
     r.m.s. of every output, and the order tracks of each output when the log has them."""
     from .results import plot_order_tracks, plot_speed_maps
 
     result = run.speed_map()
+    total = 1 + (len(result.dofs) if result.order_labels else 0)
+    tick(0, total)
     label = f" ({run.description_label})" if run.description_label else ""
     path = out / "speed_map.png"
     plot_speed_maps({result.model: result}, path, f"speed map, {result.model} model{label}")
     written = [path]
+    tick(1, total)
     if result.order_labels:
         for name in result.dofs:
             safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in name)
@@ -165,15 +168,20 @@ def _speed_map(run: Run, out: Path) -> list[Path]:
             plot_order_tracks(result, path, f"order tracks of {name}, {result.model} model"
                               f"{label}", outputs=[name])
             written.append(path)
+            tick(len(written), total)
     return written
 
 
-def plot_run(run: Run, out_dir) -> list[Path]:
-    """Write the PNG figures of a run into ``out_dir``; returns their paths."""
+def plot_run(run: Run, out_dir, progress=None) -> list[Path]:
+    """Write the PNG figures of a run into ``out_dir``; returns their paths.
+    ``progress(done, total)`` is called as the figures are written."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if run.kind in ("transient", "fmu"):
-        return _transient(run, out)
-    if run.kind == "steady_state":
-        return _steady_state(run, out)
-    return _speed_map(run, out)
+    tick = progress or (lambda done, total: None)
+    if run.kind == "speed_map":
+        return _speed_map(run, out, tick)
+    tick(0, 1)
+    written = _transient(run, out) if run.kind in ("transient", "fmu") else \
+        _steady_state(run, out)
+    tick(1, 1)
+    return written
