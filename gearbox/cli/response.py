@@ -104,9 +104,10 @@ def cmd_speedmap(args) -> int:
               "([meshes.excitation], docs/excitation.md) and no --case was given", file=sys.stderr)
     for model, r in results.items():
         unstable = r.unstable_speeds_hz
+        gyro = ", with the gyroscopic term" if system.has_gyroscopic else ""
         print(f"{model}: {r.speeds_hz.size} speeds {r.speeds_hz[0]:g}-{r.speeds_hz[-1]:g} Hz "
               f"({r.speeds_hz[0] * 60:g}-{r.speeds_hz[-1] * 60:g} rpm), "
-              f"{_orders_text(r)} harmonic orders")
+              f"{_orders_text(r)} harmonic orders{gyro}")
         ok = r.stable != 0.0
         for i, name in enumerate(r.dofs):
             col = np.where(ok, r.rms[:, i], np.nan)
