@@ -138,6 +138,11 @@ def cmd_speedmap(args) -> int:
                   + (": " + ", ".join(f"{a:.4g}-{b:.4g} Hz" for a, b in ranges) if ranges else "")
                   + (f"; {r.stability['approximation']}" if r.stability.get("approximation")
                      else "") + ("; drawn apart, not part of the curves" if ranges else ""))
+            if r.unstable_intervals:
+                res = r.stability.get("resolution")
+                print("  unstable speed ranges (Floquet, edges bisected"
+                      + (f" to {res:g} of the speed" if res else "") + "): "
+                      + ", ".join(f"{a:.6g}-{b:.6g} Hz" for a, b in r.unstable_intervals))
         _warn_contact_loss(model, r)
     settings = {"description": label, "model_settings": base.as_dict(),
                 "mesh_harmonics": args.mesh_harmonics, "shaft_harmonics": args.shaft_harmonics,
@@ -150,6 +155,9 @@ def cmd_speedmap(args) -> int:
     if args.csv:
         _write_map_csv(args.csv, results)
         print(f"written {args.csv}")
+        ranges_csv = _write_ranges_csv(args.csv, results)
+        if ranges_csv is not None:
+            print(f"written {ranges_csv}")
     case = f", case {args.case}" if args.case else ""
     if args.plot:
         from ..plot.results import plot_speed_maps
@@ -207,6 +215,23 @@ def _write_map_csv(path, results) -> None:
         row += [_fmt(r.max_multiplier[j]) for r in results.values()]
         lines.append(",".join(row))
     Path(path).write_text("\n".join(lines) + "\n")
+
+
+def _write_ranges_csv(path, results):
+    """The bisected unstable speed ranges (not on the speed grid) beside the map's CSV, as
+    ``<name>_unstable_ranges.csv``: model, from, to [Hz], resolution (relative). None when no
+    model has a stability scan."""
+    scanned = [(m, r) for m, r in results.items() if r.stability is not None]
+    if not scanned:
+        return None
+    out = Path(path).with_name(Path(path).stem + "_unstable_ranges.csv")
+    lines = ["model,unstable from [Hz],unstable to [Hz],resolution [relative]"]
+    for m, r in scanned:
+        res = r.stability.get("resolution")
+        lines += [f"{m},{a!r},{b!r},{'' if res is None else repr(float(res))}"
+                  for a, b in r.unstable_intervals]
+    out.write_text("\n".join(lines) + "\n")
+    return out
 
 
 def cmd_response(args) -> int:

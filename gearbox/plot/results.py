@@ -110,6 +110,14 @@ def _stable_parts(result, values):
     return np.where(bad, np.nan, values), bad
 
 
+def _shade_unstable(ax, result, prefix: str = "") -> None:
+    """The bisected unstable speed ranges (``unstable_intervals``) as light red bands: they
+    hold tongues narrower than the grid too."""
+    for k, (a, b) in enumerate(getattr(result, "unstable_intervals", ()) or ()):
+        ax.axvspan(a, b, color="red", alpha=0.15, lw=0,
+                   label=f"{prefix}unstable speed range (Floquet)" if k == 0 else None)
+
+
 def draw_speed_map(result, ax=None, label: str = "", dofs=None):
     """r.m.s. against speed, log-log (paper Figs. 16-17), one line per output.
 
@@ -129,6 +137,7 @@ def draw_speed_map(result, ax=None, label: str = "", dofs=None):
             ax.loglog(result.speeds_hz[bad], result.rms_of(dof)[bad], "rx", ms=4,
                       label=f"{prefix}parametrically unstable (no steady state)")
         _mark_contact_loss(ax, result, dof, result.rms_of(dof))
+    _shade_unstable(ax, result, prefix)
     ax.set_xlabel("reference-gear speed [Hz]")
     units = sorted({_unit_of(result, d) for d in names})
     ax.set_ylabel(f"r.m.s. of the dynamic part [{' or '.join(units)}]")
@@ -166,6 +175,7 @@ def draw_order_tracks(result, output: str, ax=None, top: int | None = 6):
         ax.loglog(result.speeds_hz[bad], result.rms[bad, i], "rx", ms=4,
                   label="parametrically unstable (no steady state)")
     _mark_contact_loss(ax, result, output, result.rms[:, i])
+    _shade_unstable(ax, result)
     ax.set_xlabel("reference-gear speed [Hz]")
     ax.set_ylabel(f"r.m.s. of {output} [{unit}]")
     ax.grid(True, which="both", alpha=0.3)

@@ -24,7 +24,7 @@ from . import harmonic_balance as hb
 from .converged import DEFAULT_TOLERANCE, ESTIMATE_FACTOR, ConvergedSets, converged_rms
 from .harmonic_sets import paper_harmonic_set
 
-DEFAULT_STABILITY = {"method": "collocation", "tolerance": 1e-6}
+DEFAULT_STABILITY = {"method": "collocation", "tolerance": 1e-6, "resolution": 1e-4}
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,11 @@ class SpeedMapResult:
     accuracy : dict or None
         ``tolerance``, ``estimate_factor``, ``unconverged`` (speeds whose last set did not meet
         the tolerance) and the set ``labels`` of an accuracy-driven map
+    unstable_intervals : tuple of (start, end) [Hz]
+        Parametrically unstable speed ranges found by the Floquet scan, independent of the
+        grid: each edge bisected on the exact max |mu| to ``stability["resolution"]``
+        (relative speed), each end on the stable side of its edge; a range that reaches the
+        first or last map speed ends there. Includes tongues between map speeds.
     """
 
     speeds_hz: np.ndarray
@@ -64,6 +69,7 @@ class SpeedMapResult:
     period_revs: int = 1
     error_estimate: np.ndarray | None = None
     accuracy: dict | None = None
+    unstable_intervals: tuple = ()
 
     def rms_of(self, dof: str) -> np.ndarray:
         """r.m.s. column of one output (DOF or any name of :mod:`gearbox.solve.outputs`)."""
@@ -102,7 +108,8 @@ class SpeedMapResult:
         return self.speeds_hz[self.stable == 0.0]
 
     def unstable_ranges(self) -> list:
-        """[(first, last) speed [Hz]] of each run of consecutive unstable map points."""
+        """[(first, last) speed [Hz]] of each run of consecutive unstable map points (map
+        speeds only; :attr:`unstable_intervals` has the bisected ranges)."""
         bad = np.flatnonzero(self.stable == 0.0)
         if bad.size == 0:
             return []
@@ -137,7 +144,8 @@ class SpeedMapResult:
                 "static_load": dict(zip(self.dofs, self.static_loads)),
                 "contact_loss": {k: v.tolist() for k, v in self.contact_loss().items()},
                 "error_estimate": None if self.error_estimate is None
-                else clean(self.error_estimate), "accuracy": self.accuracy}
+                else clean(self.error_estimate), "accuracy": self.accuracy,
+                "unstable_intervals": [[float(a), float(b)] for a, b in self.unstable_intervals]}
 
 
 def speed_grid(start_hz: float, stop_hz: float, points: int, spacing: str = "log") -> np.ndarray:
@@ -251,11 +259,20 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
             rms[sel], order_rms[sel], mean[sel], unload[sel] = (
                 got["rms"], got["orders"], got["mean"], got["unloading"])
             tick(sel.size)
-        if scanner is not None:
-            for j in js:
-                mmax[j] = scanner.max_multiplier(float(speeds[j]))
-                stable[j] = 1.0 if mmax[j] <= 1.0 + stability["tolerance"] else 0.0
-                tick(1)
+    intervals = ()
+    if scanner is not None:
+        # all speeds at once: the cheap pass is batched over them, and tongues between them
+        # are looked for and bisected (gearbox.solve.floquet_scan)
+        fs = scanner.scan(speeds, tolerance=stability["tolerance"],
+                          resolution=stability["resolution"], progress=tick)
+        mmax, stable = fs.max_multiplier, fs.stable
+        intervals = tuple((float(a), float(b)) for a, b in fs.ranges)
+        stability = {**stability, "exact_evaluations": int(fs.evaluations),
+                     "predicted_tongues": int(fs.predicted),
+                     "exact_speeds": int(np.sum(fs.exact))}
+        if scanner.method == "collocation":
+            # the flags are exact; the cheap pass's approximation is not what they report
+            stability.pop("approximation", None)
     return SpeedMapResult(speeds, rms, dofs, tuple(tuple(s) for s in sets), index, stable, mmax,
                           model, stability if scanner is not None else None, solver,
                           units=tuple(o.unit for o in outputs),
@@ -263,7 +280,7 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
                           order_base=tuple(int(k) for _, k in tracked), order_rms=order_rms,
                           mean=mean, unloading=unload, kinds=tuple(o.kind for o in outputs),
                           static_loads=tuple(o.static_load for o in outputs),
-                          period_revs=system.period_revs)
+                          period_revs=system.period_revs, unstable_intervals=intervals)
 
 
 def _scanner(system, model, stability):
@@ -272,8 +289,6 @@ def _scanner(system, model, stability):
     from .stability import FloquetScanner
     stability = {**DEFAULT_STABILITY, **stability}
     scanner = FloquetScanner(system, method=stability["method"])
-    if scanner.approximation:
-        stability["approximation"] = scanner.approximation
     return scanner, stability
 
 

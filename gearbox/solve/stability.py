@@ -23,6 +23,14 @@ so in :attr:`FloquetScanner.approximation`: the shaft-order terms are a small mo
 mesh-order variation that drives the principal instabilities. ``method="shooting"`` is always
 exact over the full period.
 
+A speed map does not use :meth:`FloquetScanner.max_multiplier` speed by speed but
+:meth:`FloquetScanner.scan`: the cheap one-mesh-cycle scan of each uncoupled class of modes, the
+exact multipliers over the whole period where the flag can differ from it (unstable speeds,
+their neighbours, tongues a first-order estimate predicts between the map's speeds), and the
+edges of each unstable range bisected to a stated resolution (:mod:`gearbox.solve.floquet_scan`).
+Its flags are exact; :attr:`FloquetScanner.approximation` describes only
+:meth:`~FloquetScanner.max_multiplier` and :meth:`~FloquetScanner.multipliers`.
+
 Rigid modes have multiplier 1 (the free rotation is neutrally stable); modes that the meshes do
 not touch are undamped and have |mu| = 1 too, so "stable" means |mu| <= 1 + tolerance.
 """
@@ -36,6 +44,7 @@ from ..core.errors import Problem, SpecError
 from ..core.threads import small_matrix_work
 from ..model.system import LTVSystem
 from ..transient.methods import create_stepper
+from .floquet_scan import DEFAULT_RESOLUTION, ExactFloquet, FloquetScan
 from .shooting import floquet_multipliers, minimal_period
 
 METHODS = ("collocation", "shooting")
@@ -90,6 +99,65 @@ class FloquetScanner:
             raise SpecError([Problem("speed_hz", "must be finite and > 0 [Hz]", speed_hz)])
         P = minimal_period(self._scanned, f, include_force=False)
         return self._stepper.transition_matrix(P, f)
+
+    @small_matrix_work
+    def exact_multipliers(self, speed_hz: float) -> np.ndarray:
+        """All multipliers over the whole stiffness period at a speed [Hz], by decreasing
+        modulus, never from the mesh-periodic part: the uncoupled classes of modes each as the
+        product of its sub-step maps over the period (``"collocation"``), or DOP853
+        (``"shooting"``, elastic modes only)."""
+        f = float(speed_hz)
+        if not (np.isfinite(f) and f > 0):
+            raise SpecError([Problem("speed_hz", "must be finite and > 0 [Hz]", speed_hz)])
+        if self.method == "shooting":
+            return floquet_multipliers(self.system, f, rtol=self.rtol)
+        return self._exact_floquet().multipliers(f)
+
+    @small_matrix_work
+    def scan(self, speeds_hz, *, tolerance: float = 1e-6,
+             resolution: float = DEFAULT_RESOLUTION, progress=None) -> FloquetScan:
+        """Exact stability flags at many speeds [Hz] and the unstable ranges with edges
+        bisected to ``resolution`` (relative speed), :func:`gearbox.solve.floquet_scan.scan`.
+        ``"shooting"``: DOP853 at every speed, ranges as runs of the given speeds (no
+        refinement). ``progress(k)`` is called with the number of speeds done."""
+        problems = []
+        if not (isinstance(tolerance, (int, float)) and np.isfinite(tolerance)
+                and tolerance >= 0):
+            problems.append(Problem("stability.tolerance", "must be a finite number >= 0",
+                                    tolerance))
+        if not (isinstance(resolution, (int, float)) and 0 < resolution < 0.1):
+            problems.append(Problem("stability.resolution", "must be in (0, 0.1) (relative)",
+                                    resolution))
+        if problems:
+            raise SpecError(problems)
+        if self.method == "collocation":
+            ef = self._exact_floquet()
+            ef.tolerance = float(tolerance)
+            for cl in ef.classes:
+                cl.tol = float(tolerance)
+            return ef.scan(speeds_hz, resolution=resolution, progress=progress)
+        f = np.asarray(speeds_hz, dtype=float)
+        mmax = np.empty(f.size)
+        for j, x in enumerate(f):
+            mmax[j] = self.max_multiplier(float(x))
+            if progress is not None:
+                progress(1)
+        stable = np.where(mmax <= 1.0 + tolerance, 1.0, 0.0)
+        o = np.argsort(f)
+        ranges, start = [], None
+        for i, j in enumerate(o):
+            if stable[j] == 0.0 and start is None:
+                start = float(f[j])
+            if stable[j] == 0.0 and (i + 1 == o.size or stable[o[i + 1]] != 0.0):
+                ranges.append((start, float(f[j])))
+                start = None
+        return FloquetScan(f, mmax, stable, np.ones(f.size, dtype=bool), ranges, 0.0,
+                           f.size, 0)
+
+    def _exact_floquet(self) -> ExactFloquet:
+        if getattr(self, "_exact", None) is None:
+            self._exact = ExactFloquet(self.system)
+        return self._exact
 
     def _collocation(self, speed_hz: float) -> np.ndarray:
         return np.linalg.eigvals(self.monodromy(speed_hz))
