@@ -89,9 +89,10 @@ def test_case_iv_ltv_far_above_lti(tx):
     """Case IV: LTI underestimates in the primary and superharmonic ranges (parametric effects).
 
     The paper reports up to two orders of magnitude. Here the largest factors (x10 and more)
-    occur exactly where the Floquet scan flags a parametric instability (24.0-24.5 Hz, where
-    f_m meets f_n2 with a periodic stiffness): there harmonic balance still returns a number,
-    but no steady state exists. On stable speeds LTV still exceeds LTI clearly."""
+    occur at the parametric instability the Floquet scan flags (23.92-24.50 Hz, where f_m
+    meets f_n2 with a periodic stiffness): inside, harmonic balance still returns a number but
+    no steady state exists; at its edge the steady state exists and is near-resonant. On
+    stable speeds LTV still exceeds LTI clearly."""
     speeds = np.concatenate([np.arange(22.5, 24.6, 0.25), np.arange(40.5, 43.1, 0.25)])
     r = {m: speed_map(tx, ModelSettings(model=m, case="IV"), speeds, DOF, shaft_harmonics=2,
                       stability=(m == "LTV")) for m in ("LTI", "LTV")}
@@ -102,7 +103,15 @@ def test_case_iv_ltv_far_above_lti(tx):
     assert ratio[prim].max() > 1.5, ratio
     flagged = ~ok
     assert np.all((speeds[flagged] >= 23.9) & (speeds[flagged] <= 24.6)), speeds[flagged]
-    assert ratio[flagged].max() > 10.0, ratio
+    # the x10+ factors sit at the tongue: with the exact whole-period multipliers 24.5 Hz,
+    # 0.003 Hz above the bisected upper edge (|mu| = 0.46 over the period, converged in the
+    # step), is stable and near-resonant (a multiplier close to 1 makes (I - Phi)^-1 large);
+    # the mesh-periodic part of the stiffness had flagged it
+    (lo, hi), = r["LTV"].unstable_intervals
+    assert 23.9 <= lo < 24.0 and 24.45 < hi < 24.5
+    edge = (speeds >= lo - 0.01) & (speeds <= hi + 0.01)
+    assert ratio[edge].max() > 10.0, ratio
+    assert ok[speeds == 24.5].all() and ratio[speeds == 24.5][0] > 10.0
 
 
 def test_principal_parametric_instability_flagged(tx, fn):
