@@ -32,6 +32,26 @@ def test_a_full_mass_matrix_gives_the_same_frequencies_as_the_diagonal_path():
     assert split.elastic_omega2[0] == pytest.approx(5e6 * (1 / 2.0 + 1 / 3.0), rel=1e-10)
 
 
+@pytest.mark.parametrize("full_mass", [False, True])
+def test_a_light_node_on_a_stiff_spring_does_not_make_a_real_mode_rigid(full_mass):
+    """The free two-mass chain next to a 1 g node on a 1e14 N/m spring (omega^2 = 1e17, so
+    RIGID_TOL of it is above the chain's 4.2e6 rad^2/s^2): still one rigid mode, and the
+    chain's closed-form frequency elastic (a shaft end node on a stiff bearing does this to a
+    Craig-Bampton system with a high cut-off)."""
+    M2, K2 = two_masses()
+    M = np.diag([2.0, 3.0, 1e-3])
+    K = np.zeros((3, 3))
+    K[:2, :2] = K2
+    K[2, 2] = 1e14
+    if full_mass:
+        T = np.array([[1.0, 0.3, 0.0], [-0.2, 1.1, 0.1], [0.0, 0.05, 1.0]])
+        M, K = T.T @ M @ T, T.T @ K @ T
+    split = modal_split(M, K)
+    assert split.n_rigid == 1 and split.omega2[0] == 0.0
+    assert split.elastic_omega2[0] == pytest.approx(5e6 * (1 / 2.0 + 1 / 3.0), rel=1e-8)
+    assert split.elastic_omega2[1] == pytest.approx(1e17, rel=1e-6)
+
+
 def test_an_indefinite_stiffness_is_an_error_naming_its_dofs_not_a_rigid_mode():
     M = np.eye(3)
     K = np.diag([4.0, -1.0, 9.0])

@@ -16,6 +16,12 @@ from ..core.errors import Problem, SolverError, SpecError
 #: eigenvalue / largest eigenvalue below which a mode is rigid (and above minus which a
 #: negative eigenvalue is rounding, not an indefinite stiffness)
 RIGID_TOL = 1e-9
+#: eigenvalue / largest eigenvalue below which a mode is rigid whatever its strain energy: the
+#: rounding of eigh is about n eps of the largest (5.6e-14 at 252 DOF; below 1e-14 measured)
+ROUNDING_TOL = 1e-12
+#: strain energy / the stiffness it strains above which a mode between ROUNDING_TOL and
+#: RIGID_TOL of the largest eigenvalue is elastic
+ELASTIC_ENERGY_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,9 @@ class ModalSplit:
 
 def modal_split(M: np.ndarray, K: np.ndarray, dof_names=None) -> ModalSplit:
     """Rigid and elastic modes of the symmetric pencil (K - omega^2 M) phi = 0 (eq. 30).
+
+    A mode is rigid when its eigenvalue is below RIGID_TOL of the largest and, unless it is
+    below ROUNDING_TOL of it, its strain energy is rounding (:func:`_still_rigid`).
 
     Parameters
     ----------
@@ -117,9 +126,39 @@ def modal_split(M: np.ndarray, K: np.ndarray, dof_names=None) -> ModalSplit:
     if lam[0] < -RIGID_TOL * top:
         raise SolverError(_indefinite_message(lam, phi, M, top, dof_names))
     rigid = lam < RIGID_TOL * top
+    if rigid.any():
+        rigid = _still_rigid(K, lam, phi, rigid, top)
     n_rigid = int(rigid.sum())
+    if n_rigid and not rigid[:n_rigid].all():
+        order = np.argsort(~rigid, kind="stable")        # rigid first, each group ascending
+        lam, phi, rigid = lam[order], phi[:, order], rigid[order]
     omega2 = np.where(rigid, 0.0, lam)
     return ModalSplit(omega2, phi, n_rigid)
+
+
+def _still_rigid(K, lam, phi, rigid, top) -> np.ndarray:
+    """The candidates of the eigenvalue rule that stay rigid.
+
+    A light node on a stiff spring (a shaft's end node on a 1e14 N/m bearing, kept by a
+    Craig-Bampton reduction with a high cut-off) makes the largest eigenvalue so large that
+    RIGID_TOL of it is the eigenvalue of a real mode of hundreds of Hz (4e-11 to 1e-9 of the
+    largest measured). A rigid mode's eigenvalue is rounding, below ROUNDING_TOL of the largest
+    (1e-14 measured); between the two, a mode is rigid only when its strain energy is rounding
+    against the stiffnesses it strains, |phi^T K phi| <= ELASTIC_ENERGY_TOL |phi|^T |K| |phi|
+    (a real mode strains its springs: 1e-2 to 1 measured; a rigid one 1e-9 or less). The ratio
+    alone would not do: a DOF whose stiffness entries are themselves rounding (an unsupported
+    axial DOF) has a ratio near 1 and a rounding eigenvalue.
+    """
+    k = np.flatnonzero(rigid & (lam > ROUNDING_TOL * top))
+    if k.size == 0:
+        return rigid
+    p = phi[:, k]
+    U = ((K @ p) * p).sum(0)
+    a = np.abs(p)
+    scale = ((np.abs(K) @ a) * a).sum(0)
+    out = rigid.copy()
+    out[k[np.abs(U) > ELASTIC_ENERGY_TOL * scale]] = False
+    return out
 
 
 def _indefinite_message(lam, phi, M, top, dof_names) -> str:
