@@ -250,13 +250,13 @@ def shaft_matrix(shaft: Shaft) -> tuple[list, np.ndarray]:
     """Condensed, calibrated stiffness of one shaft on its bearings onto its gears."""
     if shaft.model == "timoshenko":
         # a shaft with mass has no stiffness-only condensation onto the gears: refuse rather
-        # than silently drop its inertia (gearbox.model.rotor keeps its nodes)
-        raise SpecError([Problem(f"shafts.{shaft.name}.model", "the 6-DOF-per-gear model (time-"
-                                 "varying solvers, FMU) needs the massless readings 'fe' or "
-                                 "'paper'; a 'timoshenko' shaft keeps its nodes: use `gearbox "
-                                 "modes`, `gearbox campbell`, or gearbox.model.reduction."
-                                 "build_reduced_system for the time-varying solvers",
-                                 shaft.model)])
+        # than silently drop its inertia (gearbox.model.rotor keeps its nodes, and
+        # gearbox.model.settings.build reduces them by Craig-Bampton)
+        raise SpecError([Problem(f"shafts.{shaft.name}.model", "the massless 6-DOF-per-gear "
+                                 "assembly (build_system, the paper's reduced 3-DOF pair model) "
+                                 "needs the readings 'fe' or 'paper'; a 'timoshenko' shaft keeps "
+                                 "its nodes: gearbox.model.settings.build reduces them by "
+                                 "Craig-Bampton for the time-varying solvers", shaft.model)])
     gears, K = shaft_paper(shaft) if shaft.model == "paper" else shaft_fe_condensed(shaft)
     return gears, apply_scale(shaft, K)
 

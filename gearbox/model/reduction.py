@@ -17,10 +17,11 @@ is an upper bound of the full one, and modes well below the cut-off are accurate
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..core.threads import small_matrix_work
 from .assembly import DOF_LABELS, mesh_terms
 from .description import Transmission
 from .kinematics import common_period_revs, speed_ratios
@@ -119,24 +120,41 @@ def craig_bampton(tx: Transmission, cutoff_hz: float = DEFAULT_CUTOFF_HZ,
                         cutoff_hz=float(cutoff_hz), rotor=rotor)
 
 
+@dataclass(frozen=True)
+class ReducedSystem(LTVSystem):
+    """An LTV system on Craig-Bampton coordinates, with the reduction it came from.
+
+    The equations of motion are those of :class:`~gearbox.model.system.LTVSystem`; the extra
+    field lets outputs at shaft nodes (bearing forces) be recovered, q_full = T q, and says
+    which cut-off built it. ``dataclasses.replace`` (e.g. :meth:`LTVSystem.time_averaged`)
+    keeps it.
+    """
+
+    reduction: ReducedRotor | None = field(default=None, compare=False, repr=False)
+
+
+@small_matrix_work
 def build_reduced_system(tx: Transmission, mesh_functions: dict | None = None,
                          cutoff_hz: float = DEFAULT_CUTOFF_HZ,
-                         element_length: float | None = None) -> LTVSystem:
+                         element_length: float | None = None) -> ReducedSystem:
     """The LTV system (eq. 29) of a train with FE shafts on its Craig-Bampton coordinates.
 
     The gears' 6 DOFs come first in gear order with the names of the massless model, so
     torques, mesh compressions and gear outputs are where they always are; the shaft modal
     coordinates follow. M is not diagonal. The gyroscopic term is not part of the LTV system.
-    ``mesh_functions`` as in :func:`gearbox.model.assembly.build_system`.
+    ``mesh_functions`` as in :func:`gearbox.model.assembly.build_system`. One BLAS thread
+    (:func:`gearbox.core.threads.small_matrix_work`): the eigenvectors of the shaft modes enter
+    the matrices, so a host process's thread count must not change their last bits (a replay
+    rebuilds the same system).
     """
     red = craig_bampton(tx, cutoff_hz, element_length)
     ratios = speed_ratios(tx)
     N = common_period_revs(ratios)
     terms = mesh_terms(tx, mesh_functions, N, lambda m: red.rotor.mesh_rows[m.name][0] @ red.T)
-    return LTVSystem(dof_names=red.dof_names, M=red.M, K_support=red.K_support,
-                     meshes=tuple(terms), period_revs=N,
-                     speed_ratios=np.array([float(ratios[g]) for g in tx.gear_names]),
-                     gear_names=tx.gear_names, reference_gear=tx.reference)
+    return ReducedSystem(dof_names=red.dof_names, M=red.M, K_support=red.K_support,
+                         meshes=tuple(terms), period_revs=N,
+                         speed_ratios=np.array([float(ratios[g]) for g in tx.gear_names]),
+                         gear_names=tx.gear_names, reference_gear=tx.reference, reduction=red)
 
 
 def truncation_error(tx: Transmission, cutoff_hz: float = DEFAULT_CUTOFF_HZ, up_to_hz=None,

@@ -11,6 +11,11 @@ the same system from the same inputs:
 
 ``case`` applies one of the paper's Table 5 cases to every mesh instead of the description's
 own excitation (see :func:`gearbox.excitation.functions.paper_case`).
+
+A train with a ``"timoshenko"`` shaft (shaft nodes with mass, :mod:`gearbox.model.rotor`) is
+reduced by Craig-Bampton onto its gears' 6 DOFs plus the shafts' fixed-interface modes below
+``shaft_cutoff_hz`` (:mod:`gearbox.model.reduction`), so every solver gets an LTVSystem with the
+gear DOFs first and named as for massless shafts; the shafts' modal coordinates follow.
 """
 from __future__ import annotations
 
@@ -26,6 +31,8 @@ from ..excitation.types import MeshKinematics
 from .assembly import build_system, contact_ratio, mesh_base_orders
 from .description import Mesh, Transmission
 from .kinematics import operating_geometry
+from .reduction import DEFAULT_CUTOFF_HZ, build_reduced_system
+from .rotor import has_shaft_nodes
 
 MODELS = ("LTV", "LTI")
 CASES = ("I", "II", "III", "IV")
@@ -51,6 +58,12 @@ class ModelSettings:
         so less). The paper's LDP curves (Fig. 8) give no amplitude. With 0.4 and c_d = 1e-5 s
         configuration 1 has its principal parametric instability near 27 f_s = 2 f_n2
         (47.8-49.3 Hz); with 0.2 the damping suppresses it.
+    shaft_cutoff_hz : float
+        Trains with ``"timoshenko"`` shafts: the fixed-interface modes of each shaft below this
+        frequency are kept by the Craig-Bampton reduction [Hz]; 0 keeps none (Guyan: the shaft
+        mass condensed statically onto the gears), ``inf`` every one (exact, the full FE size).
+        Ignored for massless shafts. Default :data:`gearbox.model.reduction.DEFAULT_CUTOFF_HZ`
+        (20 kHz; docs/model.md §3 says why).
     """
 
     model: str = "LTV"
@@ -59,6 +72,7 @@ class ModelSettings:
     n_mesh_harmonics: int = 3
     n_shaft_harmonics: int = 4
     stiffness_variation: float = 0.4
+    shaft_cutoff_hz: float = DEFAULT_CUTOFF_HZ
 
     def problems(self) -> list:
         out = []
@@ -78,13 +92,18 @@ class ModelSettings:
         v = self.stiffness_variation
         if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v < 1):
             out.append(Problem("stiffness_variation", "must be in [0, 1)", v))
+        v = self.shaft_cutoff_hz
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:
+            out.append(Problem("shaft_cutoff_hz", "must be a number >= 0 [Hz] (inf keeps every "
+                               "shaft mode)", v))
         return out
 
     def as_dict(self) -> dict:
         return {"model": self.model, "damping": self.damping, "case": self.case,
                 "n_mesh_harmonics": self.n_mesh_harmonics,
                 "n_shaft_harmonics": self.n_shaft_harmonics,
-                "stiffness_variation": self.stiffness_variation}
+                "stiffness_variation": self.stiffness_variation,
+                "shaft_cutoff_hz": self.shaft_cutoff_hz}
 
 
 def mesh_kinematics(tx: Transmission, mesh: Mesh):
@@ -151,7 +170,9 @@ def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None
 
     Needs no file access: excitation tables are read when the description is loaded
     (:func:`gearbox.model.validation.transmission_from_dict`). ``base_dir`` is accepted for
-    callers of earlier versions and not used.
+    callers of earlier versions and not used. With a ``"timoshenko"`` shaft the system is the
+    Craig-Bampton reduced one (:class:`gearbox.model.reduction.ReducedSystem`, cut-off
+    ``settings.shaft_cutoff_hz``).
     """
     settings = settings or ModelSettings()
     problems = settings.problems()
@@ -160,7 +181,11 @@ def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None
     if settings.damping is not None:
         tx = replace(tx, meshes=tuple(replace(m, damping=float(settings.damping))
                                       for m in tx.meshes))
-    system = build_system(tx, mesh_functions_of(tx, settings))
+    functions = mesh_functions_of(tx, settings)
+    if has_shaft_nodes(tx):
+        system = build_reduced_system(tx, functions, float(settings.shaft_cutoff_hz))
+    else:
+        system = build_system(tx, functions)
     if settings.model == "LTI":
         system = system.time_averaged()
     return system
