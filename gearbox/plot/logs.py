@@ -113,11 +113,12 @@ def _log_lines(ax, x, y, style="-", **kw):
 
 def _steady_state(run: Run, out: Path) -> list[Path]:
     """Time histories and spectra of the largest DOFs, translations [m] and rotations [rad] on
-    separate axes."""
+    separate axes (a reduced system's shaft modal coordinates are neither: not drawn)."""
     st = run.steady_state()
     rms = st.rms()
-    groups = [("translations", "m", [i for i, d in enumerate(st.dof_names) if ".theta_" not in d]),
-              ("rotations", "rad", [i for i, d in enumerate(st.dof_names) if ".theta_" in d])]
+    tails = [d.rpartition(".")[2] for d in st.dof_names]
+    groups = [("translations", "m", [i for i, t in enumerate(tails) if t in ("x", "y", "z")]),
+              ("rotations", "rad", [i for i, t in enumerate(tails) if t.startswith("theta_")])]
     # the largest four of each kind; DOFs below 1e-6 of the largest are rounding (a spur pair
     # has no axial response), drawn they would stretch the log axis over tens of decades
     groups = [(name, unit, [i for i in sorted(idx, key=lambda i: -rms[i])[:4]

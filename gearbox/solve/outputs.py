@@ -4,19 +4,26 @@ Every output is a linear map of the state and the excitation with angle-periodic
 
     y(theta, t) = sum_j c_j(theta) r_j . q^(p_j)(t) + d(theta),
 
-``r_j`` a constant row over the DOFs, ``p_j`` the time derivative (0 or 1), ``c_j`` and ``d``
+``r_j`` a constant row over the DOFs, ``p_j`` the time derivative (0, 1, or 2 for the shaft nodes of a reduced system), ``c_j`` and ``d``
 :class:`~gearbox.core.fourier.FourierSeries` over the common period. So the harmonics of an
 output follow exactly from those of the response: Y_n = sum_j sum_m c_j,m (i (n-m) w0)^p r_j
 Q_(n-m) + d_n, a finite convolution (no sampling, no aliasing). Names:
 
-- ``<gear>.<x|y|z|theta_x|theta_y|theta_z>``: a DOF [m, rad];
+- ``<gear>.<x|y|z|theta_x|theta_y|theta_z>``: a DOF [m, rad]; on a reduced system also
+  ``<shaft>.mode<k>``, a shaft's mass-normalised fixed-interface modal coordinate [m kg^0.5];
 - ``<mesh>.dte``: dynamic transmission error w0 q - e at the contact-line centre [m];
 - ``<mesh>.force``: dynamic mesh force a0 (w0 q - e) + a1 w1 q + c_d (a0 w0 q' + a1 w1 q') [N],
   the formula of the time steppers (:func:`gearbox.transient.stepper.mesh_outputs`);
 - ``<shaft>.bearing<k>.force_<x|y|z>``: force of bearing k (description order) into the housing,
   along global X, Y, Z [N]: the bearing spring times the shaft's displacement at the bearing.
 
-Bearing forces. "fe" shafts: the bearing-node displacements of the massless Euler shaft follow
+Bearing forces. "timoshenko" shafts (shaft nodes with mass, solved on the Craig-Bampton
+coordinates of :func:`gearbox.model.settings.build`): the bearing is a spring at its node
+(docs/model.md §3), so its force is diag(K_b1, K_b2, K_b3) times the node's displacement,
+recovered from the reduced solution through the reduction's T and the nodes' own equation of
+motion, u = A q + B q'' (:mod:`gearbox.solve.node_recovery`: the mode-acceleration recovery,
+two orders of magnitude closer to the unreduced model than T q alone at a stiff bearing); the
+output then has a term in q'' (derivative 2). "fe" shafts: the bearing-node displacements of the massless Euler shaft follow
 from its gear-node displacements by the same static condensation that gives the shaft matrix
 (:func:`gearbox.model.assembly.shaft_fe_condensed`); the shaft's ``stiffness_scale`` factors are
 not applied to them (they calibrate terms of the condensed matrix, which has no bearing nodes).
@@ -33,15 +40,27 @@ import numpy as np
 
 from ..core.errors import Problem, SpecError
 from ..core.fourier import FourierSeries
-from ..model.assembly import gear_dofs, shaft_fe_nodes, shaft_matrix
+from ..model.assembly import dof_names, gear_dofs, shaft_fe_nodes, shaft_matrix
 from ..model.description import Shaft, Transmission
+from ..model.rotor import FE_MODELS
 from ..model.system import LTVSystem
+from .node_recovery import accelerations, node_rows
 
 __all__ = ["OutputTerm", "Output", "OutputHarmonics", "output_names", "define_outputs",
            "steady_outputs", "evaluate_outputs",
-           "output_harmonics", "bearing_force_rows"]
+           "output_harmonics", "bearing_force_rows", "bearing_force_terms", "needs_accelerations",
+           "accelerations"]
 
 _AXES = ("x", "y", "z")
+
+
+def dof_unit(name: str) -> str:
+    """Unit of a DOF: rad for rotations, m kg^0.5 for a shaft's mass-normalised modal
+    coordinate (``<shaft>.mode<k>`` of a reduced system), else m."""
+    tail = name.rpartition(".")[2]
+    if tail.startswith("theta_"):
+        return "rad"
+    return "m kg^0.5" if tail.startswith("mode") else "m"
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,8 +132,7 @@ def define_outputs(tx: Transmission | None, system: LTVSystem, names) -> tuple:
         if name in system.dof_names:
             row = np.zeros(n)
             row[system.dof_names.index(name)] = 1.0
-            unit = "rad" if ".theta_" in name else "m"
-            out.append(Output(name, unit, (OutputTerm(one, row),), zero, "dof"))
+            out.append(Output(name, dof_unit(name), (OutputTerm(one, row),), zero, "dof"))
             continue
         head, _, tail = name.rpartition(".")
         if head in meshes and tail in ("dte", "force"):
@@ -132,10 +150,11 @@ def define_outputs(tx: Transmission | None, system: LTVSystem, names) -> tuple:
             continue
         shaft, bearing, comp = name.split(".")
         if shaft not in bearings:
-            bearings[shaft] = bearing_force_rows(tx, next(s for s in tx.shafts
-                                                          if s.name == shaft))
-        row = bearings[shaft][int(bearing[len("bearing"):])][_AXES.index(comp[-1])]
-        out.append(Output(name, "N", (OutputTerm(one, row),), zero, "bearing_force"))
+            bearings[shaft] = bearing_force_terms(tx, next(s for s in tx.shafts
+                                                           if s.name == shaft), system)
+        k, axis = int(bearing[len("bearing"):]), _AXES.index(comp[-1])
+        terms = tuple(OutputTerm(one, rows[k][axis], p) for p, rows in bearings[shaft].items())
+        out.append(Output(name, "N", terms, zero, "bearing_force"))
     return tuple(out)
 
 
@@ -153,9 +172,61 @@ def _static_load(mesh) -> float:
 # ---------------------------------------------------------------------------------------------
 # bearing forces
 # ---------------------------------------------------------------------------------------------
-def bearing_force_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
-    """Rows B (n_bearings, 3, n_dof): force of each bearing of ``shaft`` into the housing along
-    global X, Y, Z is B[k] q [N] (see the module docstring)."""
+def bearing_force_terms(tx: Transmission, shaft: Shaft, system: LTVSystem | None = None
+                        ) -> dict:
+    """``{derivative p: rows B_p (n_bearings, 3, n_dof)}``: the force of each bearing of
+    ``shaft`` into the housing along global X, Y, Z is sum_p B_p[k] q^(p) [N] (see the module
+    docstring): p = 0 for massless shafts; p = 0 and 2 for a ``"timoshenko"`` shaft.
+
+    ``system``: the system q belongs to (default the massless one, 6 DOF per gear in gear
+    order). A ``"timoshenko"`` shaft needs the Craig-Bampton system of
+    :func:`gearbox.model.settings.build` (its reduction recovers the bearing nodes); the rows
+    of massless shafts are placed on the system's gear DOFs by name.
+    """
+    if shaft.model in FE_MODELS:
+        return _node_terms(shaft, system)
+    rows = _massless_rows(tx, shaft)
+    if system is None or tuple(system.dof_names) == dof_names(tx):
+        return {0: rows}
+    # a reduced system: the gear DOFs are among its coordinates, with the same names
+    out = np.zeros(rows.shape[:2] + (system.n_dof,))
+    out[:, :, [system.dof_names.index(d) for d in dof_names(tx)]] = rows
+    return {0: out}
+
+
+def bearing_force_rows(tx: Transmission, shaft: Shaft, system: LTVSystem | None = None
+                       ) -> np.ndarray:
+    """Rows B (n_bearings, 3, n_dof): force of each bearing of a massless (``"fe"``,
+    ``"paper"``) shaft into the housing along global X, Y, Z is B[k] q [N]. A ``"timoshenko"``
+    shaft's force also has a term in q'': :func:`bearing_force_terms`."""
+    terms = bearing_force_terms(tx, shaft, system)
+    if set(terms) != {0}:
+        raise SpecError([Problem(f"shafts.{shaft.name}.model", "a 'timoshenko' shaft's bearing "
+                                 "forces depend on q'' too: use bearing_force_terms",
+                                 shaft.model)])
+    return terms[0]
+
+
+def _node_terms(shaft: Shaft, system) -> dict:
+    """diag(K_b) (A, B) of each bearing of a shaft with nodes: u_node = A q + B q''."""
+    red = getattr(system, "reduction", None)
+    if red is None:
+        raise SpecError([Problem(f"shafts.{shaft.name}.bearings", "bearing forces of a "
+                                 "'timoshenko' shaft need the system built by gearbox.model."
+                                 "settings.build (its Craig-Bampton reduction recovers the "
+                                 "bearing nodes)", shaft.model)])
+    nodes = next(s for s in red.rotor.shafts if s.shaft == shaft.name)
+    # each bearing's node, as gearbox.model.rotor.build_rotor places its spring
+    at = [nodes.dofs[int(np.argmin(np.abs(nodes.positions - b.position)))][:3]
+          for b in shaft.bearings]
+    A, B = node_rows(red, np.concatenate(at))
+    k = np.concatenate([np.asarray(b.stiffness, dtype=float) for b in shaft.bearings])[:, None]
+    shape = (len(shaft.bearings), 3, red.n_dof)
+    return {0: (k * A).reshape(shape), 2: (k * B).reshape(shape)}
+
+
+def _massless_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
+    """Rows on the massless system's DOFs (6 per gear) of an "fe" or "paper" shaft."""
     n = 6 * len(tx.gears)
     if shaft.model == "paper":
         return _paper_rows(tx, shaft, n)
@@ -391,18 +462,30 @@ def steady_outputs(tx: Transmission | None, system: LTVSystem, steady, names) ->
     return output_harmonics(steady, define_outputs(tx, solved, names))
 
 
-def evaluate_outputs(outputs, theta, q, qdot) -> np.ndarray:
+def needs_accelerations(outputs) -> bool:
+    """Whether some output has a term in q'' (bearing forces of a "timoshenko" shaft)."""
+    return any(t.derivative == 2 for o in outputs for t in o.terms)
+
+
+def evaluate_outputs(outputs, theta, q, qdot, qddot=None) -> np.ndarray:
     """Outputs in the time domain from states: y (n_out, n_t).
 
     ``theta`` (n_t,) reference angle [rad]; ``q``, ``qdot`` (n_dof, n_t) displacements and
-    velocities. The same linear maps as the harmonics, for transients and checks.
+    velocities; ``qddot`` the accelerations, needed when :func:`needs_accelerations` (e.g.
+    :func:`accelerations` of the system). The same linear maps as the harmonics, for
+    transients and checks.
     """
     theta = np.atleast_1d(np.asarray(theta, dtype=float))
     q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
+    if qddot is None and needs_accelerations(outputs):
+        raise SpecError([Problem("qddot", "these outputs need the accelerations (bearing "
+                                 "forces of a 'timoshenko' shaft): pass accelerations(system, "
+                                 "theta, q, qdot)", None)])
+    states = (q, qdot, None if qddot is None else np.atleast_2d(qddot))
     y = np.zeros((len(outputs), theta.size))
     for i, o in enumerate(outputs):
         for t in o.terms:
-            x = t.row @ (q if t.derivative == 0 else qdot)
+            x = t.row @ states[t.derivative]
             y[i] += t.coefficient(theta) * x
         if o.offset.orders.size:
             y[i] += o.offset(theta)
