@@ -249,6 +249,9 @@ class Gearbox(Fmi2Slave):
             out.append(f"parameter n_mesh_harmonics: must be >= 1, got {p['n_mesh_harmonics']!r}")
         if p["n_shaft_harmonics"] < 0:
             out.append(f"parameter n_shaft_harmonics: must be >= 0, got {p['n_shaft_harmonics']!r}")
+        if not p["shaft_cutoff_hz"] >= 0:
+            out.append(f"parameter shaft_cutoff_hz: must be >= 0 [Hz] (inf keeps every shaft "
+                       f"mode), got {p['shaft_cutoff_hz']!r}")
         return out
 
     def _load_description(self):
@@ -264,6 +267,7 @@ class Gearbox(Fmi2Slave):
 
     def _configure(self):
         from gearbox.core.errors import SpecError
+        from gearbox.fmi import variables as fv
         from gearbox.io.description_file import parse_text, text_hash
         from gearbox.model import settings as gm
         from gearbox.transient.methods import create_stepper
@@ -281,8 +285,14 @@ class Gearbox(Fmi2Slave):
         p = self._params
         self._settings = gm.ModelSettings(model=p["model"],
                                           damping=None if p["damping"] < 0 else float(p["damping"]),
-                                          case=p["case"] or None)
+                                          case=p["case"] or None,
+                                          shaft_cutoff_hz=float(p["shaft_cutoff_hz"]))
         self._system = gm.build(tx, self._settings, base_dir=base_dir)
+        outputs = fv.displacement_names(self._gears)
+        if list(self._system.dof_names[:len(outputs)]) != outputs:
+            raise SpecError([("description", "the system's first DOFs must be the gears' "
+                              f"{outputs[:2]}..., the outputs of this FMU",
+                              list(self._system.dof_names[:2]))])
         self._tx, self._description_text, self._description_label = tx, text, label
         self._base_dir = base_dir
         self._description_sha256 = text_hash(text)
@@ -449,15 +459,17 @@ class Gearbox(Fmi2Slave):
                                   include_excitation=True)
 
     def _update_outputs(self):
-        # order of fmu_variables.output_names: theta, q, q', then (dte, force) of each mesh
+        # order of fmu_variables.output_names: theta, q, q', then (dte, force) of each mesh;
+        # q and q' of the gears only: a Craig-Bampton system's shaft modal coordinates follow
+        # the gear DOFs (checked in _configure) and stay internal state
         o = self._stepper.outputs()
-        buf, n = self._out_buffer, o.displacement.size
+        buf, n = self._out_buffer, 6 * len(self._gears)
         if buf is None or buf.size != 1 + 2 * n + 2 * o.mesh_force.size:
             import numpy as np
             buf = self._out_buffer = np.empty(1 + 2 * n + 2 * o.mesh_force.size)
         buf[0] = o.theta
-        buf[1:n + 1] = o.displacement
-        buf[n + 1:2 * n + 1] = o.velocity
+        buf[1:n + 1] = o.displacement[:n]
+        buf[n + 1:2 * n + 1] = o.velocity[:n]
         buf[2 * n + 1::2] = o.transmission_error
         buf[2 * n + 2::2] = o.mesh_force
         self._out = buf.tolist()

@@ -182,10 +182,16 @@ def modal_analysis_of_example():
 
 
 def test_cli_on_shaft_nodes(capsys):
-    """`check` counts the shaft nodes' DOFs; the 6-DOF-per-gear commands refuse the FE shafts
-    with an error naming the field (exit 2), never a silently massless answer."""
+    """`check` counts the shaft nodes' DOFs and those of the Craig-Bampton system the
+    time-varying commands solve (tests/test_reduced_solvers.py); the massless 6-DOF-per-gear
+    assembly (the paper's 3-DOF pair model) refuses the FE shafts with an error naming the
+    field, never a silently massless answer."""
+    from gearbox.core.errors import SpecError
+    from gearbox.solve.reduced import pair_model
     assert main(["check", str(EXAMPLE)]) == 0
-    assert "252 DOF" in capsys.readouterr().out
-    assert main(["speedmap", str(EXAMPLE), "--from", "1", "--to", "10", "--points", "3"]) == 2
-    err = capsys.readouterr().err
-    assert "shafts.input.model" in err and "timoshenko" in err
+    out = capsys.readouterr().out
+    assert "252 DOF" in out and "36 after the Craig-Bampton reduction" in out
+    with pytest.raises(SpecError) as err:
+        pair_model(load(EXAMPLE))
+    assert err.value.problems[0].path == "shafts.input.model"
+    assert "timoshenko" in str(err.value)

@@ -33,6 +33,16 @@ def add_paper_case_arguments(p) -> None:
                    help="peak-to-peak contact-length variation of the paper cases (default 0.4)")
 
 
+def add_shaft_cutoff_argument(p) -> None:
+    """``--shaft-cutoff``: the Craig-Bampton cut-off of trains with "timoshenko" shafts, the
+    same on every command that solves the time-varying equations."""
+    from ..model.reduction import DEFAULT_CUTOFF_HZ
+    p.add_argument("--shaft-cutoff", type=float, default=DEFAULT_CUTOFF_HZ, metavar="HZ",
+                   help="timoshenko shafts: keep each shaft's fixed-interface modes below this "
+                        f"frequency [Hz] (default {DEFAULT_CUTOFF_HZ:g}: modes below half of it "
+                        "within 1e-3; 0 none, inf all)")
+
+
 def _number(out, flag, v, *, lo=None, hi=None, lo_open=False, unit=""):
     u = f" [{unit}]" if unit else ""
     if v is None:
@@ -96,6 +106,11 @@ def problems(args) -> list:
         out.append(Problem("--shaft-harmonics", f"with --mesh-harmonics {nm} gives up to "
                            f"{(nm + 1) * (2 * ns + 1) ** 2} harmonic orders; at most "
                            f"{MAX_HARMONIC_ORDERS} ((n_m + 1)(2 n_s + 1)^2)", ns))
+    if "shaft_cutoff" in a:
+        v = a["shaft_cutoff"]
+        if not (isinstance(v, (int, float)) and v >= 0):
+            out.append(Problem("--shaft-cutoff", "must be a number >= 0 [Hz] (inf keeps every "
+                               "shaft mode)", v))
     if "stiffness_variation" in a:
         v = a["stiffness_variation"]
         if not (is_finite_number(v) and 0 <= v < 1):

@@ -63,7 +63,8 @@ def cmd_simulate(args) -> int:
     check_output_paths(log=args.log)
     text, label = description_text(args.spec)
     base_dir = None if label.startswith("embedded:") else str(Path(label).resolve().parent)
-    settings = ModelSettings(model=args.model, damping=args.damping, case=args.case)
+    settings = ModelSettings(model=args.model, damping=args.damping, case=args.case,
+                             shaft_cutoff_hz=args.shaft_cutoff)
     options = {}
     names = [n.strip() for n in (args.out or "").split(",") if n.strip()]
     tx = system = None
@@ -104,11 +105,14 @@ def _simulated_outputs(path, tx, system, names) -> None:
     import numpy as np
 
     from ..io.run_read import load_run
-    from ..solve.outputs import define_outputs, evaluate_outputs
+    from ..solve.outputs import accelerations, define_outputs, evaluate_outputs, needs_accelerations
     outs = define_outputs(tx, system, names)
     run = load_run(path)
     t, theta, q, v = _states(run, system.dof_names)
-    y = evaluate_outputs(outs, theta, q, v)
+    # bearing forces of "timoshenko" shafts need q'' (gearbox.solve.node_recovery): from the
+    # equations of motion, as the run had no input but the speed
+    a = accelerations(system, theta, q, v) if needs_accelerations(outs) else None
+    y = evaluate_outputs(outs, theta, q, v, a)
     print(f"{'output':>28} {'mean':>12} {'r.m.s.':>12} {'peak |y|':>12}")
     for o, row in zip(outs, y):
         print(f"{o.name:>28} {row.mean():>12.4e} {row.std():>12.4e} {np.abs(row).max():>12.4e}"
@@ -135,6 +139,7 @@ def _states(run, dof_names):
 
 
 def register(sub) -> None:
+    from .arguments import add_shaft_cutoff_argument
     p = sub.add_parser("log", help="inspect, salvage and plot MCAP run logs")
     logsub = p.add_subparsers(dest="log_command", required=True)
     q = logsub.add_parser("info", help="summary of a log, finished or not")
@@ -168,6 +173,7 @@ def register(sub) -> None:
                    help="the paper's Table 5 excitation case for every mesh")
     p.add_argument("--model", default="LTV", choices=("LTV", "LTI"))
     p.add_argument("--damping", type=float, help="mesh damping c_d of every mesh [s]")
+    add_shaft_cutoff_argument(p)
     p.add_argument("--log", required=True, help="MCAP log to write")
     p.add_argument("--flush-interval", type=float, default=1.0,
                    help="largest wall time between flushes of the log [s] (default 1)")

@@ -28,8 +28,14 @@ def cmd_check(args) -> int:
     tx = _load(args.spec)
     from ..model.rotor import build_rotor, has_shaft_nodes
     n_dof = build_rotor(tx).n_dof if has_shaft_nodes(tx) else 6 * len(tx.gears)
+    reduced = ""
+    if has_shaft_nodes(tx):
+        from ..model.reduction import DEFAULT_CUTOFF_HZ, craig_bampton
+        red = craig_bampton(tx, DEFAULT_CUTOFF_HZ)
+        reduced = (f"; {red.n_dof} after the Craig-Bampton reduction of the time-varying "
+                   f"solvers, shaft modes below {DEFAULT_CUTOFF_HZ:g} Hz")
     print(f"{args.spec}: ok ({len(tx.gears)} gears, {len(tx.shafts)} shafts, "
-          f"{len(tx.meshes)} meshes, {n_dof} DOF)")
+          f"{len(tx.meshes)} meshes, {n_dof} DOF{reduced})")
     centres, ratios = layout(tx), speed_ratios(tx)
     for g in tx.gears:
         x, y = centres[g.name]

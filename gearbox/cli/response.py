@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .arguments import add_paper_case_arguments
+from .arguments import add_paper_case_arguments, add_shaft_cutoff_argument
 
 
 def _settings(args):
@@ -20,7 +20,8 @@ def _settings(args):
                          damping=args.damping, case=args.case,
                          n_mesh_harmonics=args.case_mesh_harmonics,
                          n_shaft_harmonics=args.case_shaft_harmonics,
-                         stiffness_variation=args.stiffness_variation)
+                         stiffness_variation=args.stiffness_variation,
+                         shaft_cutoff_hz=args.shaft_cutoff)
 
 
 def _dof(args, tx) -> str:
@@ -290,7 +291,7 @@ def _verify(system, st, tx, names, args):
     """Time integration started on the harmonic-balance state, over whole minimal periods of
     the response, ``args.points`` samples each (so its spectrum has exact bins); returns
     (t [s], outputs (n_out, n_t))."""
-    from ..solve.outputs import define_outputs, evaluate_outputs
+    from ..solve.outputs import accelerations, define_outputs, evaluate_outputs
     from ..solve.shooting import minimal_period
     from ..transient.methods import create_stepper
     from ..transient.stepper import StepInputs
@@ -316,8 +317,9 @@ def _verify(system, st, tx, names, args):
         bar(j + 1, n - 1)
     t = np.concatenate([[0.0], times[:-1]])
     solved = system.time_averaged() if st.model == "LTI" else system
-    y = evaluate_outputs(define_outputs(tx, solved, names), 2 * np.pi * args.speed * t,
-                         np.array(qs).T, np.array(vs).T)
+    theta, q, v = 2 * np.pi * args.speed * t, np.array(qs).T, np.array(vs).T
+    y = evaluate_outputs(define_outputs(tx, solved, names), theta, q, v,
+                         accelerations(solved, theta, q, v))
     return t, y
 
 
@@ -337,6 +339,7 @@ def _common(p):
     p.add_argument("--shaft-harmonics", type=int, default=None,
                    help="n_s of eq. 38 (default 4; for speedmap as --mesh-harmonics)")
     add_paper_case_arguments(p)
+    add_shaft_cutoff_argument(p)
     p.add_argument("--json", help="write the result as JSON")
     p.add_argument("--plot", help="write a PNG")
     p.add_argument("--log", help="write an MCAP log")

@@ -74,6 +74,9 @@ PARAMETERS = (
     ("log_overwrite", "Boolean", False, "",
      "replace an existing file at log_path that this instance did not create (a symbolic "
      "link at log_path is never followed)"),
+    ("shaft_cutoff_hz", "Real", 20000.0, "Hz",
+     "timoshenko shafts: fixed-interface shaft modes below this frequency are kept by the "
+     "Craig-Bampton reduction (internal states, not outputs); 0 none, inf all"),
 )
 
 
