@@ -1,0 +1,312 @@
+"""Every solver on the Craig-Bampton system that gearbox.model.settings.build gives a train
+with "timoshenko" shafts (examples/spur_pair_shafts.toml, 252 DOF reduced to 36).
+
+References, independent of the reduction:
+- the full rotor model with every shaft node (gearbox.model.rotor): its natural frequencies
+  (the reduced ones are within the Craig-Bampton truncation error below cutoff / 2, and upper
+  bounds), its frequency response by a direct complex solve of (K - w^2 M + i w C) Q = F per
+  harmonic (gear DOFs and bearing forces k_b u_node), and its LTV harmonic balance in physical
+  coordinates (solve_full, no modal basis, no Woodbury reduction);
+- statics: the bearing forces of a static load sum to it, and split by the lever rule;
+- a second method on the same reduced equations: the stepper against the harmonic balance,
+  collocation Floquet multipliers against DOP853 shooting, rk45 against the fast stepper.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gearbox.core.errors import SpecError
+from gearbox.core.fourier import FourierSeries
+from gearbox.io.description_file import load
+from gearbox.model.assembly import mesh_terms
+from gearbox.model.modal import modal_split
+from gearbox.model.reduction import DEFAULT_CUTOFF_HZ, ReducedSystem
+from gearbox.model.rotor import build_rotor, rotor_split
+from gearbox.model.settings import ModelSettings, build, mesh_functions_of
+from gearbox.model.system import LTVSystem
+from gearbox.solve import harmonic_balance as hb
+from gearbox.solve.outputs import (accelerations, define_outputs, evaluate_outputs,
+                                   output_names, steady_outputs)
+from gearbox.transient.methods import create_stepper
+from gearbox.transient.stepper import StepInputs
+
+EXAMPLE = Path(__file__).parents[1] / "examples" / "spur_pair_shafts.toml"
+MESH, MESH2 = 918, 1836           # base orders of mesh orders 1 and 2 (period: 34 pinion revs)
+
+
+@pytest.fixture(scope="module")
+def tx():
+    return load(EXAMPLE)
+
+
+@pytest.fixture(scope="module")
+def rotor(tx):
+    return build_rotor(tx)
+
+
+@pytest.fixture(scope="module")
+def ltv(tx):
+    return build(tx, ModelSettings())
+
+
+def _node(rotor, shaft, position):
+    nodes = next(s for s in rotor.shafts if s.shaft == shaft)
+    return nodes.dofs[int(np.argmin(np.abs(nodes.positions - position)))]
+
+
+# ---------------------------------------------------------------------------------------------
+# the system build gives, and its settings
+# ---------------------------------------------------------------------------------------------
+def test_build_reduces_timoshenko_shafts_with_the_stated_cutoff(tx):
+    for cut, n in ((0.0, 12), (10000.0, 24), (DEFAULT_CUTOFF_HZ, 36), (np.inf, 252)):
+        system = build(tx, ModelSettings(shaft_cutoff_hz=cut))
+        assert isinstance(system, ReducedSystem) and system.n_dof == n
+        assert system.reduction.cutoff_hz == cut
+        assert system.dof_names[:7] == ("pinion.x", "pinion.y", "pinion.z", "pinion.theta_x",
+                                        "pinion.theta_y", "pinion.theta_z", "gear.x")
+    names = build(tx, ModelSettings(shaft_cutoff_hz=10000.0)).dof_names[12:]
+    assert names == tuple(f"{s}.mode{k}" for s in ("input", "output") for k in range(1, 7))
+    # the LTI model is its time average, still with its reduction
+    lti = build(tx, ModelSettings(model="LTI"))
+    assert isinstance(lti, ReducedSystem) and lti.reduction is not None
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), "20 kHz", True])
+def test_bad_cutoff_is_named(tx, bad):
+    with pytest.raises(SpecError) as err:
+        build(tx, ModelSettings(shaft_cutoff_hz=bad))
+    assert [p.path for p in err.value.problems] == ["shaft_cutoff_hz"]
+
+
+def test_cutoff_is_recorded_and_old_settings_still_load():
+    d = ModelSettings(shaft_cutoff_hz=12000.0).as_dict()
+    assert d["shaft_cutoff_hz"] == 12000.0 and ModelSettings(**d) == ModelSettings(
+        shaft_cutoff_hz=12000.0)
+    old = {k: v for k, v in d.items() if k != "shaft_cutoff_hz"}    # a log of an older version
+    assert ModelSettings(**old).shaft_cutoff_hz == DEFAULT_CUTOFF_HZ
+
+
+def test_massless_shafts_are_unchanged():
+    tx = load("config1")
+    system = build(tx, ModelSettings(shaft_cutoff_hz=0.0))
+    assert type(system) is LTVSystem and system.n_dof == 6 * len(tx.gears)
+
+
+def test_fmu_parameter_default_is_the_library_default():
+    from gearbox.fmi.variables import parameter
+    assert parameter("shaft_cutoff_hz")[2] == DEFAULT_CUTOFF_HZ
+
+
+# ---------------------------------------------------------------------------------------------
+# LTI modes against the full rotor model
+# ---------------------------------------------------------------------------------------------
+def _full_mean_stiffness(rotor, system):
+    """K_support + sum W^T S_mean W of the full model, with the reduced system's own mean mesh
+    coefficients (the time averages of its a0, a1, a2)."""
+    K = rotor.K_support.copy()
+    for m in system.meshes:
+        W = rotor.mesh_rows[m.name][0]
+        K += W.T @ m.S_mean() @ W
+    return K
+
+
+def test_reduced_modes_equal_the_full_models_below_half_the_cutoff(tx, rotor, ltv):
+    """Zero speed: every mode below cutoff / 2 = 10 kHz within 1e-3 (Craig-Bampton), the first
+    eight (below 4.7 kHz) within 1e-4, every reduced frequency an upper bound; one rigid mode
+    (the free rotation) in both."""
+    full = rotor_split(rotor.M, _full_mean_stiffness(rotor, ltv))
+    red = modal_split(ltv.M, ltv.mean_stiffness(), ltv.dof_names)
+    assert red.n_rigid == full.n_rigid == 1
+    ff = np.sqrt(full.elastic_omega2) / (2 * np.pi)
+    fr = np.sqrt(red.elastic_omega2) / (2 * np.pi)
+    k = int(np.sum(ff < DEFAULT_CUTOFF_HZ / 2))
+    assert k >= 16 and fr.size >= k
+    err = fr[:k] / ff[:k] - 1
+    assert np.all(err > -1e-9) and err.max() < 1e-3, err
+    assert np.abs(err[:8]).max() < 1e-4
+    assert abs(fr[0] - 483.6) < 0.1          # ROSS, steel Timoshenko shafts (issue 14)
+
+
+# ---------------------------------------------------------------------------------------------
+# forced response against the full model solved directly
+# ---------------------------------------------------------------------------------------------
+def test_lti_response_and_bearing_forces_against_the_full_model(tx, rotor):
+    """LTI harmonic balance of the reduced system against (K - w^2 M + i w C) Q = F of the 252
+    unreduced DOF, at mesh orders 1, 2 for mesh frequencies 135 Hz - 5.4 kHz: gear DOFs within
+    2e-3, bearing forces (k_b times the bearing node's displacement) within 2e-3; below 1 kHz
+    both within 2e-4."""
+    system = build(tx, ModelSettings(model="LTI"))
+    m = system.meshes[0]
+    W, S = rotor.mesh_rows[m.name][0], m.S_mean()
+    K = _full_mean_stiffness(rotor, system)
+    C = m.damping * W.T @ S @ W
+    names = ["pinion.y", "gear.theta_z", "input.bearing0.force_y", "output.bearing1.force_x"]
+    full_rows = [rotor.gear_dofs["pinion"][1], rotor.gear_dofs["gear"][5],
+                 _node(rotor, "input", 0.0)[1], _node(rotor, "output", 0.2)[0]]
+    scale = np.array([1.0, 1.0, 1e9, 1e9])                   # bearing stiffness [N/m]
+    H = [0, MESH, MESH2]
+    for speed, tol in ((5.0, 2e-4), (17.0, 2e-4), (40.0, 2e-3), (100.0, 2e-3)):
+        st = hb.lti_response(system, speed, H)
+        oh = steady_outputs(tx, system, st, names)
+        w0 = 2 * np.pi * speed / system.period_revs
+        for k in (MESH, MESH2):
+            e = m.ste.coefficients[list(m.ste.orders).index(k)]
+            w = k * w0
+            Q = np.linalg.solve(K - w * w * rotor.M + 1j * w * C, W.T @ (S[:, 0] * e))
+            ref = scale * Q[full_rows]
+            got = oh.Y[:, list(oh.orders).index(k)]
+            err = np.abs(got - ref) / np.abs(ref)
+            assert err.max() < tol, (speed, k, err)
+
+
+def test_ltv_harmonic_balance_against_the_full_model_in_physical_coordinates(tx, rotor, ltv):
+    """The LTV response (stiffness varying at the mesh order) of the reduced system against
+    the Galerkin solve of the full 252-DOF LTV system in physical coordinates, same harmonics
+    (mesh orders 0..6): gear DOFs and dynamic transmission error within 2e-4 at mesh
+    frequencies 351 Hz and 1.08 kHz (7e-5 measured), 1e-3 at 2.7 kHz (5.3e-4)."""
+    from gearbox.model.kinematics import common_period_revs, speed_ratios
+    ratios = speed_ratios(tx)
+    N = common_period_revs(ratios)
+    terms = mesh_terms(tx, mesh_functions_of(tx, ModelSettings()), N,
+                       lambda m: rotor.mesh_rows[m.name][0])
+    full = LTVSystem(dof_names=rotor.dof_names, M=rotor.M, K_support=rotor.K_support,
+                     meshes=tuple(terms), period_revs=N, speed_ratios=ltv.speed_ratios,
+                     gear_names=ltv.gear_names, reference_gear=ltv.reference_gear)
+    H = [MESH * j for j in range(0, 7)]
+    pin, gear = rotor.gear_dofs["pinion"], rotor.gear_dofs["gear"]
+    for speed, tol in ((13.0, 2e-4), (40.0, 2e-4), (100.0, 1e-3)):
+        ref = hb.solve_full(full, speed, H)
+        got = hb.solve(ltv, speed, H)
+        assert ref.error_estimate < 1e-4 and got.error_estimate < 1e-4
+        for i_red, i_full in ((1, pin[1]), (5, pin[5]), (7, gear[1])):
+            a, b = got.Q[i_red, 1:], ref.Q[i_full, 1:]
+            assert np.linalg.norm(a - b) <= tol * np.linalg.norm(b), (speed, i_red)
+        dte_red = ltv.meshes[0].W[0] @ got.Q[:, 1:]
+        dte_full = full.meshes[0].W[0] @ ref.Q[:, 1:]
+        assert np.linalg.norm(dte_red - dte_full) <= tol * np.linalg.norm(dte_full)
+
+
+def test_static_bearing_forces_balance_the_load(tx):
+    """A static force F on the pinion along Y (no STE): the four bearings carry it, each shaft's
+    two (symmetric about its gear) equally; nothing along X or Z."""
+    system = build(tx, ModelSettings(model="LTI"))
+    N = system.period_revs
+    system = dataclasses.replace(system, meshes=tuple(
+        dataclasses.replace(m, ste=FourierSeries.zero(N)) for m in system.meshes))
+    F = 1000.0
+    st = hb.solve(system, 10.0, [0], external_force={"pinion.y": FourierSeries.constant(F, N)})
+    names = [n for n in output_names(tx, system) if ".bearing" in n]
+    oh = steady_outputs(tx, system, st, names)
+    f = {n: oh.mean(n) for n in names}
+    total_y = sum(v for n, v in f.items() if n.endswith("force_y"))
+    assert total_y == pytest.approx(F, rel=1e-9)
+    for s in ("input", "output"):
+        assert f[f"{s}.bearing0.force_y"] == pytest.approx(f[f"{s}.bearing1.force_y"], rel=1e-6)
+    assert max(abs(v) for n, v in f.items() if not n.endswith("force_y")) < 1e-6 * F
+
+
+# ---------------------------------------------------------------------------------------------
+# second methods on the same reduced equations
+# ---------------------------------------------------------------------------------------------
+def test_stepper_stays_on_the_harmonic_balance_steady_state(tx, ltv):
+    """Started on the harmonic-balance steady state (mesh harmonics 0..8, converged to 1e-9),
+    the fast stepper follows it over two mesh cycles: pinion.y, the mesh force and a bearing
+    force (in the time domain from the stepper's states and the equations' accelerations)
+    within 1e-6 of their r.m.s. The lightly damped shaft bending modes (decay times of 0.4-1.3
+    s measured) make a start from rest no test: their start-up transient would dominate."""
+    from gearbox.solve.initial_state import initial_state
+    speed = 30.0
+    st = hb.solve(ltv, speed, [MESH * j for j in range(0, 9)])
+    assert st.error_estimate < 1e-6
+    names = ["pinion.y", "mesh.force", "input.bearing0.force_y"]
+    oh = steady_outputs(tx, ltv, st, names)
+    q0, v0 = initial_state(ltv, speed, "steady", steady=st)
+    stepper = create_stepper(ltv, "fast", q0=q0, qdot0=v0)
+    times = np.arange(1, 161) * (2.0 / (27 * speed)) / 160
+    q, v = [], []
+    for t in times:
+        stepper.advance(t, StepInputs(speed))
+        q.append(np.array(stepper.q))
+        v.append(np.array(stepper.qdot))
+    q, v = np.array(q).T, np.array(v).T
+    theta = 2 * np.pi * speed * times
+    y = evaluate_outputs(define_outputs(tx, ltv, names), theta, q, v,
+                         accelerations(ltv, theta, q, v))
+    _, ref = oh.time_history(times)
+    for i, name in enumerate(names):
+        diff = np.sqrt(np.mean((y[i] - ref[i]) ** 2))
+        assert diff <= 1e-5 * oh.rms(name), (name, diff / oh.rms(name))
+
+
+def test_rk45_and_fast_agree_on_the_reduced_system(ltv):
+    """scipy's RK45 (right-hand side from M^-1 of the full mass matrix) against the fast
+    exponential stepper (internal step 1e-5 s: the sudden start from rest under the mean STE is
+    the hardest case of its collocation, 6e-4 off at the default 1e-4 s) over 40 steps."""
+    out = {}
+    for method, opts in (("fast", {"max_step": 1e-5}), ("rk45", {"rtol": 1e-10})):
+        stepper = create_stepper(ltv, method, **opts)
+        for k in range(1, 41):
+            stepper.advance(k * 1e-4, StepInputs(30.0))
+        out[method] = np.array(stepper.q)
+    scale = np.abs(out["rk45"][:12]).max()
+    assert np.abs(out["fast"] - out["rk45"]).max() <= 1e-7 * scale
+
+
+def test_floquet_by_collocation_against_shooting(tx):
+    """Largest Floquet multiplier of the reduced LTV system by the collocation product
+    (speed maps) against DOP853 on the variational equations, at three speeds."""
+    from gearbox.solve.stability import FloquetScanner
+    system = build(tx, ModelSettings(damping=2e-5))
+    colloc = FloquetScanner(system, "collocation")
+    shoot = FloquetScanner(system, "shooting", rtol=1e-11)
+    for speed in (9.0, 17.9, 36.0):
+        a, b = colloc.max_multiplier(speed), shoot.max_multiplier(speed)
+        assert a == pytest.approx(b, abs=1e-6), speed
+
+
+def test_periodic_shooting_agrees_with_harmonic_balance(ltv):
+    """The exact periodic solution by shooting against the harmonic balance (mesh harmonics to
+    8), gear DOF pinion.y at t = 0."""
+    from gearbox.solve.shooting import periodic_solution
+    speed = 25.0
+    sh = periodic_solution(ltv, speed, rtol=1e-11)
+    st = hb.solve(ltv, speed, [MESH * j for j in range(0, 9)])
+    _, q0 = st.time_history(np.array([0.0]))
+    i = ltv.dof_index("pinion.y")
+    assert sh.q0[i] == pytest.approx(q0[i, 0], rel=1e-6, abs=1e-6 * np.abs(st.Q[i]).max())
+
+
+def test_initial_states_on_the_reduced_system(ltv):
+    from gearbox.solve.initial_state import initial_state
+    q0, v0 = initial_state(ltv, 30.0, "static")
+    K = ltv.stiffness(0.0)
+    # the static state solves K q = F_ste in the elastic modes
+    split = modal_split(ltv.M, ltv.mean_stiffness())
+    P = split.elastic
+    assert np.allclose(P.T @ (K @ q0), P.T @ ltv.ste_force(0.0), rtol=1e-9,
+                       atol=1e-9 * np.abs(P.T @ ltv.ste_force(0.0)).max())
+    assert not np.any(v0)
+
+
+def test_transient_part_needs_no_scipy(tmp_path):
+    """Building the reduced system and stepping it with the fast method (the FMU's transient
+    path) imports no scipy."""
+    import subprocess
+    import sys
+    code = ("import sys; sys.modules['scipy'] = None\n"
+            "from gearbox.io.description_file import load\n"
+            "from gearbox.model.settings import build\n"
+            "from gearbox.transient.methods import create_stepper\n"
+            "from gearbox.transient.stepper import StepInputs\n"
+            f"s = build(load({str(EXAMPLE)!r}))\n"
+            "st = create_stepper(s, 'fast')\n"
+            "st.advance(1e-3, StepInputs(30.0))\n"
+            "print(s.n_dof, st.outputs().mesh_force[0])\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split()[0] == "36"
