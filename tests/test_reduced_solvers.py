@@ -29,8 +29,8 @@ from gearbox.model.rotor import build_rotor, rotor_split
 from gearbox.model.settings import ModelSettings, build, mesh_functions_of
 from gearbox.model.system import LTVSystem
 from gearbox.solve import harmonic_balance as hb
-from gearbox.solve.outputs import (accelerations, define_outputs, evaluate_outputs,
-                                   output_names, steady_outputs)
+from gearbox.solve.outputs import (define_outputs, derivatives_needed, evaluate_outputs,
+                                   output_names, state_derivatives, steady_outputs)
 from gearbox.transient.methods import create_stepper
 from gearbox.transient.stepper import StepInputs
 
@@ -163,6 +163,73 @@ def test_lti_response_and_bearing_forces_against_the_full_model(tx, rotor):
             assert err.max() < tol, (speed, k, err)
 
 
+@pytest.fixture(scope="module")
+def damped_tx():
+    """The example with bearing dampers (3e3 N s/m radially, c omega / k up to 0.1 at 5 kHz)
+    and Rayleigh support damping (2 % at 500 Hz, 3 % at 5 kHz)."""
+    import tomllib
+
+    from gearbox.model.validation import transmission_from_dict
+    d = tomllib.loads(EXAMPLE.read_text())
+    for s in d["shafts"]:
+        for b in s["bearings"]:
+            b["damping"] = [3e3, 3e3, 0.0]
+    d["support_damping"] = {"ratios": [0.02, 0.03], "frequencies_hz": [500.0, 5000.0]}
+    return transmission_from_dict(d, base_dir=str(EXAMPLE.parent))
+
+
+def test_damped_supports_against_the_full_model(damped_tx):
+    """With support damping (the full model's C_support, reduced as T^T C T): the LTI response
+    of the gear DOFs within 3e-4 and the bearing forces (spring and damper at the node) within
+    2e-3 for mesh frequencies to 1 kHz, 1e-2 to 2.2 kHz (5.7e-3 measured: the damping term of
+    the node's equation is recovered with the kept modes' velocities, an error of about
+    c omega / k times theirs)."""
+    tx = damped_tx
+    rotor = build_rotor(tx)
+    system = build(tx, ModelSettings(model="LTI"))
+    assert system.C_support is not None
+    m = system.meshes[0]
+    W, S = rotor.mesh_rows[m.name][0], m.S_mean()
+    K = _full_mean_stiffness(rotor, system)
+    C = m.damping * W.T @ S @ W + rotor.C_support
+    node = _node(rotor, "input", 0.0)[1]
+    for speed, tol in ((5.0, 2e-3), (17.9, 2e-3), (40.0, 1e-2)):
+        st = hb.lti_response(system, speed, [0, MESH, MESH2])
+        oh = steady_outputs(tx, system, st, ["pinion.y", "input.bearing0.force_y"])
+        w0 = 2 * np.pi * speed / system.period_revs
+        for k in (MESH, MESH2):
+            e = m.ste.coefficients[list(m.ste.orders).index(k)]
+            w = k * w0
+            Q = np.linalg.solve(K - w * w * rotor.M + 1j * w * C, W.T @ (S[:, 0] * e))
+            ref = np.array([Q[rotor.gear_dofs["pinion"][1]], (1e9 + 1j * w * 3e3) * Q[node]])
+            err = np.abs(oh.Y[:, list(oh.orders).index(k)] - ref) / np.abs(ref)
+            assert err[0] < 3e-4 and err[1] < tol, (speed, k, err)
+
+
+def test_time_domain_bearing_force_with_dampers_equals_its_harmonics(damped_tx):
+    """The time-domain evaluation of a damped bearing's force (its second and third derivatives
+    from the equations of motion) on the harmonic-balance waveform equals the force's own
+    harmonics."""
+    system = build(damped_tx, ModelSettings())
+    speed = 30.0
+    st = hb.solve(system, speed, [MESH * j for j in range(0, 9)])
+    names = ["input.bearing0.force_y", "output.bearing1.force_x"]
+    outs = define_outputs(damped_tx, system, names)
+    assert derivatives_needed(outs) == 3
+    t = np.linspace(0.0, 2.0 / (27 * speed), 97)
+    _, q = st.time_history(t)
+    _, v = st.time_history(t, derivative=1)
+    theta = 2 * np.pi * speed * t
+    y = evaluate_outputs(outs, theta, q, v, *state_derivatives(system, theta, speed, q, v, 3))
+    _, ref = steady_outputs(damped_tx, system, st, names).time_history(t)
+    # the harmonic balance's own truncation (error estimate) bounds the difference
+    assert st.error_estimate < 1e-6
+    for i in range(len(names)):
+        assert np.abs(y[i] - ref[i]).max() <= 1e-5 * np.abs(ref[i]).max(), names[i]
+    with pytest.raises(SpecError, match="derivative 3"):
+        evaluate_outputs(outs, theta, q, v)
+
+
 def test_ltv_harmonic_balance_against_the_full_model_in_physical_coordinates(tx, rotor, ltv):
     """The LTV response (stiffness varying at the mesh order) of the reduced system against
     the Galerkin solve of the full 252-DOF LTV system in physical coordinates, same harmonics
@@ -234,8 +301,9 @@ def test_stepper_stays_on_the_harmonic_balance_steady_state(tx, ltv):
         v.append(np.array(stepper.qdot))
     q, v = np.array(q).T, np.array(v).T
     theta = 2 * np.pi * speed * times
-    y = evaluate_outputs(define_outputs(tx, ltv, names), theta, q, v,
-                         accelerations(ltv, theta, q, v))
+    outs = define_outputs(tx, ltv, names)
+    y = evaluate_outputs(outs, theta, q, v,
+                         *state_derivatives(ltv, theta, speed, q, v, derivatives_needed(outs)))
     _, ref = oh.time_history(times)
     for i, name in enumerate(names):
         diff = np.sqrt(np.mean((y[i] - ref[i]) ** 2))

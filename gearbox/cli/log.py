@@ -95,24 +95,26 @@ def cmd_simulate(args) -> int:
     print(f"{summary.path}: {summary.points} communication points to t = {summary.t_end:g} s "
           f"in {summary.wall_time_s:.2f} s wall (start: {args.start}); final DTE [m]: {dte}")
     if names:
-        _simulated_outputs(summary.path, tx, system, names)
+        _simulated_outputs(summary.path, tx, system, names, args.speed)
     return 0
 
 
-def _simulated_outputs(path, tx, system, names) -> None:
+def _simulated_outputs(path, tx, system, names, speed) -> None:
     """Selected outputs of a logged run, from its displacements and velocities: r.m.s.
     about the mean, peak, and the mesh forces' contact loss (dynamic force > static load)."""
     import numpy as np
 
     from ..io.run_read import load_run
-    from ..solve.outputs import accelerations, define_outputs, evaluate_outputs, needs_accelerations
+    from ..solve.outputs import (define_outputs, derivatives_needed, evaluate_outputs,
+                                 state_derivatives)
     outs = define_outputs(tx, system, names)
     run = load_run(path)
     t, theta, q, v = _states(run, system.dof_names)
-    # bearing forces of "timoshenko" shafts need q'' (gearbox.solve.node_recovery): from the
-    # equations of motion, as the run had no input but the speed
-    a = accelerations(system, theta, q, v) if needs_accelerations(outs) else None
-    y = evaluate_outputs(outs, theta, q, v, a)
+    # bearing forces of "timoshenko" shafts need q'' (and q''' with dampers) at the bearing
+    # nodes (gearbox.solve.node_recovery): from the equations of motion, as the run had no
+    # input but its constant speed
+    more = state_derivatives(system, theta, speed, q, v, derivatives_needed(outs))
+    y = evaluate_outputs(outs, theta, q, v, *more)
     print(f"{'output':>28} {'mean':>12} {'r.m.s.':>12} {'peak |y|':>12}")
     for o, row in zip(outs, y):
         print(f"{o.name:>28} {row.mean():>12.4e} {row.std():>12.4e} {np.abs(row).max():>12.4e}"

@@ -291,7 +291,8 @@ def _verify(system, st, tx, names, args):
     """Time integration started on the harmonic-balance state, over whole minimal periods of
     the response, ``args.points`` samples each (so its spectrum has exact bins); returns
     (t [s], outputs (n_out, n_t))."""
-    from ..solve.outputs import accelerations, define_outputs, evaluate_outputs
+    from ..solve.outputs import (define_outputs, derivatives_needed, evaluate_outputs,
+                                 state_derivatives)
     from ..solve.shooting import minimal_period
     from ..transient.methods import create_stepper
     from ..transient.stepper import StepInputs
@@ -318,8 +319,9 @@ def _verify(system, st, tx, names, args):
     t = np.concatenate([[0.0], times[:-1]])
     solved = system.time_averaged() if st.model == "LTI" else system
     theta, q, v = 2 * np.pi * args.speed * t, np.array(qs).T, np.array(vs).T
-    y = evaluate_outputs(define_outputs(tx, solved, names), theta, q, v,
-                         accelerations(solved, theta, q, v))
+    outs = define_outputs(tx, solved, names)
+    more = state_derivatives(solved, theta, args.speed, q, v, derivatives_needed(outs))
+    y = evaluate_outputs(outs, theta, q, v, *more)
     return t, y
 
 

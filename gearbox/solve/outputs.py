@@ -4,7 +4,8 @@ Every output is a linear map of the state and the excitation with angle-periodic
 
     y(theta, t) = sum_j c_j(theta) r_j . q^(p_j)(t) + d(theta),
 
-``r_j`` a constant row over the DOFs, ``p_j`` the time derivative (0, 1, or 2 for the shaft nodes of a reduced system), ``c_j`` and ``d``
+``r_j`` a constant row over the DOFs, ``p_j`` the time derivative (0, 1; 2 for the shaft nodes
+of a reduced system), ``c_j`` and ``d``
 :class:`~gearbox.core.fourier.FourierSeries` over the common period. So the harmonics of an
 output follow exactly from those of the response: Y_n = sum_j sum_m c_j,m (i (n-m) w0)^p r_j
 Q_(n-m) + d_n, a finite convolution (no sampling, no aliasing). Names:
@@ -15,15 +16,19 @@ Q_(n-m) + d_n, a finite convolution (no sampling, no aliasing). Names:
 - ``<mesh>.force``: dynamic mesh force a0 (w0 q - e) + a1 w1 q + c_d (a0 w0 q' + a1 w1 q') [N],
   the formula of the time steppers (:func:`gearbox.transient.stepper.mesh_outputs`);
 - ``<shaft>.bearing<k>.force_<x|y|z>``: force of bearing k (description order) into the housing,
-  along global X, Y, Z [N]: the bearing spring times the shaft's displacement at the bearing.
+  along global X, Y, Z [N]: the bearing spring times the shaft's displacement at the bearing, plus
+  the bearing damper times its velocity.
 
 Bearing forces. "timoshenko" shafts (shaft nodes with mass, solved on the Craig-Bampton
-coordinates of :func:`gearbox.model.settings.build`): the bearing is a spring at its node
-(docs/model.md §3), so its force is diag(K_b1, K_b2, K_b3) times the node's displacement,
-recovered from the reduced solution through the reduction's T and the nodes' own equation of
-motion, u = A q + B q'' (:mod:`gearbox.solve.node_recovery`: the mode-acceleration recovery,
-two orders of magnitude closer to the unreduced model than T q alone at a stiff bearing); the
-output then has a term in q'' (derivative 2). "fe" shafts: the bearing-node displacements of the massless Euler shaft follow
+coordinates of :func:`gearbox.model.settings.build`): the bearing is a spring and a damper at
+its node (docs/model.md §3). The spring force is diag(K_b1, K_b2, K_b3) times the node's
+displacement, recovered from the reduced solution through the reduction's T and the nodes' own
+equation of motion, u = A q + B_1 q' + B_2 q'' (:mod:`gearbox.solve.node_recovery`: the
+mode-acceleration recovery, two orders of magnitude closer to the unreduced model than T q
+alone at a stiff bearing), so the output has a term in q''; the damper force is diag(C_b)
+times the node's velocity T q' (the mode-displacement recovery: a damper force is c omega / k
+of the spring's, so its larger recovery error is a small part of the total). "fe" shafts: the
+bearing-node displacements of the massless Euler shaft follow
 from its gear-node displacements by the same static condensation that gives the shaft matrix
 (:func:`gearbox.model.assembly.shaft_fe_condensed`); the shaft's ``stiffness_scale`` factors are
 not applied to them (they calibrate terms of the condensed matrix, which has no bearing nodes).
@@ -40,16 +45,16 @@ import numpy as np
 
 from ..core.errors import Problem, SpecError
 from ..core.fourier import FourierSeries
-from ..model.assembly import dof_names, gear_dofs, shaft_fe_nodes, shaft_matrix
+from ..model.assembly import bearing_displacement_rows, bearing_reaction_rows, dof_names
 from ..model.description import Shaft, Transmission
 from ..model.rotor import FE_MODELS
 from ..model.system import LTVSystem
-from .node_recovery import accelerations, node_rows
+from .node_recovery import accelerations, jerks, node_rows
 
 __all__ = ["OutputTerm", "Output", "OutputHarmonics", "output_names", "define_outputs",
            "steady_outputs", "evaluate_outputs",
-           "output_harmonics", "bearing_force_rows", "bearing_force_terms", "needs_accelerations",
-           "accelerations"]
+           "output_harmonics", "bearing_force_rows", "bearing_damper_rows", "bearing_force_terms",
+           "derivatives_needed", "state_derivatives"]
 
 _AXES = ("x", "y", "z")
 
@@ -176,7 +181,8 @@ def bearing_force_terms(tx: Transmission, shaft: Shaft, system: LTVSystem | None
                         ) -> dict:
     """``{derivative p: rows B_p (n_bearings, 3, n_dof)}``: the force of each bearing of
     ``shaft`` into the housing along global X, Y, Z is sum_p B_p[k] q^(p) [N] (see the module
-    docstring): p = 0 for massless shafts; p = 0 and 2 for a ``"timoshenko"`` shaft.
+    docstring): spring (p = 0) and damper (p = 1) for massless shafts; for a ``"timoshenko"``
+    shaft also the node recovery's terms in q' and q'' (:mod:`gearbox.solve.node_recovery`).
 
     ``system``: the system q belongs to (default the massless one, 6 DOF per gear in gear
     order). A ``"timoshenko"`` shaft needs the Craig-Bampton system of
@@ -185,30 +191,24 @@ def bearing_force_terms(tx: Transmission, shaft: Shaft, system: LTVSystem | None
     """
     if shaft.model in FE_MODELS:
         return _node_terms(shaft, system)
-    rows = _massless_rows(tx, shaft)
+    terms = {0: bearing_force_rows(tx, shaft)}
+    damper = bearing_damper_rows(tx, shaft)
+    if np.any(damper):
+        terms[1] = damper
     if system is None or tuple(system.dof_names) == dof_names(tx):
-        return {0: rows}
+        return terms
     # a reduced system: the gear DOFs are among its coordinates, with the same names
-    out = np.zeros(rows.shape[:2] + (system.n_dof,))
-    out[:, :, [system.dof_names.index(d) for d in dof_names(tx)]] = rows
-    return {0: out}
-
-
-def bearing_force_rows(tx: Transmission, shaft: Shaft, system: LTVSystem | None = None
-                       ) -> np.ndarray:
-    """Rows B (n_bearings, 3, n_dof): force of each bearing of a massless (``"fe"``,
-    ``"paper"``) shaft into the housing along global X, Y, Z is B[k] q [N]. A ``"timoshenko"``
-    shaft's force also has a term in q'': :func:`bearing_force_terms`."""
-    terms = bearing_force_terms(tx, shaft, system)
-    if set(terms) != {0}:
-        raise SpecError([Problem(f"shafts.{shaft.name}.model", "a 'timoshenko' shaft's bearing "
-                                 "forces depend on q'' too: use bearing_force_terms",
-                                 shaft.model)])
-    return terms[0]
+    cols = [system.dof_names.index(d) for d in dof_names(tx)]
+    out = {}
+    for p, rows in terms.items():
+        out[p] = np.zeros(rows.shape[:2] + (system.n_dof,))
+        out[p][:, :, cols] = rows
+    return out
 
 
 def _node_terms(shaft: Shaft, system) -> dict:
-    """diag(K_b) (A, B) of each bearing of a shaft with nodes: u_node = A q + B q''."""
+    """diag(K_b) u + diag(C_b) u' of each bearing of a shaft with nodes, with
+    u = A q + B_1 q' + B_2 q'' (:func:`gearbox.solve.node_recovery.node_rows`)."""
     red = getattr(system, "reduction", None)
     if red is None:
         raise SpecError([Problem(f"shafts.{shaft.name}.bearings", "bearing forces of a "
@@ -216,58 +216,43 @@ def _node_terms(shaft: Shaft, system) -> dict:
                                  "settings.build (its Craig-Bampton reduction recovers the "
                                  "bearing nodes)", shaft.model)])
     nodes = next(s for s in red.rotor.shafts if s.shaft == shaft.name)
-    # each bearing's node, as gearbox.model.rotor.build_rotor places its spring
-    at = [nodes.dofs[int(np.argmin(np.abs(nodes.positions - b.position)))][:3]
-          for b in shaft.bearings]
-    A, B = node_rows(red, np.concatenate(at))
+    # each bearing's node, as gearbox.model.rotor.build_rotor places its spring and damper
+    at = np.concatenate([nodes.dofs[int(np.argmin(np.abs(nodes.positions - b.position)))][:3]
+                         for b in shaft.bearings])
+    A, B1, B2 = node_rows(red, at)
     k = np.concatenate([np.asarray(b.stiffness, dtype=float) for b in shaft.bearings])[:, None]
+    c = np.concatenate([np.asarray(b.damping, dtype=float) for b in shaft.bearings])[:, None]
     shape = (len(shaft.bearings), 3, red.n_dof)
-    return {0: (k * A).reshape(shape), 2: (k * B).reshape(shape)}
+    terms = {0: k * A, 1: k * B1 + c * A, 2: k * B2 + c * B1, 3: c * B2}
+    return {p: rows.reshape(shape) for p, rows in terms.items() if p in (0, 2) or np.any(rows)}
 
 
-def _massless_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
-    """Rows on the massless system's DOFs (6 per gear) of an "fe" or "paper" shaft."""
-    n = 6 * len(tx.gears)
+def bearing_force_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
+    """Rows B (n_bearings, 3, n_dof): the spring force of each bearing of a massless (``"fe"``,
+    ``"paper"``) shaft into the housing along global X, Y, Z is B[k] q [N] (see the module
+    docstring); a ``"timoshenko"`` shaft's: :func:`bearing_force_terms`."""
+    _massless_only(shaft)
     if shaft.model == "paper":
-        return _paper_rows(tx, shaft, n)
-    K, node, masters, others = shaft_fe_nodes(shaft)
-    nn = K.shape[0]
-    # node displacements u = T q_masters (massless shaft: no force on the other nodes)
-    T = np.zeros((nn, masters.size))
-    T[masters, np.arange(masters.size)] = 1.0
-    if others.size:
-        T[others] = -np.linalg.solve(K[np.ix_(others, others)], K[np.ix_(others, masters)])
-    gdofs = np.concatenate([gear_dofs(tx, s.gear) for s in shaft.gears])
-    rows = np.zeros((len(shaft.bearings), 3, n))
-    for k, b in enumerate(shaft.bearings):
-        j = 6 * node[b.position]
-        rows[k][:, gdofs] = np.diag(b.stiffness) @ T[j:j + 3]
-    return rows
+        return bearing_reaction_rows(tx, shaft)
+    k = np.array([b.stiffness for b in shaft.bearings], dtype=float)
+    return bearing_displacement_rows(tx, shaft) * k[:, :, None]
 
 
-def _paper_rows(tx: Transmission, shaft: Shaft, n: int) -> np.ndarray:
-    """Lever-rule split of the gear's support force onto the two bearings ("paper" shafts)."""
-    seat = shaft.gears[0]
-    order = sorted(range(len(shaft.bearings)), key=lambda k: shaft.bearings[k].position)
-    k1, k2 = order[0], order[-1]
-    b1, b2 = shaft.bearings[k1], shaft.bearings[k2]
-    a, b = seat.position - b1.position, b2.position - seat.position
-    gears, Ks = shaft_matrix(shaft)
-    P = np.zeros((6, n))                  # force and moment the gear puts on the shaft: K_s q
-    P[:, gear_dofs(tx, seat.gear)] = Ks
-    L = a + b
-    rows = np.zeros((len(shaft.bearings), 3, n))
-    # equilibrium of the massless shaft about the gear centre, bearings at z = -a and z = +b:
-    # R1 + R2 = P_f,  sum z_k e_z x R_k = P_m  ->  x: -a R1x + b R2x = My;  y: a R1y - b R2y = Mx
-    rows[k1, 0] = (b * P[0] - P[4]) / L
-    rows[k2, 0] = (a * P[0] + P[4]) / L
-    rows[k1, 1] = (b * P[1] + P[3]) / L
-    rows[k2, 1] = (a * P[1] - P[3]) / L
-    kz1, kz2 = b1.stiffness[2], b2.stiffness[2]
-    if kz1 + kz2 > 0:
-        rows[k1, 2] = kz1 / (kz1 + kz2) * P[2]
-        rows[k2, 2] = kz2 / (kz1 + kz2) * P[2]
-    return rows
+def bearing_damper_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
+    """Rows (n_bearings, 3, n_dof): the damper force of each bearing of a massless shaft is
+    this times q' [N]."""
+    _massless_only(shaft)
+    c = np.array([b.damping for b in shaft.bearings], dtype=float)
+    if not np.any(c):
+        return np.zeros((len(shaft.bearings), 3, 6 * len(tx.gears)))
+    return bearing_displacement_rows(tx, shaft) * c[:, :, None]
+
+
+def _massless_only(shaft: Shaft) -> None:
+    if shaft.model in FE_MODELS:
+        raise SpecError([Problem(f"shafts.{shaft.name}.model", "a 'timoshenko' shaft's bearing "
+                                 "forces come from its reduced system's node recovery: use "
+                                 "bearing_force_terms(tx, shaft, system)", shaft.model)])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -462,26 +447,38 @@ def steady_outputs(tx: Transmission | None, system: LTVSystem, steady, names) ->
     return output_harmonics(steady, define_outputs(tx, solved, names))
 
 
-def needs_accelerations(outputs) -> bool:
-    """Whether some output has a term in q'' (bearing forces of a "timoshenko" shaft)."""
-    return any(t.derivative == 2 for o in outputs for t in o.terms)
+def derivatives_needed(outputs) -> int:
+    """Highest time derivative of q the outputs use: 0 or 1; 2 or 3 for bearing forces of a
+    "timoshenko" shaft (3 with bearing dampers)."""
+    return max((t.derivative for o in outputs for t in o.terms), default=0)
 
 
-def evaluate_outputs(outputs, theta, q, qdot, qddot=None) -> np.ndarray:
+def state_derivatives(system: LTVSystem, theta, speed_hz: float, q, qdot, up_to: int) -> tuple:
+    """(q'', q3) as far as ``up_to`` asks (None beyond), from the equations of motion at a
+    constant reference speed [Hz] (:mod:`gearbox.solve.node_recovery`), for
+    :func:`evaluate_outputs` of states without other inputs than the speed."""
+    qdd = accelerations(system, theta, q, qdot) if up_to >= 2 else None
+    q3 = jerks(system, theta, speed_hz, q, qdot, qdd) if up_to >= 3 else None
+    return qdd, q3
+
+
+def evaluate_outputs(outputs, theta, q, qdot, qddot=None, q3=None) -> np.ndarray:
     """Outputs in the time domain from states: y (n_out, n_t).
 
     ``theta`` (n_t,) reference angle [rad]; ``q``, ``qdot`` (n_dof, n_t) displacements and
-    velocities; ``qddot`` the accelerations, needed when :func:`needs_accelerations` (e.g.
-    :func:`accelerations` of the system). The same linear maps as the harmonics, for
-    transients and checks.
+    velocities; ``qddot``, ``q3`` the second and third derivatives, needed as far as
+    :func:`derivatives_needed` says (e.g. from :func:`state_derivatives`). The same linear maps
+    as the harmonics, for transients and checks.
     """
     theta = np.atleast_1d(np.asarray(theta, dtype=float))
     q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
-    if qddot is None and needs_accelerations(outputs):
-        raise SpecError([Problem("qddot", "these outputs need the accelerations (bearing "
-                                 "forces of a 'timoshenko' shaft): pass accelerations(system, "
-                                 "theta, q, qdot)", None)])
-    states = (q, qdot, None if qddot is None else np.atleast_2d(qddot))
+    states = (q, qdot) + tuple(None if x is None else np.atleast_2d(x) for x in (qddot, q3))
+    need = derivatives_needed(outputs)
+    if any(states[p] is None for p in range(need + 1)):
+        raise SpecError([Problem("qddot" if states[2] is None else "q3", "these outputs need "
+                                 f"q up to its derivative {need} (bearing forces of a "
+                                 "'timoshenko' shaft): pass state_derivatives(system, theta, "
+                                 "speed_hz, q, qdot, up_to)", None)])
     y = np.zeros((len(outputs), theta.size))
     for i, o in enumerate(outputs):
         for t in o.terms:
