@@ -336,6 +336,25 @@ def test_floquet_by_collocation_against_shooting(tx):
         assert a == pytest.approx(b, abs=1e-6), speed
 
 
+def test_floquet_scan_integrates_the_mesh_coupled_modes_only(ltv):
+    """The scan's split: 16 of the 36 modes are reached by the mesh (the rest, the rigid rotation
+    and modes normal to the line of action, are undamped: |mu| = 1 to rounding); the multipliers
+    equal the eigenvalues of the whole system's monodromy (except the rigid mode's Jordan pair,
+    which that gives as 1 +- 1e-7)."""
+    from gearbox.solve.stability import FloquetScanner, mesh_coupled_part
+    coupled, rest = mesh_coupled_part(ltv)
+    assert coupled.n_dof == 16 and rest.size == 2 * (36 - 16)
+    assert np.abs(rest.real).max() <= 1e-12 * np.abs(rest).max()       # undamped, to rounding
+    scanner = FloquetScanner(ltv)
+    for speed in (17.0, 48.5):
+        mu = scanner.multipliers(speed)
+        full = np.linalg.eigvals(scanner.monodromy(speed))
+        far = np.abs(np.abs(full) - 1.0) > 1e-5
+        for x in full[far]:
+            assert np.min(np.abs(mu - x)) < 1e-9 * max(1.0, abs(x))
+        assert abs(np.abs(mu).max() - np.abs(full).max()) < 2e-7
+
+
 def test_periodic_shooting_agrees_with_harmonic_balance(ltv):
     """The exact periodic solution by shooting against the harmonic balance (mesh harmonics to
     8), gear DOF pinion.y at t = 0."""

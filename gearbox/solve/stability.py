@@ -24,7 +24,12 @@ mesh-order variation that drives the principal instabilities. ``method="shooting
 exact over the full period.
 
 Rigid modes have multiplier 1 (the free rotation is neutrally stable); modes that the meshes do
-not touch are undamped and have |mu| = 1 too, so "stable" means |mu| <= 1 + tolerance.
+not touch are undamped and have |mu| = 1 too, so "stable" means |mu| <= 1 + tolerance. The
+collocation scan integrates only the modes the meshes reach (:func:`mesh_coupled_part`); the
+others have the exact multipliers exp(lambda P) of their constant coefficients (for the rigid
+modes exactly 1, where the eigenvalues of the whole monodromy's Jordan block come out
+1 +- 1e-7). That also keeps a Craig-Bampton system's scan small: 16 of its 36 modes for
+examples/spur_pair_shafts.toml.
 """
 from __future__ import annotations
 
@@ -51,7 +56,8 @@ class FloquetScanner:
                                      method)])
         self.system, self.method, self.rtol = system, method, rtol
         self.approximation = ""
-        self._stepper = None
+        self._stepper = None            # of the whole scanned system, made for monodromy()
+        self._coupled = None
         if method == "collocation":
             scanned = system
             mesh_part = _mesh_periodic_part(system)
@@ -62,8 +68,13 @@ class FloquetScanner:
                     self.approximation = ("mesh-periodic part of the stiffness (shaft-order "
                                           "terms left out of the Floquet scan)")
             self._scanned = scanned
-            self._stepper = create_stepper(scanned, "fast", order=order,
-                                           max_phase_step=max_phase_step, max_step=1.0)
+            self._options = {"order": order, "max_phase_step": max_phase_step, "max_step": 1.0}
+            # the scan integrates only the modes the meshes reach (directly or through the
+            # damping); the others are a constant-coefficient system whose multipliers are
+            # exp(lambda P) exactly (a Craig-Bampton system: 16 of 36 modes for the example pair)
+            coupled, self._rest = mesh_coupled_part(scanned)
+            self._coupled = None if coupled is None else create_stepper(coupled, "fast",
+                                                                        **self._options)
 
     @small_matrix_work
     def multipliers(self, speed_hz: float) -> np.ndarray:
@@ -89,10 +100,71 @@ class FloquetScanner:
         if not (np.isfinite(f) and f > 0):
             raise SpecError([Problem("speed_hz", "must be finite and > 0 [Hz]", speed_hz)])
         P = minimal_period(self._scanned, f, include_force=False)
+        if self._stepper is None:
+            self._stepper = create_stepper(self._scanned, "fast", **self._options)
         return self._stepper.transition_matrix(P, f)
 
     def _collocation(self, speed_hz: float) -> np.ndarray:
-        return np.linalg.eigvals(self.monodromy(speed_hz))
+        if self._coupled is None:
+            return np.linalg.eigvals(self.monodromy(speed_hz))
+        f = float(speed_hz)
+        if not (np.isfinite(f) and f > 0):
+            raise SpecError([Problem("speed_hz", "must be finite and > 0 [Hz]", speed_hz)])
+        P = minimal_period(self._scanned, f, include_force=False)
+        mu = np.linalg.eigvals(self._coupled.transition_matrix(P, f)) \
+            if self._coupled.system.n_dof else np.zeros(0, complex)
+        return np.concatenate([mu, np.exp(self._rest * P)])
+
+
+def mesh_coupled_part(system: LTVSystem):
+    """(the system on the modes the meshes reach, the eigenvalues of the others), or (None,
+    None) when the meshes reach every mode.
+
+    In the mass-normalised modes of the mean system (eq. 30) the stiffness varies only through
+    W Phi (rank 2 per mesh) and the modes couple otherwise only through the mean damping
+    Phi^T C Phi. Modes no mesh deflects and no such chain of damping couples to one that does
+    (rigid modes, bending normal to the line of action of a spur pair, shaft modes of other
+    planes) form a constant-coefficient system: over a period P their Floquet multipliers are
+    exp(lambda P), lambda the eigenvalues of [[0, I], [-Omega^2, -C]] of those modes. The rest is
+    an LTV system in modal coordinates (M = I, K_support = Phi^T K_support Phi, C_support,
+    W Phi), without torque inputs. Coupling entries below 1e-12 of the largest are rounding of
+    the modal analysis (as :func:`gearbox.solve.galerkin.forced_part` judges them).
+    """
+    from dataclasses import replace as _replace
+
+    from ..model.modal import modal_split
+    split = modal_split(system.M, system.mean_stiffness(), system.dof_names)
+    Phi, n = split.shapes, system.n_dof
+    if not system.meshes:
+        return None, None
+    W = np.vstack([np.asarray(m.W, dtype=float) for m in system.meshes])
+    B = np.abs(W @ Phi)
+    tiny = 1e-12
+    reach = B.max(axis=0) > tiny * max(B.max(), 1e-300)
+    C = Phi.T @ system.mean_damping() @ Phi
+    Cm = np.abs(C) > tiny * max(np.abs(C).max(), 1e-300)
+    while True:
+        new = reach | Cm[reach].any(axis=0)
+        if np.array_equal(new, reach):
+            break
+        reach = new
+    J, R = np.flatnonzero(reach), np.flatnonzero(~reach)
+    if R.size == 0:
+        return None, None
+    PJ = Phi[:, J]
+    Cs = None if system.C_support is None else PJ.T @ np.asarray(system.C_support) @ PJ
+    coupled = LTVSystem(dof_names=tuple(f"mode{j + 1}" for j in J), M=np.eye(J.size),
+                        K_support=PJ.T @ np.asarray(system.K_support, dtype=float) @ PJ,
+                        C_support=Cs, meshes=tuple(_replace(m, W=np.asarray(m.W) @ PJ)
+                                                   for m in system.meshes),
+                        period_revs=system.period_revs, speed_ratios=system.speed_ratios,
+                        gear_names=(), reference_gear=system.reference_gear)
+    r = R.size
+    A = np.zeros((2 * r, 2 * r))
+    A[:r, r:] = np.eye(r)
+    A[r:, :r] = -np.diag(split.omega2[R])
+    A[r:, r:] = -C[np.ix_(R, R)]
+    return coupled, np.linalg.eigvals(A)
 
 
 def _stiffness_gcd(system: LTVSystem) -> int:
