@@ -234,7 +234,8 @@ class Gearbox(Fmi2Slave):
         p, out = self._params, []
         choices = {"model": ("LTV", "LTI"), "mode": ("transient", "steady_state"),
                    "ste_mode": ("add", "replace"), "case": ("", "I", "II", "III", "IV"),
-                   "method": tuple(sorted(METHODS)), "start": ("rest", "static", "steady")}
+                   "method": tuple(sorted(METHODS)), "start": ("rest", "static", "steady"),
+                   "gyroscopic": ("", "on", "off")}
         for key, allowed in choices.items():
             if p[key] not in allowed:
                 out.append(f"parameter {key}: must be one of {list(allowed)}, got {p[key]!r}")
@@ -286,6 +287,8 @@ class Gearbox(Fmi2Slave):
         self._settings = gm.ModelSettings(model=p["model"],
                                           damping=None if p["damping"] < 0 else float(p["damping"]),
                                           case=p["case"] or None,
+                                          gyroscopic={"": None, "on": True,
+                                                      "off": False}[p["gyroscopic"]],
                                           shaft_cutoff_hz=float(p["shaft_cutoff_hz"]))
         self._system = gm.build(tx, self._settings, base_dir=base_dir)
         outputs = fv.displacement_names(self._gears)

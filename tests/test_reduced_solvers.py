@@ -136,9 +136,10 @@ def test_reduced_modes_equal_the_full_models_below_half_the_cutoff(tx, rotor, lt
 # ---------------------------------------------------------------------------------------------
 def test_lti_response_and_bearing_forces_against_the_full_model(tx, rotor):
     """LTI harmonic balance of the reduced system against (K - w^2 M + i w C) Q = F of the 252
-    unreduced DOF, at mesh orders 1, 2 for mesh frequencies 135 Hz - 5.4 kHz: gear DOFs within
-    2e-3, bearing forces (k_b times the bearing node's displacement) within 2e-3; below 1 kHz
-    both within 2e-4."""
+    unreduced DOF (gyroscopic term included, as in the reduced system of a timoshenko train), at
+    mesh orders 1, 2 for mesh frequencies 135 Hz - 5.4 kHz: gear DOFs and bearing forces (k_b
+    times the bearing node's displacement, its gyroscopic part included) within 2e-3; below
+    1 kHz within 2e-4 (9.6e-5 measured)."""
     system = build(tx, ModelSettings(model="LTI"))
     m = system.meshes[0]
     W, S = rotor.mesh_rows[m.name][0], m.S_mean()
@@ -156,7 +157,8 @@ def test_lti_response_and_bearing_forces_against_the_full_model(tx, rotor):
         for k in (MESH, MESH2):
             e = m.ste.coefficients[list(m.ste.orders).index(k)]
             w = k * w0
-            Q = np.linalg.solve(K - w * w * rotor.M + 1j * w * C, W.T @ (S[:, 0] * e))
+            G = 2 * np.pi * speed * rotor.G1            # gyroscopic, on for timoshenko trains
+            Q = np.linalg.solve(K - w * w * rotor.M + 1j * w * (C + G), W.T @ (S[:, 0] * e))
             ref = scale * Q[full_rows]
             got = oh.Y[:, list(oh.orders).index(k)]
             err = np.abs(got - ref) / np.abs(ref)
@@ -200,7 +202,8 @@ def test_damped_supports_against_the_full_model(damped_tx):
         for k in (MESH, MESH2):
             e = m.ste.coefficients[list(m.ste.orders).index(k)]
             w = k * w0
-            Q = np.linalg.solve(K - w * w * rotor.M + 1j * w * C, W.T @ (S[:, 0] * e))
+            G = 2 * np.pi * speed * rotor.G1
+            Q = np.linalg.solve(K - w * w * rotor.M + 1j * w * (C + G), W.T @ (S[:, 0] * e))
             ref = np.array([Q[rotor.gear_dofs["pinion"][1]], (1e9 + 1j * w * 3e3) * Q[node]])
             err = np.abs(oh.Y[:, list(oh.orders).index(k)] - ref) / np.abs(ref)
             assert err[0] < 3e-4 and err[1] < tol, (speed, k, err)
@@ -220,7 +223,8 @@ def test_time_domain_bearing_force_with_dampers_equals_its_harmonics(damped_tx):
     _, q = st.time_history(t)
     _, v = st.time_history(t, derivative=1)
     theta = 2 * np.pi * speed * t
-    y = evaluate_outputs(outs, theta, q, v, *state_derivatives(system, theta, speed, q, v, 3))
+    y = evaluate_outputs(outs, theta, q, v, *state_derivatives(system, theta, speed, q, v, 3),
+                         speed_hz=speed)
     _, ref = steady_outputs(damped_tx, system, st, names).time_history(t)
     # the harmonic balance's own truncation (error estimate) bounds the difference
     assert st.error_estimate < 1e-6
@@ -241,8 +245,10 @@ def test_ltv_harmonic_balance_against_the_full_model_in_physical_coordinates(tx,
     terms = mesh_terms(tx, mesh_functions_of(tx, ModelSettings()), N,
                        lambda m: rotor.mesh_rows[m.name][0])
     full = LTVSystem(dof_names=rotor.dof_names, M=rotor.M, K_support=rotor.K_support,
-                     meshes=tuple(terms), period_revs=N, speed_ratios=ltv.speed_ratios,
-                     gear_names=ltv.gear_names, reference_gear=ltv.reference_gear)
+                     G1=rotor.G1, meshes=tuple(terms), period_revs=N,
+                     speed_ratios=ltv.speed_ratios, gear_names=ltv.gear_names,
+                     reference_gear=ltv.reference_gear)
+    assert ltv.has_gyroscopic
     H = [MESH * j for j in range(0, 7)]
     pin, gear = rotor.gear_dofs["pinion"], rotor.gear_dofs["gear"]
     for speed, tol in ((13.0, 2e-4), (40.0, 2e-4), (100.0, 1e-3)):
@@ -303,7 +309,8 @@ def test_stepper_stays_on_the_harmonic_balance_steady_state(tx, ltv):
     theta = 2 * np.pi * speed * times
     outs = define_outputs(tx, ltv, names)
     y = evaluate_outputs(outs, theta, q, v,
-                         *state_derivatives(ltv, theta, speed, q, v, derivatives_needed(outs)))
+                         *state_derivatives(ltv, theta, speed, q, v, derivatives_needed(outs)),
+                         speed_hz=speed)
     _, ref = oh.time_history(times)
     for i, name in enumerate(names):
         diff = np.sqrt(np.mean((y[i] - ref[i]) ** 2))
@@ -336,16 +343,20 @@ def test_floquet_by_collocation_against_shooting(tx):
         assert a == pytest.approx(b, abs=1e-6), speed
 
 
-def test_floquet_scan_integrates_the_mesh_coupled_modes_only(ltv):
-    """The scan's split: 16 of the 36 modes are reached by the mesh (the rest, the rigid rotation
-    and modes normal to the line of action, are undamped: |mu| = 1 to rounding); the multipliers
-    equal the eigenvalues of the whole system's monodromy (except the rigid mode's Jordan pair,
-    which that gives as 1 +- 1e-7)."""
+@pytest.mark.parametrize("gyroscopic,n_coupled", [(False, 16), (True, 27)])
+def test_floquet_scan_integrates_the_mesh_coupled_modes_only(tx, gyroscopic, n_coupled):
+    """The scan's split: 16 of the 36 modes are reached by the mesh, 27 with the gyroscopic
+    term (it couples the two bending planes); the rest (the rigid rotation, modes normal to the
+    line of action) are undamped: |mu| = 1 to rounding. The multipliers equal the eigenvalues of
+    the whole system's monodromy (except the rigid mode's Jordan pair, which that gives as
+    1 +- 1e-7)."""
     from gearbox.solve.stability import FloquetScanner, mesh_coupled_part
-    coupled, rest = mesh_coupled_part(ltv)
-    assert coupled.n_dof == 16 and rest.size == 2 * (36 - 16)
+    system = build(tx, ModelSettings(gyroscopic=gyroscopic))
+    coupled, rest = mesh_coupled_part(system)
+    rest = rest(30.0)
+    assert coupled.n_dof == n_coupled and rest.size == 2 * (36 - n_coupled)
     assert np.abs(rest.real).max() <= 1e-12 * np.abs(rest).max()       # undamped, to rounding
-    scanner = FloquetScanner(ltv)
+    scanner = FloquetScanner(system)
     for speed in (17.0, 48.5):
         mu = scanner.multipliers(speed)
         full = np.linalg.eigvals(scanner.monodromy(speed))

@@ -9,6 +9,8 @@ import json
 import sys
 from pathlib import Path
 
+from .arguments import add_gyroscopic_argument, add_shaft_cutoff_argument, gyroscopic_setting
+
 
 def cmd_log_info(args) -> int:
     from ..io.log_salvage import format_info, log_info
@@ -37,15 +39,18 @@ def cmd_log_recover(args) -> int:
 def cmd_log_plot(args) -> int:
     from ..io.run_read import load_run
     from ..plot.logs import plot_run
+    from .progress import Progress
     out = Path(args.out) if args.out else Path(args.log).with_suffix("")
-    for path in plot_run(load_run(args.log), out):
+    for path in plot_run(load_run(args.log), out,
+                         progress=Progress.for_args("log plot (figures)", args)):
         print(path)
     return 0
 
 
 def cmd_replay(args) -> int:
     from ..io.replay import replay
-    report = replay(args.log)
+    from .progress import Progress
+    report = replay(args.log, progress=Progress.for_args("replay", args))
     print(report.format())
     if report.within(args.rtol):
         return 0
@@ -64,6 +69,7 @@ def cmd_simulate(args) -> int:
     text, label = description_text(args.spec)
     base_dir = None if label.startswith("embedded:") else str(Path(label).resolve().parent)
     settings = ModelSettings(model=args.model, damping=args.damping, case=args.case,
+                             gyroscopic=gyroscopic_setting(args),
                              shaft_cutoff_hz=args.shaft_cutoff)
     options = {}
     names = [n.strip() for n in (args.out or "").split(",") if n.strip()]
@@ -114,7 +120,7 @@ def _simulated_outputs(path, tx, system, names, speed) -> None:
     # nodes (gearbox.solve.node_recovery): from the equations of motion, as the run had no
     # input but its constant speed
     more = state_derivatives(system, theta, speed, q, v, derivatives_needed(outs))
-    y = evaluate_outputs(outs, theta, q, v, *more)
+    y = evaluate_outputs(outs, theta, q, v, *more, speed_hz=speed)
     print(f"{'output':>28} {'mean':>12} {'r.m.s.':>12} {'peak |y|':>12}")
     for o, row in zip(outs, y):
         print(f"{o.name:>28} {row.mean():>12.4e} {row.std():>12.4e} {np.abs(row).max():>12.4e}"
@@ -141,7 +147,6 @@ def _states(run, dof_names):
 
 
 def register(sub) -> None:
-    from .arguments import add_shaft_cutoff_argument
     p = sub.add_parser("log", help="inspect, salvage and plot MCAP run logs")
     logsub = p.add_subparsers(dest="log_command", required=True)
     q = logsub.add_parser("info", help="summary of a log, finished or not")
@@ -152,9 +157,11 @@ def register(sub) -> None:
     q.add_argument("src", help="interrupted MCAP log")
     q.add_argument("dst", help="new, finished and indexed log (never the source)")
     q.set_defaults(func=cmd_log_recover)
-    q = logsub.add_parser("plot", help="time histories, spectra or speed maps as PNG")
+    q = logsub.add_parser("plot", help="time histories, spectra, speed maps and order tracks "
+                          "as PNG")
     q.add_argument("log", help="MCAP log")
     q.add_argument("--out", help="output folder (default: the log's name without .mcap)")
+    q.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     q.set_defaults(func=cmd_log_plot)
 
     p = sub.add_parser("replay", help="rebuild the model from a log, re-drive it, compare")
@@ -162,6 +169,7 @@ def register(sub) -> None:
     p.add_argument("--rtol", type=float, default=1e-9,
                    help="largest relative difference accepted (default 1e-9; the same version "
                         "is expected to be bit-identical)")
+    p.add_argument("--progress", action="store_true", help="progress bar even when not a tty")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("simulate", help="logged time integration at constant speed")
@@ -175,6 +183,7 @@ def register(sub) -> None:
                    help="the paper's Table 5 excitation case for every mesh")
     p.add_argument("--model", default="LTV", choices=("LTV", "LTI"))
     p.add_argument("--damping", type=float, help="mesh damping c_d of every mesh [s]")
+    add_gyroscopic_argument(p)
     add_shaft_cutoff_argument(p)
     p.add_argument("--log", required=True, help="MCAP log to write")
     p.add_argument("--flush-interval", type=float, default=1.0,

@@ -16,9 +16,11 @@ themselves (no force acts there; the meshes act on the gears) is exact,
 with the velocities and accelerations taken from the reduced solution, q_full = T q, it
 recovers the nodes with every truncated mode's static part included (the mode-acceleration
 method of structural dynamics): 3.5e-6, 9e-5 and 2 % there, the last limited by the reduced
-response itself near its resonances. So a node is u = A q + B_1 q' + B_2 q'', and its velocity
-u' = A q' + B_1 q'' + B_2 q''' (a bearing damper's force). The LTV equations have no gyroscopic
-term; when they do, its velocity term belongs in B_1 too.
+response itself near its resonances. With the gyroscopic term Omega G1 q_full' of the
+spinning shaft elements (when the system has it) the relation gains Omega B_g q', so a node is
+u = A q + B_1 q' + B_2 q'' + Omega B_g q', and its velocity (a bearing damper's force)
+u' = A q' + B_1 q'' + B_2 q''' + Omega B_g q''. Without B_g the bearing forces across the line
+of action of the example (small, mostly gyroscopic) were 8e-4 off at 1 kHz.
 
 In a steady state the derivatives come exactly from the harmonics ((i k w0)^p Q_k); in the
 time domain from the equations of motion (:func:`accelerations`) and their time derivative at
@@ -37,20 +39,20 @@ from ..transient.integrators import CoefficientTable, mesh_rows
 __all__ = ["node_rows", "accelerations", "jerks"]
 
 
-def node_rows(reduction, dofs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(A, B_1, B_2), each (len(dofs), n_r): u_full[dofs] = A q + B_1 q' + B_2 q'' (mode
-    acceleration).
+def node_rows(reduction, dofs, gyroscopic: bool = False) -> tuple:
+    """(A, B_1, B_2, B_g), each (len(dofs), n_r): u_full[dofs] = A q + B_1 q' + B_2 q''
+    + Omega B_g q' (mode acceleration; B_g zero unless ``gyroscopic``).
 
     ``reduction`` is the :class:`gearbox.model.reduction.ReducedRotor` of the system (its
     ``T`` and full ``rotor``); ``dofs`` are indices into the full model's DOFs. A DOF of the
-    boundary (a gear seat) is a coordinate of the reduced system: A picks it, B_1 = B_2 = 0.
+    boundary (a gear seat) is a coordinate of the reduced system: A picks it, the B are zero.
     """
     rotor, T = reduction.rotor, reduction.T
     n = rotor.n_dof
     dofs = np.asarray(dofs, dtype=np.int64)
     boundary = np.concatenate([np.asarray(v) for v in rotor.gear_dofs.values()])
     interior = np.setdiff1d(np.arange(n), boundary)
-    A, B1, B2 = (np.zeros((dofs.size, T.shape[1])) for _ in range(3))
+    A, B1, B2, Bg = (np.zeros((dofs.size, T.shape[1])) for _ in range(4))
     at = {int(d): j for j, d in enumerate(interior)}
     inside = np.array([int(d) in at for d in dofs], dtype=bool)
     A[~inside] = T[dofs[~inside]]
@@ -65,24 +67,28 @@ def node_rows(reduction, dofs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         C = getattr(rotor, "C_support", None)
         if C is not None and np.any(C[interior]):
             B1[inside] = -np.linalg.solve(K_ii, C[interior] @ T)[local]
-    return A, B1, B2
+        if gyroscopic and np.any(rotor.G1[interior]):
+            Bg[inside] = -np.linalg.solve(K_ii, rotor.G1[interior] @ T)[local]
+    return A, B1, B2, Bg
 
 
-def accelerations(system: LTVSystem, theta, q, qdot) -> np.ndarray:
+def accelerations(system: LTVSystem, theta, q, qdot, speed_hz: float | None = None) -> np.ndarray:
     """q'' (n_dof, n_t) of the equations of motion (eq. 29) at states (q, q') and angles theta
     [rad], with the system's own STE and no other force:
 
-        M q'' = - K_support q - C_support q' - sum_m W_m^T S_m(theta) (z_m - [e_m; 0]),
+        M q'' = - K_support q - (C_support + Omega G1) q' - sum_m W_m^T S_m(theta) (z_m - [e_m; 0]),
         z_m = W_m q + c_d W_m q',
 
     the right-hand side of the time steppers (:func:`gearbox.transient.integrators.ltv_rhs`)
-    evaluated for many states at once. [m/s^2, rad/s^2]
+    evaluated for many states at once; ``speed_hz`` (Omega = 2 pi speed_hz) is needed for a
+    system with a gyroscopic term. [m/s^2, rad/s^2]
     """
     theta = np.atleast_1d(np.asarray(theta, dtype=float))
     q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
     force = -np.asarray(system.K_support, dtype=float) @ q
     if system.C_support is not None:
         force -= np.asarray(system.C_support, dtype=float) @ qdot
+    force -= _gyroscopic(system, speed_hz) @ qdot
     if system.meshes:
         W, cd = mesh_rows(system)
         vals = CoefficientTable(system.meshes).values(theta)         # (n_t, n_mesh, 6)
@@ -92,10 +98,10 @@ def accelerations(system: LTVSystem, theta, q, qdot) -> np.ndarray:
 
 def jerks(system: LTVSystem, theta, speed_hz: float, q, qdot, qddot) -> np.ndarray:
     """The time derivative of :func:`accelerations` at a constant reference speed [Hz]
-    (theta' = 2 pi speed_hz), from states (q, q', q''), shape (n_dof, n_t):
+    (theta' = Omega = 2 pi speed_hz), from states (q, q', q''), shape (n_dof, n_t):
 
-        M q3 = - K_support q' - C_support q'' - sum_m W_m^T [S_m (z_m' - [e_m' theta'; 0])
-               + theta' dS_m/dtheta (z_m - [e_m; 0])]
+        M q3 = - K_support q' - (C_support + Omega G1) q''
+               - sum_m W_m^T [S_m (z_m' - [e_m' theta'; 0]) + theta' dS_m/dtheta (z_m - [e_m; 0])]
 
     (q3 the third derivative), the mesh functions differentiated term by term (exact Fourier
     series). [m/s^3, rad/s^3]
@@ -105,6 +111,7 @@ def jerks(system: LTVSystem, theta, speed_hz: float, q, qdot, qddot) -> np.ndarr
     force = -np.asarray(system.K_support, dtype=float) @ qdot
     if system.C_support is not None:
         force -= np.asarray(system.C_support, dtype=float) @ qddot
+    force -= _gyroscopic(system, speed_hz) @ qddot
     if system.meshes:
         W, cd = mesh_rows(system)
         rate = 2.0 * np.pi * float(speed_hz)
@@ -117,6 +124,15 @@ def jerks(system: LTVSystem, theta, speed_hz: float, q, qdot, qddot) -> np.ndarr
             + rate * _S_times(slopes, z, vals[..., 3].T)
         force -= W.T @ g
     return np.linalg.solve(np.asarray(system.M, dtype=float), force)
+
+
+def _gyroscopic(system: LTVSystem, speed_hz) -> np.ndarray:
+    """Omega G1 of the system at the speed, zeros without a gyroscopic term."""
+    if not system.has_gyroscopic:
+        return np.zeros_like(np.asarray(system.M, dtype=float))
+    if speed_hz is None:
+        raise ValueError("the system has a gyroscopic term: the accelerations need the speed")
+    return system.gyroscopic(speed_hz)
 
 
 def _d(fs: FourierSeries) -> FourierSeries:

@@ -102,7 +102,7 @@ def output_map(prep: Prepared, speeds_hz: np.ndarray, H: np.ndarray, outputs, pe
         Rb = R[batched]
         Xb = solve_reduced(prep, hs, w0, Rb @ prep.elastic, F_hs, tolerance, statistics)
         X[:, batched] = Xb + np.einsum("or,srk->sok", Rb @ prep.rigid, rigid)
-    orders, Y = convolve_outputs(outputs, hs, X, w0)
+    orders, Y = convolve_outputs(outputs, hs, X, w0, period_revs)
     if not np.all(np.isfinite(Y)):
         raise SolverError("non-finite response in the speed map (undamped resonance)")
     dyn = orders != 0

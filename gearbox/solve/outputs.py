@@ -70,11 +70,13 @@ def dof_unit(name: str) -> str:
 
 @dataclass(frozen=True, eq=False)
 class OutputTerm:
-    """c(theta) * (row . q^(derivative)): one term of an output."""
+    """c(theta) * Omega^speed_power * (row . q^(derivative)): one term of an output, Omega the
+    reference speed [rad/s] (speed_power 1: the gyroscopic term at a shaft node)."""
 
     coefficient: FourierSeries
     row: np.ndarray
     derivative: int = 0
+    speed_power: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,7 +160,8 @@ def define_outputs(tx: Transmission | None, system: LTVSystem, names) -> tuple:
             bearings[shaft] = bearing_force_terms(tx, next(s for s in tx.shafts
                                                            if s.name == shaft), system)
         k, axis = int(bearing[len("bearing"):]), _AXES.index(comp[-1])
-        terms = tuple(OutputTerm(one, rows[k][axis], p) for p, rows in bearings[shaft].items())
+        terms = tuple(OutputTerm(one, rows[k][axis], p, sp)
+                      for (p, sp), rows in bearings[shaft].items())
         out.append(Output(name, "N", terms, zero, "bearing_force"))
     return tuple(out)
 
@@ -179,10 +182,11 @@ def _static_load(mesh) -> float:
 # ---------------------------------------------------------------------------------------------
 def bearing_force_terms(tx: Transmission, shaft: Shaft, system: LTVSystem | None = None
                         ) -> dict:
-    """``{derivative p: rows B_p (n_bearings, 3, n_dof)}``: the force of each bearing of
-    ``shaft`` into the housing along global X, Y, Z is sum_p B_p[k] q^(p) [N] (see the module
-    docstring): spring (p = 0) and damper (p = 1) for massless shafts; for a ``"timoshenko"``
-    shaft also the node recovery's terms in q' and q'' (:mod:`gearbox.solve.node_recovery`).
+    """``{(derivative p, speed power s): rows B (n_bearings, 3, n_dof)}``: the force of each
+    bearing of ``shaft`` into the housing along global X, Y, Z is sum Omega^s B[k] q^(p) [N]
+    (see the module docstring): spring (0, 0) and damper (1, 0) for massless shafts; for a
+    ``"timoshenko"`` shaft also the node recovery's terms in q', q'', the third derivative and the gyroscopic
+    ones (s = 1) (:mod:`gearbox.solve.node_recovery`).
 
     ``system``: the system q belongs to (default the massless one, 6 DOF per gear in gear
     order). A ``"timoshenko"`` shaft needs the Craig-Bampton system of
@@ -191,10 +195,10 @@ def bearing_force_terms(tx: Transmission, shaft: Shaft, system: LTVSystem | None
     """
     if shaft.model in FE_MODELS:
         return _node_terms(shaft, system)
-    terms = {0: bearing_force_rows(tx, shaft)}
+    terms = {(0, 0): bearing_force_rows(tx, shaft)}
     damper = bearing_damper_rows(tx, shaft)
     if np.any(damper):
-        terms[1] = damper
+        terms[(1, 0)] = damper
     if system is None or tuple(system.dof_names) == dof_names(tx):
         return terms
     # a reduced system: the gear DOFs are among its coordinates, with the same names
@@ -219,12 +223,14 @@ def _node_terms(shaft: Shaft, system) -> dict:
     # each bearing's node, as gearbox.model.rotor.build_rotor places its spring and damper
     at = np.concatenate([nodes.dofs[int(np.argmin(np.abs(nodes.positions - b.position)))][:3]
                          for b in shaft.bearings])
-    A, B1, B2 = node_rows(red, at)
+    A, B1, B2, Bg = node_rows(red, at, gyroscopic=system.has_gyroscopic)
     k = np.concatenate([np.asarray(b.stiffness, dtype=float) for b in shaft.bearings])[:, None]
     c = np.concatenate([np.asarray(b.damping, dtype=float) for b in shaft.bearings])[:, None]
     shape = (len(shaft.bearings), 3, red.n_dof)
-    terms = {0: k * A, 1: k * B1 + c * A, 2: k * B2 + c * B1, 3: c * B2}
-    return {p: rows.reshape(shape) for p, rows in terms.items() if p in (0, 2) or np.any(rows)}
+    terms = {(0, 0): k * A, (1, 0): k * B1 + c * A, (2, 0): k * B2 + c * B1, (3, 0): c * B2,
+             (1, 1): k * Bg, (2, 1): c * Bg}
+    return {key: rows.reshape(shape) for key, rows in terms.items()
+            if key in ((0, 0), (2, 0)) or np.any(rows)}
 
 
 def bearing_force_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
@@ -353,7 +359,8 @@ def _two_sided_series(fs: FourierSeries):
     return np.concatenate([-k[pos][::-1], k]), np.concatenate([np.conj(c[pos][::-1]), c])
 
 
-def convolve_outputs(outputs, hs: np.ndarray, X: np.ndarray, w0: np.ndarray):
+def convolve_outputs(outputs, hs: np.ndarray, X: np.ndarray, w0: np.ndarray,
+                     period_revs: int = 1):
     """Two-sided harmonics of outputs from the two-sided harmonics of the response rows.
 
     Parameters
@@ -385,6 +392,8 @@ def convolve_outputs(outputs, hs: np.ndarray, X: np.ndarray, w0: np.ndarray):
     for i, o in enumerate(outputs):
         for t in o.terms:
             x = X[:, r] * (1j * w0[:, None] * hs[None, :]) ** t.derivative
+            if t.speed_power:
+                x = x * (w0[:, None] * period_revs) ** t.speed_power    # Omega = N w0
             r += 1
             ck, cc = _two_sided_series(t.coefficient)
             for m, c in zip(ck, cc):
@@ -407,7 +416,8 @@ def output_harmonics(steady, outputs) -> OutputHarmonics:
     hs = np.concatenate([-H[:0:-1], H]) if H.size > 1 else H
     Qs = np.concatenate([np.conj(Q[:, :0:-1]), Q], axis=1) if H.size > 1 else Q
     X = (term_rows(outputs) @ Qs)[None]
-    orders, Y = convolve_outputs(outputs, hs, X, np.array([steady.base_angular_frequency]))
+    orders, Y = convolve_outputs(outputs, hs, X, np.array([steady.base_angular_frequency]),
+                                 steady.period_revs)
     keep = orders >= 0
     return OutputHarmonics(tuple(o.name for o in outputs), tuple(o.unit for o in outputs),
                            orders[keep], Y[0][:, keep], steady.speed_hz, steady.period_revs,
@@ -457,18 +467,20 @@ def state_derivatives(system: LTVSystem, theta, speed_hz: float, q, qdot, up_to:
     """(q'', q3) as far as ``up_to`` asks (None beyond), from the equations of motion at a
     constant reference speed [Hz] (:mod:`gearbox.solve.node_recovery`), for
     :func:`evaluate_outputs` of states without other inputs than the speed."""
-    qdd = accelerations(system, theta, q, qdot) if up_to >= 2 else None
+    qdd = accelerations(system, theta, q, qdot, speed_hz) if up_to >= 2 else None
     q3 = jerks(system, theta, speed_hz, q, qdot, qdd) if up_to >= 3 else None
     return qdd, q3
 
 
-def evaluate_outputs(outputs, theta, q, qdot, qddot=None, q3=None) -> np.ndarray:
+def evaluate_outputs(outputs, theta, q, qdot, qddot=None, q3=None, *,
+                     speed_hz: float | None = None) -> np.ndarray:
     """Outputs in the time domain from states: y (n_out, n_t).
 
     ``theta`` (n_t,) reference angle [rad]; ``q``, ``qdot`` (n_dof, n_t) displacements and
     velocities; ``qddot``, ``q3`` the second and third derivatives, needed as far as
-    :func:`derivatives_needed` says (e.g. from :func:`state_derivatives`). The same linear maps
-    as the harmonics, for transients and checks.
+    :func:`derivatives_needed` says (e.g. from :func:`state_derivatives`); ``speed_hz`` the
+    reference speed, needed by the gyroscopic terms at shaft nodes. The same linear maps as the
+    harmonics, for transients and checks.
     """
     theta = np.atleast_1d(np.asarray(theta, dtype=float))
     q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
@@ -479,10 +491,15 @@ def evaluate_outputs(outputs, theta, q, qdot, qddot=None, q3=None) -> np.ndarray
                                  f"q up to its derivative {need} (bearing forces of a "
                                  "'timoshenko' shaft): pass state_derivatives(system, theta, "
                                  "speed_hz, q, qdot, up_to)", None)])
+    if speed_hz is None and any(t.speed_power for o in outputs for t in o.terms):
+        raise SpecError([Problem("speed_hz", "these outputs have gyroscopic terms at shaft "
+                                 "nodes: pass the reference speed [Hz]", None)])
     y = np.zeros((len(outputs), theta.size))
     for i, o in enumerate(outputs):
         for t in o.terms:
             x = t.row @ states[t.derivative]
+            if t.speed_power:
+                x = x * (2.0 * np.pi * float(speed_hz)) ** t.speed_power
             y[i] += t.coefficient(theta) * x
         if o.offset.orders.size:
             y[i] += o.offset(theta)

@@ -113,38 +113,42 @@ class FloquetScanner:
         P = minimal_period(self._scanned, f, include_force=False)
         mu = np.linalg.eigvals(self._coupled.transition_matrix(P, f)) \
             if self._coupled.system.n_dof else np.zeros(0, complex)
-        return np.concatenate([mu, np.exp(self._rest * P)])
+        return np.concatenate([mu, np.exp(self._rest(f) * P)])
 
 
 def mesh_coupled_part(system: LTVSystem):
-    """(the system on the modes the meshes reach, the eigenvalues of the others), or (None,
-    None) when the meshes reach every mode.
+    """(the system on the modes the meshes reach, speed [Hz] -> eigenvalues of the others), or
+    (None, None) when the meshes reach every mode.
 
     In the mass-normalised modes of the mean system (eq. 30) the stiffness varies only through
     W Phi (rank 2 per mesh) and the modes couple otherwise only through the mean damping
-    Phi^T C Phi. Modes no mesh deflects and no such chain of damping couples to one that does
-    (rigid modes, bending normal to the line of action of a spur pair, shaft modes of other
-    planes) form a constant-coefficient system: over a period P their Floquet multipliers are
-    exp(lambda P), lambda the eigenvalues of [[0, I], [-Omega^2, -C]] of those modes. The rest is
-    an LTV system in modal coordinates (M = I, K_support = Phi^T K_support Phi, C_support,
+    Phi^T C Phi and the gyroscopic term Omega Phi^T G1 Phi. Modes no mesh deflects and no such
+    chain of couplings joins to one that does (rigid modes, bending normal to the line of action
+    of a spur pair without gyroscopic term, shaft modes of other planes) form a
+    constant-coefficient system: over a period P their Floquet multipliers are exp(lambda P),
+    lambda the eigenvalues of [[0, I], [-Omega^2, -(C + Omega G1)]] of those modes. The rest is
+    an LTV system in modal coordinates (M = I, K_support = Phi^T K_support Phi, C_support, G1,
     W Phi), without torque inputs. Coupling entries below 1e-12 of the largest are rounding of
     the modal analysis (as :func:`gearbox.solve.galerkin.forced_part` judges them).
     """
     from dataclasses import replace as _replace
 
     from ..model.modal import modal_split
-    split = modal_split(system.M, system.mean_stiffness(), system.dof_names)
-    Phi, n = split.shapes, system.n_dof
     if not system.meshes:
         return None, None
+    split = modal_split(system.M, system.mean_stiffness(), system.dof_names)
+    Phi = split.shapes
     W = np.vstack([np.asarray(m.W, dtype=float) for m in system.meshes])
     B = np.abs(W @ Phi)
     tiny = 1e-12
     reach = B.max(axis=0) > tiny * max(B.max(), 1e-300)
     C = Phi.T @ system.mean_damping() @ Phi
-    Cm = np.abs(C) > tiny * max(np.abs(C).max(), 1e-300)
+    G = Phi.T @ np.asarray(system.G1, dtype=float) @ Phi if system.has_gyroscopic else None
+    linked = np.abs(C) > tiny * max(np.abs(C).max(), 1e-300)
+    if G is not None:
+        linked |= np.abs(G) > tiny * max(np.abs(G).max(), 1e-300)
     while True:
-        new = reach | Cm[reach].any(axis=0)
+        new = reach | linked[reach].any(axis=0)
         if np.array_equal(new, reach):
             break
         reach = new
@@ -155,8 +159,9 @@ def mesh_coupled_part(system: LTVSystem):
     Cs = None if system.C_support is None else PJ.T @ np.asarray(system.C_support) @ PJ
     coupled = LTVSystem(dof_names=tuple(f"mode{j + 1}" for j in J), M=np.eye(J.size),
                         K_support=PJ.T @ np.asarray(system.K_support, dtype=float) @ PJ,
-                        C_support=Cs, meshes=tuple(_replace(m, W=np.asarray(m.W) @ PJ)
-                                                   for m in system.meshes),
+                        C_support=Cs, G1=None if G is None else G[np.ix_(J, J)],
+                        meshes=tuple(_replace(m, W=np.asarray(m.W) @ PJ)
+                                     for m in system.meshes),
                         period_revs=system.period_revs, speed_ratios=system.speed_ratios,
                         gear_names=(), reference_gear=system.reference_gear)
     r = R.size
@@ -164,7 +169,16 @@ def mesh_coupled_part(system: LTVSystem):
     A[:r, r:] = np.eye(r)
     A[r:, :r] = -np.diag(split.omega2[R])
     A[r:, r:] = -C[np.ix_(R, R)]
-    return coupled, np.linalg.eigvals(A)
+    G_RR = None if G is None else G[np.ix_(R, R)]
+    if G_RR is None or not np.any(G_RR):
+        lam = np.linalg.eigvals(A)
+        return coupled, lambda speed_hz: lam
+
+    def rest(speed_hz):
+        At = A.copy()
+        At[r:, r:] -= 2.0 * np.pi * float(speed_hz) * G_RR
+        return np.linalg.eigvals(At)
+    return coupled, rest
 
 
 def _stiffness_gcd(system: LTVSystem) -> int:
