@@ -14,7 +14,9 @@ both with the example's own excitation:
   outputs per step (10,000 steps); microseconds per step, best of 3;
 - the FMU itself under fmpy (a child process, built from each description): the same run,
   wall time per step (a 1 s run less a 0.05 s one, so start-up cancels);
-- the reduced model at cut-offs 10 and 40 kHz as well (DOF count and the same two costs).
+- both pairs with the gyroscopic term off and on (its default is on for timoshenko trains, off
+  for massless ones, and with it a speed map solves speed by speed), and the reduced model at
+  cut-offs 10 and 40 kHz (DOF count and the same two costs).
 
 Timings are on a shared 2-core machine: the ratios are measured in the same run; the 1-minute
 load is printed. Writes benchmarks/results/reduced.txt.
@@ -96,9 +98,15 @@ def main(argv=None):
         s["model"] = "fe"
     tx_fe = transmission_from_dict(d, base_dir=str(EXAMPLE.parent))
     speeds = np.geomspace(5.0, 200.0, points)
-    cases = [("massless pair (fe)", tx_fe, ModelSettings())]
-    cases += [(f"Timoshenko, cut-off {c / 1e3:g} kHz", tx, ModelSettings(shaft_cutoff_hz=c))
-              for c in (20000.0, 10000.0, 40000.0)]
+    # the gyroscopic term is on by default for timoshenko trains and off for massless ones;
+    # with it a speed map solves speed by speed (its mean receptance changes with the speed),
+    # so the cost of the reduction is compared at equal physics, with the term off and on
+    cases = [("massless pair (fe)", tx_fe, ModelSettings()),
+             ("massless pair, gyroscopic on", tx_fe, ModelSettings(gyroscopic=True)),
+             ("Timoshenko 20 kHz, gyroscopic off", tx, ModelSettings(gyroscopic=False)),
+             ("Timoshenko 20 kHz (default: gyro on)", tx, ModelSettings())]
+    cases += [(f"Timoshenko {c / 1e3:g} kHz, gyroscopic off", tx,
+               ModelSettings(shaft_cutoff_hz=c, gyroscopic=False)) for c in (10000.0, 40000.0)]
     rows = []
     for label, t, settings in cases:
         system = build(t, settings)
@@ -117,8 +125,15 @@ def main(argv=None):
              f"stepper: fast, {duration:g} s at {SPEED:g} Hz, step {STEP:g} s, advance + outputs; "
              "CPU microseconds per step, best of 3 (wall in brackets)", ""]
     for label, n, cm, wm, cs, ws in rows:
-        lines.append(f"{label:32s} {n:4d} DOF  map {cm:7.2f} s ({wm:6.2f}) = {cm / base[2]:4.2f} x"
+        lines.append(f"{label:37s} {n:3d} DOF  map {cm:7.2f} s ({wm:6.2f}) = {cm / base[2]:5.2f} x"
                      f"   stepper {cs:6.1f} us ({ws:6.1f}) = {cs / base[4]:4.2f} x")
+    same = {r[0]: r for r in rows}
+    off = same["Timoshenko 20 kHz, gyroscopic off"]
+    on = same["Timoshenko 20 kHz (default: gyro on)"]
+    gyro = same["massless pair, gyroscopic on"]
+    lines.append(f"at equal physics, reduced / massless: gyroscopic off map "
+                 f"{off[2] / base[2]:.2f} x, stepper {off[4] / base[4]:.2f} x; gyroscopic on "
+                 f"map {on[2] / gyro[2]:.2f} x, stepper {on[4] / gyro[4]:.2f} x")
     if not args.quick:
         with tempfile.TemporaryDirectory() as tmp:
             fe_file = Path(tmp) / "spur_pair_fe.toml"

@@ -4,8 +4,9 @@ Every output is a linear map of the state and the excitation with angle-periodic
 
     y(theta, t) = sum_j c_j(theta) r_j . q^(p_j)(t) + d(theta),
 
-``r_j`` a constant row over the DOFs, ``p_j`` the time derivative (0, 1; 2 for the shaft nodes
-of a reduced system), ``c_j`` and ``d``
+``r_j`` a constant row over the DOFs, ``p_j`` the time derivative (0, 1; up to 3 for the shaft
+nodes of a reduced system, whose gyroscopic terms also carry a power of the speed), ``c_j`` and
+``d``
 :class:`~gearbox.core.fourier.FourierSeries` over the common period. So the harmonics of an
 output follow exactly from those of the response: Y_n = sum_j sum_m c_j,m (i (n-m) w0)^p r_j
 Q_(n-m) + d_n, a finite convolution (no sampling, no aliasing). Names:
@@ -21,14 +22,13 @@ Q_(n-m) + d_n, a finite convolution (no sampling, no aliasing). Names:
 
 Bearing forces. "timoshenko" shafts (shaft nodes with mass, solved on the Craig-Bampton
 coordinates of :func:`gearbox.model.settings.build`): the bearing is a spring and a damper at
-its node (docs/model.md §3). The spring force is diag(K_b1, K_b2, K_b3) times the node's
-displacement, recovered from the reduced solution through the reduction's T and the nodes' own
-equation of motion, u = A q + B_1 q' + B_2 q'' (:mod:`gearbox.solve.node_recovery`: the
-mode-acceleration recovery, two orders of magnitude closer to the unreduced model than T q
-alone at a stiff bearing), so the output has a term in q''; the damper force is diag(C_b)
-times the node's velocity T q' (the mode-displacement recovery: a damper force is c omega / k
-of the spring's, so its larger recovery error is a small part of the total). "fe" shafts: the
-bearing-node displacements of the massless Euler shaft follow
+its node (docs/model.md §3): its force is diag(K_b1, K_b2, K_b3) u + diag(C_b1, C_b2, C_b3) u'
+of the node, whose displacement is recovered from the reduced solution through the reduction's
+T and the nodes' own equation of motion, u = A q + B_1 q' + B_2 q'' (+ Omega B_g q' with the
+gyroscopic term; :mod:`gearbox.solve.node_recovery`: the mode-acceleration recovery, two
+orders of magnitude closer to the unreduced model than T q alone at a stiff bearing), so the
+output has terms in q'' (and q''' with a damper). "fe" shafts: the bearing-node displacements
+of the massless Euler shaft follow
 from its gear-node displacements by the same static condensation that gives the shaft matrix
 (:func:`gearbox.model.assembly.shaft_fe_condensed`); the shaft's ``stiffness_scale`` factors are
 not applied to them (they calibrate terms of the condensed matrix, which has no bearing nodes).
@@ -185,8 +185,8 @@ def bearing_force_terms(tx: Transmission, shaft: Shaft, system: LTVSystem | None
     """``{(derivative p, speed power s): rows B (n_bearings, 3, n_dof)}``: the force of each
     bearing of ``shaft`` into the housing along global X, Y, Z is sum Omega^s B[k] q^(p) [N]
     (see the module docstring): spring (0, 0) and damper (1, 0) for massless shafts; for a
-    ``"timoshenko"`` shaft also the node recovery's terms in q', q'', the third derivative and the gyroscopic
-    ones (s = 1) (:mod:`gearbox.solve.node_recovery`).
+    ``"timoshenko"`` shaft also the node recovery's terms in q', q'', the third derivative and
+    the gyroscopic ones (s = 1) (:mod:`gearbox.solve.node_recovery`).
 
     ``system``: the system q belongs to (default the massless one, 6 DOF per gear in gear
     order). A ``"timoshenko"`` shaft needs the Craig-Bampton system of
@@ -212,7 +212,7 @@ def bearing_force_terms(tx: Transmission, shaft: Shaft, system: LTVSystem | None
 
 def _node_terms(shaft: Shaft, system) -> dict:
     """diag(K_b) u + diag(C_b) u' of each bearing of a shaft with nodes, with
-    u = A q + B_1 q' + B_2 q'' (:func:`gearbox.solve.node_recovery.node_rows`)."""
+    u = A q + B_1 q' + B_2 q'' + Omega B_g q' (:func:`gearbox.solve.node_recovery.node_rows`)."""
     red = getattr(system, "reduction", None)
     if red is None:
         raise SpecError([Problem(f"shafts.{shaft.name}.bearings", "bearing forces of a "
