@@ -116,7 +116,7 @@ def _full_mean_stiffness(rotor, system):
 
 def test_reduced_modes_equal_the_full_models_below_half_the_cutoff(tx, rotor, ltv):
     """Zero speed: every mode below cutoff / 2 = 10 kHz within 1e-3 (Craig-Bampton), the first
-    eight (below 4.7 kHz) within 1e-4, every reduced frequency an upper bound; one rigid mode
+    eight (to 3.3 kHz) within 1e-4, every reduced frequency an upper bound; one rigid mode
     (the free rotation) in both."""
     full = rotor_split(rotor.M, _full_mean_stiffness(rotor, ltv))
     red = modal_split(ltv.M, ltv.mean_stiffness(), ltv.dof_names)
