@@ -18,6 +18,7 @@ unchanged. Pure numerics, no I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -57,8 +58,17 @@ class Decomposition:
         ones = np.ones(2 * self.n_rigid, dtype=complex)
         if self.free_A.size == 0:
             return ones
-        A = self.free_A + 2.0 * np.pi * float(speed_hz) * self.free_G
-        return np.concatenate([ones, np.exp(np.linalg.eigvals(A) * period)])
+        if np.any(self.free_G):
+            lam = np.linalg.eigvals(self.free_A + 2.0 * np.pi * float(speed_hz) * self.free_G)
+        else:
+            lam = self._free_eigenvalues   # no gyroscopic part: the same at every speed
+        return np.concatenate([ones, np.exp(lam * period)])
+
+    @cached_property
+    def _free_eigenvalues(self) -> np.ndarray:
+        # computed once: a speed map asks at every speed (2000 eigen-analyses of the 40 x 40
+        # free part of a Craig-Bampton pair cost a fifth of its Floquet scan)
+        return np.linalg.eigvals(self.free_A)
 
 
 def _components(adj: np.ndarray) -> list:
