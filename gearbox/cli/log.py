@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from .arguments import add_gyroscopic_argument, gyroscopic_setting
+from .arguments import add_gyroscopic_argument, add_shaft_cutoff_argument, gyroscopic_setting
 
 
 def cmd_log_info(args) -> int:
@@ -69,7 +69,8 @@ def cmd_simulate(args) -> int:
     text, label = description_text(args.spec)
     base_dir = None if label.startswith("embedded:") else str(Path(label).resolve().parent)
     settings = ModelSettings(model=args.model, damping=args.damping, case=args.case,
-                             gyroscopic=gyroscopic_setting(args))
+                             gyroscopic=gyroscopic_setting(args),
+                             shaft_cutoff_hz=args.shaft_cutoff)
     options = {}
     names = [n.strip() for n in (args.out or "").split(",") if n.strip()]
     tx = system = None
@@ -100,21 +101,26 @@ def cmd_simulate(args) -> int:
     print(f"{summary.path}: {summary.points} communication points to t = {summary.t_end:g} s "
           f"in {summary.wall_time_s:.2f} s wall (start: {args.start}); final DTE [m]: {dte}")
     if names:
-        _simulated_outputs(summary.path, tx, system, names)
+        _simulated_outputs(summary.path, tx, system, names, args.speed)
     return 0
 
 
-def _simulated_outputs(path, tx, system, names) -> None:
+def _simulated_outputs(path, tx, system, names, speed) -> None:
     """Selected outputs of a logged run, from its displacements and velocities: r.m.s.
     about the mean, peak, and the mesh forces' contact loss (dynamic force > static load)."""
     import numpy as np
 
     from ..io.run_read import load_run
-    from ..solve.outputs import define_outputs, evaluate_outputs
+    from ..solve.outputs import (define_outputs, derivatives_needed, evaluate_outputs,
+                                 state_derivatives)
     outs = define_outputs(tx, system, names)
     run = load_run(path)
     t, theta, q, v = _states(run, system.dof_names)
-    y = evaluate_outputs(outs, theta, q, v)
+    # bearing forces of "timoshenko" shafts need q'' (and q''' with dampers) at the bearing
+    # nodes (gearbox.solve.node_recovery): from the equations of motion, as the run had no
+    # input but its constant speed
+    more = state_derivatives(system, theta, speed, q, v, derivatives_needed(outs))
+    y = evaluate_outputs(outs, theta, q, v, *more, speed_hz=speed)
     print(f"{'output':>28} {'mean':>12} {'r.m.s.':>12} {'peak |y|':>12}")
     for o, row in zip(outs, y):
         print(f"{o.name:>28} {row.mean():>12.4e} {row.std():>12.4e} {np.abs(row).max():>12.4e}"
@@ -178,6 +184,7 @@ def register(sub) -> None:
     p.add_argument("--model", default="LTV", choices=("LTV", "LTI"))
     p.add_argument("--damping", type=float, help="mesh damping c_d of every mesh [s]")
     add_gyroscopic_argument(p)
+    add_shaft_cutoff_argument(p)
     p.add_argument("--log", required=True, help="MCAP log to write")
     p.add_argument("--flush-interval", type=float, default=1.0,
                    help="largest wall time between flushes of the log [s] (default 1)")

@@ -77,6 +77,9 @@ PARAMETERS = (
     ("gyroscopic", "String", "", "",
      "'' the model's rule (on for timoshenko shafts, off for massless ones), on or off: the "
      "gyroscopic term of the spinning gears and shafts"),
+    ("shaft_cutoff_hz", "Real", 20000.0, "Hz",
+     "timoshenko shafts: fixed-interface shaft modes below this frequency are kept by the "
+     "Craig-Bampton reduction (internal states, not outputs); 0 none, inf all"),
 )
 
 

@@ -11,6 +11,11 @@ the same system from the same inputs:
 
 ``case`` applies one of the paper's Table 5 cases to every mesh instead of the description's
 own excitation (see :func:`gearbox.excitation.functions.paper_case`).
+
+A train with a ``"timoshenko"`` shaft (shaft nodes with mass, :mod:`gearbox.model.rotor`) is
+reduced by Craig-Bampton onto its gears' 6 DOFs plus the shafts' fixed-interface modes below
+``shaft_cutoff_hz`` (:mod:`gearbox.model.reduction`), so every solver gets an LTVSystem with the
+gear DOFs first and named as for massless shafts; the shafts' modal coordinates follow.
 """
 from __future__ import annotations
 
@@ -26,6 +31,8 @@ from ..excitation.types import MeshKinematics
 from .assembly import build_system, contact_ratio, mesh_base_orders
 from .description import Mesh, Transmission
 from .kinematics import operating_geometry
+from .reduction import DEFAULT_CUTOFF_HZ, build_reduced_system
+from .rotor import has_shaft_nodes
 
 MODELS = ("LTV", "LTI")
 CASES = ("I", "II", "III", "IV")
@@ -56,6 +63,12 @@ class ModelSettings:
         motion. None (default): on for trains with "timoshenko" shafts (a rotor model, whose
         Campbell diagram has it), off for the massless readings (the paper's model, whose
         published results leave it out).
+    shaft_cutoff_hz : float
+        Trains with ``"timoshenko"`` shafts: the fixed-interface modes of each shaft below this
+        frequency are kept by the Craig-Bampton reduction [Hz]; 0 keeps none (Guyan: the shaft
+        mass condensed statically onto the gears), ``inf`` every one (exact, the full FE size).
+        Ignored for massless shafts. Default :data:`gearbox.model.reduction.DEFAULT_CUTOFF_HZ`
+        (20 kHz; docs/model.md §3 says why).
     """
 
     model: str = "LTV"
@@ -65,6 +78,7 @@ class ModelSettings:
     n_shaft_harmonics: int = 4
     stiffness_variation: float = 0.4
     gyroscopic: bool | None = None
+    shaft_cutoff_hz: float = DEFAULT_CUTOFF_HZ
 
     def problems(self) -> list:
         out = []
@@ -87,6 +101,10 @@ class ModelSettings:
         if self.gyroscopic is not None and not isinstance(self.gyroscopic, bool):
             out.append(Problem("gyroscopic", "must be true, false or unset (auto)",
                                self.gyroscopic))
+        v = self.shaft_cutoff_hz
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:
+            out.append(Problem("shaft_cutoff_hz", "must be a number >= 0 [Hz] (inf keeps every "
+                               "shaft mode)", v))
         return out
 
     def gyroscopic_for(self, tx: Transmission) -> bool:
@@ -99,7 +117,8 @@ class ModelSettings:
         return {"model": self.model, "damping": self.damping, "case": self.case,
                 "n_mesh_harmonics": self.n_mesh_harmonics,
                 "n_shaft_harmonics": self.n_shaft_harmonics,
-                "stiffness_variation": self.stiffness_variation, "gyroscopic": self.gyroscopic}
+                "stiffness_variation": self.stiffness_variation, "gyroscopic": self.gyroscopic,
+                "shaft_cutoff_hz": self.shaft_cutoff_hz}
 
 
 def mesh_kinematics(tx: Transmission, mesh: Mesh):
@@ -166,7 +185,9 @@ def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None
 
     Needs no file access: excitation tables are read when the description is loaded
     (:func:`gearbox.model.validation.transmission_from_dict`). ``base_dir`` is accepted for
-    callers of earlier versions and not used.
+    callers of earlier versions and not used. With a ``"timoshenko"`` shaft the system is the
+    Craig-Bampton reduced one (:class:`gearbox.model.reduction.ReducedSystem`, cut-off
+    ``settings.shaft_cutoff_hz``).
     """
     settings = settings or ModelSettings()
     problems = settings.problems()
@@ -175,8 +196,12 @@ def build(tx: Transmission, settings: ModelSettings | None = None, base_dir=None
     if settings.damping is not None:
         tx = replace(tx, meshes=tuple(replace(m, damping=float(settings.damping))
                                       for m in tx.meshes))
-    system = build_system(tx, mesh_functions_of(tx, settings),
-                          gyroscopic=settings.gyroscopic_for(tx))
+    functions = mesh_functions_of(tx, settings)
+    if has_shaft_nodes(tx):
+        system = build_reduced_system(tx, functions, float(settings.shaft_cutoff_hz),
+                                      gyroscopic=settings.gyroscopic_for(tx))
+    else:
+        system = build_system(tx, functions, gyroscopic=settings.gyroscopic_for(tx))
     if settings.model == "LTI":
         system = system.time_averaged()
     return system

@@ -4,12 +4,15 @@ Every output is a linear map of the state and the excitation with angle-periodic
 
     y(theta, t) = sum_j c_j(theta) r_j . q^(p_j)(t) + d(theta),
 
-``r_j`` a constant row over the DOFs, ``p_j`` the time derivative (0 or 1), ``c_j`` and ``d``
+``r_j`` a constant row over the DOFs, ``p_j`` the time derivative (0, 1; up to 3 for the shaft
+nodes of a reduced system, whose gyroscopic terms also carry a power of the speed), ``c_j`` and
+``d``
 :class:`~gearbox.core.fourier.FourierSeries` over the common period. So the harmonics of an
 output follow exactly from those of the response: Y_n = sum_j sum_m c_j,m (i (n-m) w0)^p r_j
 Q_(n-m) + d_n, a finite convolution (no sampling, no aliasing). Names:
 
-- ``<gear>.<x|y|z|theta_x|theta_y|theta_z>``: a DOF [m, rad];
+- ``<gear>.<x|y|z|theta_x|theta_y|theta_z>``: a DOF [m, rad]; on a reduced system also
+  ``<shaft>.mode<k>``, a shaft's mass-normalised fixed-interface modal coordinate [m kg^0.5];
 - ``<mesh>.dte``: dynamic transmission error w0 q - e at the contact-line centre [m];
 - ``<mesh>.force``: dynamic mesh force a0 (w0 q - e) + a1 w1 q + c_d (a0 w0 q' + a1 w1 q') [N],
   the formula of the time steppers (:func:`gearbox.transient.stepper.mesh_outputs`);
@@ -17,7 +20,15 @@ Q_(n-m) + d_n, a finite convolution (no sampling, no aliasing). Names:
   along global X, Y, Z [N]: the bearing spring times the shaft's displacement at the bearing, plus
   the bearing damper times its velocity.
 
-Bearing forces. "fe" shafts: the bearing-node displacements of the massless Euler shaft follow
+Bearing forces. "timoshenko" shafts (shaft nodes with mass, solved on the Craig-Bampton
+coordinates of :func:`gearbox.model.settings.build`): the bearing is a spring and a damper at
+its node (docs/model.md §3): its force is diag(K_b1, K_b2, K_b3) u + diag(C_b1, C_b2, C_b3) u'
+of the node, whose displacement is recovered from the reduced solution through the reduction's
+T and the nodes' own equation of motion, u = A q + B_1 q' + B_2 q'' (+ Omega B_g q' with the
+gyroscopic term; :mod:`gearbox.solve.node_recovery`: the mode-acceleration recovery, two
+orders of magnitude closer to the unreduced model than T q alone at a stiff bearing), so the
+output has terms in q'' (and q''' with a damper). "fe" shafts: the bearing-node displacements
+of the massless Euler shaft follow
 from its gear-node displacements by the same static condensation that gives the shaft matrix
 (:func:`gearbox.model.assembly.shaft_fe_condensed`); the shaft's ``stiffness_scale`` factors are
 not applied to them (they calibrate terms of the condensed matrix, which has no bearing nodes).
@@ -34,24 +45,38 @@ import numpy as np
 
 from ..core.errors import Problem, SpecError
 from ..core.fourier import FourierSeries
-from ..model.assembly import bearing_displacement_rows, bearing_reaction_rows
+from ..model.assembly import bearing_displacement_rows, bearing_reaction_rows, dof_names
 from ..model.description import Shaft, Transmission
+from ..model.rotor import FE_MODELS
 from ..model.system import LTVSystem
+from .node_recovery import accelerations, jerks, node_rows
 
 __all__ = ["OutputTerm", "Output", "OutputHarmonics", "output_names", "define_outputs",
            "steady_outputs", "evaluate_outputs",
-           "output_harmonics", "bearing_force_rows"]
+           "output_harmonics", "bearing_force_rows", "bearing_damper_rows", "bearing_force_terms",
+           "derivatives_needed", "state_derivatives"]
 
 _AXES = ("x", "y", "z")
 
 
+def dof_unit(name: str) -> str:
+    """Unit of a DOF: rad for rotations, m kg^0.5 for a shaft's mass-normalised modal
+    coordinate (``<shaft>.mode<k>`` of a reduced system), else m."""
+    tail = name.rpartition(".")[2]
+    if tail.startswith("theta_"):
+        return "rad"
+    return "m kg^0.5" if tail.startswith("mode") else "m"
+
+
 @dataclass(frozen=True, eq=False)
 class OutputTerm:
-    """c(theta) * (row . q^(derivative)): one term of an output."""
+    """c(theta) * Omega^speed_power * (row . q^(derivative)): one term of an output, Omega the
+    reference speed [rad/s] (speed_power 1: the gyroscopic term at a shaft node)."""
 
     coefficient: FourierSeries
     row: np.ndarray
     derivative: int = 0
+    speed_power: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,8 +139,7 @@ def define_outputs(tx: Transmission | None, system: LTVSystem, names) -> tuple:
         if name in system.dof_names:
             row = np.zeros(n)
             row[system.dof_names.index(name)] = 1.0
-            unit = "rad" if ".theta_" in name else "m"
-            out.append(Output(name, unit, (OutputTerm(one, row),), zero, "dof"))
+            out.append(Output(name, dof_unit(name), (OutputTerm(one, row),), zero, "dof"))
             continue
         head, _, tail = name.rpartition(".")
         if head in meshes and tail in ("dte", "force"):
@@ -133,12 +157,11 @@ def define_outputs(tx: Transmission | None, system: LTVSystem, names) -> tuple:
             continue
         shaft, bearing, comp = name.split(".")
         if shaft not in bearings:
-            s = next(s for s in tx.shafts if s.name == shaft)
-            bearings[shaft] = (bearing_force_rows(tx, s), bearing_damper_rows(tx, s))
-        k, a = int(bearing[len("bearing"):]), _AXES.index(comp[-1])
-        spring, damper = bearings[shaft][0][k][a], bearings[shaft][1][k][a]
-        terms = (OutputTerm(one, spring),) + ((OutputTerm(one, damper, 1),) if np.any(damper)
-                                              else ())
+            bearings[shaft] = bearing_force_terms(tx, next(s for s in tx.shafts
+                                                           if s.name == shaft), system)
+        k, axis = int(bearing[len("bearing"):]), _AXES.index(comp[-1])
+        terms = tuple(OutputTerm(one, rows[k][axis], p, sp)
+                      for (p, sp), rows in bearings[shaft].items())
         out.append(Output(name, "N", terms, zero, "bearing_force"))
     return tuple(out)
 
@@ -157,9 +180,64 @@ def _static_load(mesh) -> float:
 # ---------------------------------------------------------------------------------------------
 # bearing forces
 # ---------------------------------------------------------------------------------------------
+def bearing_force_terms(tx: Transmission, shaft: Shaft, system: LTVSystem | None = None
+                        ) -> dict:
+    """``{(derivative p, speed power s): rows B (n_bearings, 3, n_dof)}``: the force of each
+    bearing of ``shaft`` into the housing along global X, Y, Z is sum Omega^s B[k] q^(p) [N]
+    (see the module docstring): spring (0, 0) and damper (1, 0) for massless shafts; for a
+    ``"timoshenko"`` shaft also the node recovery's terms in q', q'', the third derivative and
+    the gyroscopic ones (s = 1) (:mod:`gearbox.solve.node_recovery`).
+
+    ``system``: the system q belongs to (default the massless one, 6 DOF per gear in gear
+    order). A ``"timoshenko"`` shaft needs the Craig-Bampton system of
+    :func:`gearbox.model.settings.build` (its reduction recovers the bearing nodes); the rows
+    of massless shafts are placed on the system's gear DOFs by name.
+    """
+    if shaft.model in FE_MODELS:
+        return _node_terms(shaft, system)
+    terms = {(0, 0): bearing_force_rows(tx, shaft)}
+    damper = bearing_damper_rows(tx, shaft)
+    if np.any(damper):
+        terms[(1, 0)] = damper
+    if system is None or tuple(system.dof_names) == dof_names(tx):
+        return terms
+    # a reduced system: the gear DOFs are among its coordinates, with the same names
+    cols = [system.dof_names.index(d) for d in dof_names(tx)]
+    out = {}
+    for p, rows in terms.items():
+        out[p] = np.zeros(rows.shape[:2] + (system.n_dof,))
+        out[p][:, :, cols] = rows
+    return out
+
+
+def _node_terms(shaft: Shaft, system) -> dict:
+    """diag(K_b) u + diag(C_b) u' of each bearing of a shaft with nodes, with
+    u = A q + B_1 q' + B_2 q'' + Omega B_g q' (:func:`gearbox.solve.node_recovery.node_rows`)."""
+    red = getattr(system, "reduction", None)
+    if red is None:
+        raise SpecError([Problem(f"shafts.{shaft.name}.bearings", "bearing forces of a "
+                                 "'timoshenko' shaft need the system built by gearbox.model."
+                                 "settings.build (its Craig-Bampton reduction recovers the "
+                                 "bearing nodes)", shaft.model)])
+    nodes = next(s for s in red.rotor.shafts if s.shaft == shaft.name)
+    # each bearing's node, as gearbox.model.rotor.build_rotor places its spring and damper
+    at = np.concatenate([nodes.dofs[int(np.argmin(np.abs(nodes.positions - b.position)))][:3]
+                         for b in shaft.bearings])
+    A, B1, B2, Bg = node_rows(red, at, gyroscopic=system.has_gyroscopic)
+    k = np.concatenate([np.asarray(b.stiffness, dtype=float) for b in shaft.bearings])[:, None]
+    c = np.concatenate([np.asarray(b.damping, dtype=float) for b in shaft.bearings])[:, None]
+    shape = (len(shaft.bearings), 3, red.n_dof)
+    terms = {(0, 0): k * A, (1, 0): k * B1 + c * A, (2, 0): k * B2 + c * B1, (3, 0): c * B2,
+             (1, 1): k * Bg, (2, 1): c * Bg}
+    return {key: rows.reshape(shape) for key, rows in terms.items()
+            if key in ((0, 0), (2, 0)) or np.any(rows)}
+
+
 def bearing_force_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
-    """Rows B (n_bearings, 3, n_dof): the spring force of each bearing of ``shaft`` into the
-    housing along global X, Y, Z is B[k] q [N] (see the module docstring)."""
+    """Rows B (n_bearings, 3, n_dof): the spring force of each bearing of a massless (``"fe"``,
+    ``"paper"``) shaft into the housing along global X, Y, Z is B[k] q [N] (see the module
+    docstring); a ``"timoshenko"`` shaft's: :func:`bearing_force_terms`."""
+    _massless_only(shaft)
     if shaft.model == "paper":
         return bearing_reaction_rows(tx, shaft)
     k = np.array([b.stiffness for b in shaft.bearings], dtype=float)
@@ -167,11 +245,20 @@ def bearing_force_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
 
 
 def bearing_damper_rows(tx: Transmission, shaft: Shaft) -> np.ndarray:
-    """Rows (n_bearings, 3, n_dof): the damper force of each bearing is this times q' [N]."""
+    """Rows (n_bearings, 3, n_dof): the damper force of each bearing of a massless shaft is
+    this times q' [N]."""
+    _massless_only(shaft)
     c = np.array([b.damping for b in shaft.bearings], dtype=float)
     if not np.any(c):
         return np.zeros((len(shaft.bearings), 3, 6 * len(tx.gears)))
     return bearing_displacement_rows(tx, shaft) * c[:, :, None]
+
+
+def _massless_only(shaft: Shaft) -> None:
+    if shaft.model in FE_MODELS:
+        raise SpecError([Problem(f"shafts.{shaft.name}.model", "a 'timoshenko' shaft's bearing "
+                                 "forces come from its reduced system's node recovery: use "
+                                 "bearing_force_terms(tx, shaft, system)", shaft.model)])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -272,7 +359,8 @@ def _two_sided_series(fs: FourierSeries):
     return np.concatenate([-k[pos][::-1], k]), np.concatenate([np.conj(c[pos][::-1]), c])
 
 
-def convolve_outputs(outputs, hs: np.ndarray, X: np.ndarray, w0: np.ndarray):
+def convolve_outputs(outputs, hs: np.ndarray, X: np.ndarray, w0: np.ndarray,
+                     period_revs: int = 1):
     """Two-sided harmonics of outputs from the two-sided harmonics of the response rows.
 
     Parameters
@@ -304,6 +392,8 @@ def convolve_outputs(outputs, hs: np.ndarray, X: np.ndarray, w0: np.ndarray):
     for i, o in enumerate(outputs):
         for t in o.terms:
             x = X[:, r] * (1j * w0[:, None] * hs[None, :]) ** t.derivative
+            if t.speed_power:
+                x = x * (w0[:, None] * period_revs) ** t.speed_power    # Omega = N w0
             r += 1
             ck, cc = _two_sided_series(t.coefficient)
             for m, c in zip(ck, cc):
@@ -326,7 +416,8 @@ def output_harmonics(steady, outputs) -> OutputHarmonics:
     hs = np.concatenate([-H[:0:-1], H]) if H.size > 1 else H
     Qs = np.concatenate([np.conj(Q[:, :0:-1]), Q], axis=1) if H.size > 1 else Q
     X = (term_rows(outputs) @ Qs)[None]
-    orders, Y = convolve_outputs(outputs, hs, X, np.array([steady.base_angular_frequency]))
+    orders, Y = convolve_outputs(outputs, hs, X, np.array([steady.base_angular_frequency]),
+                                 steady.period_revs)
     keep = orders >= 0
     return OutputHarmonics(tuple(o.name for o in outputs), tuple(o.unit for o in outputs),
                            orders[keep], Y[0][:, keep], steady.speed_hz, steady.period_revs,
@@ -366,18 +457,49 @@ def steady_outputs(tx: Transmission | None, system: LTVSystem, steady, names) ->
     return output_harmonics(steady, define_outputs(tx, solved, names))
 
 
-def evaluate_outputs(outputs, theta, q, qdot) -> np.ndarray:
+def derivatives_needed(outputs) -> int:
+    """Highest time derivative of q the outputs use: 0 or 1; 2 or 3 for bearing forces of a
+    "timoshenko" shaft (3 with bearing dampers)."""
+    return max((t.derivative for o in outputs for t in o.terms), default=0)
+
+
+def state_derivatives(system: LTVSystem, theta, speed_hz: float, q, qdot, up_to: int) -> tuple:
+    """(q'', q3) as far as ``up_to`` asks (None beyond), from the equations of motion at a
+    constant reference speed [Hz] (:mod:`gearbox.solve.node_recovery`), for
+    :func:`evaluate_outputs` of states without other inputs than the speed."""
+    qdd = accelerations(system, theta, q, qdot, speed_hz) if up_to >= 2 else None
+    q3 = jerks(system, theta, speed_hz, q, qdot, qdd) if up_to >= 3 else None
+    return qdd, q3
+
+
+def evaluate_outputs(outputs, theta, q, qdot, qddot=None, q3=None, *,
+                     speed_hz: float | None = None) -> np.ndarray:
     """Outputs in the time domain from states: y (n_out, n_t).
 
     ``theta`` (n_t,) reference angle [rad]; ``q``, ``qdot`` (n_dof, n_t) displacements and
-    velocities. The same linear maps as the harmonics, for transients and checks.
+    velocities; ``qddot``, ``q3`` the second and third derivatives, needed as far as
+    :func:`derivatives_needed` says (e.g. from :func:`state_derivatives`); ``speed_hz`` the
+    reference speed, needed by the gyroscopic terms at shaft nodes. The same linear maps as the
+    harmonics, for transients and checks.
     """
     theta = np.atleast_1d(np.asarray(theta, dtype=float))
     q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
+    states = (q, qdot) + tuple(None if x is None else np.atleast_2d(x) for x in (qddot, q3))
+    need = derivatives_needed(outputs)
+    if any(states[p] is None for p in range(need + 1)):
+        raise SpecError([Problem("qddot" if states[2] is None else "q3", "these outputs need "
+                                 f"q up to its derivative {need} (bearing forces of a "
+                                 "'timoshenko' shaft): pass state_derivatives(system, theta, "
+                                 "speed_hz, q, qdot, up_to)", None)])
+    if speed_hz is None and any(t.speed_power for o in outputs for t in o.terms):
+        raise SpecError([Problem("speed_hz", "these outputs have gyroscopic terms at shaft "
+                                 "nodes: pass the reference speed [Hz]", None)])
     y = np.zeros((len(outputs), theta.size))
     for i, o in enumerate(outputs):
         for t in o.terms:
-            x = t.row @ (q if t.derivative == 0 else qdot)
+            x = t.row @ states[t.derivative]
+            if t.speed_power:
+                x = x * (2.0 * np.pi * float(speed_hz)) ** t.speed_power
             y[i] += t.coefficient(theta) * x
         if o.offset.orders.size:
             y[i] += o.offset(theta)
