@@ -6,7 +6,7 @@ speeds and external forces. Pure numerics, no I/O.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from math import gcd
 
 import numpy as np
@@ -155,6 +155,9 @@ class Prepared:
     modal: tuple | None
     G_modal: np.ndarray | None = None
     G_support: np.ndarray | None = None
+    # at_base_frequency's results by speed: a converged speed map visits each speed once per
+    # harmonic set it tries, and the damped eigen-analysis of that speed is the same each time
+    speed_cache: dict | None = field(default=None, compare=False, repr=False)
 
     @property
     def speed_dependent(self) -> bool:
@@ -258,7 +261,8 @@ def prepare(system: LTVSystem, external_force=None) -> Prepared:
                     dtype=float), rigid=rigid, elastic=elastic, omega2=omega2, C_modal=C_modal,
                     C_support=C_support, W=W, B=B, D=D, S=S, force=force, order_gcd=g,
                     modal=None if G_modal is not None else damped_modes(omega2, C_modal),
-                    G_modal=G_modal, G_support=G_support)
+                    G_modal=G_modal, G_support=G_support,
+                    speed_cache={} if G_modal is not None else None)
 
 
 def damped_modes(omega2: np.ndarray, C_modal: np.ndarray):
@@ -278,7 +282,21 @@ def at_base_frequency(prep: Prepared, w0: float) -> Prepared:
     base angular frequency [rad/s]); ``prep`` itself when it has no gyroscopic term."""
     if prep.G_modal is None:
         return prep
-    C_modal = prep.C_modal + float(w0) * prep.G_modal
-    return replace(prep, C_modal=C_modal,
-                   C_support=prep.C_support + float(w0) * prep.G_support,
-                   modal=damped_modes(prep.omega2, C_modal), G_modal=None, G_support=None)
+    key = float(w0)
+    cache = prep.speed_cache
+    if cache is not None and key in cache:
+        return cache[key]
+    C_modal = prep.C_modal + key * prep.G_modal
+    out = replace(prep, C_modal=C_modal, C_support=prep.C_support + key * prep.G_support,
+                  modal=damped_modes(prep.omega2, C_modal), G_modal=None, G_support=None,
+                  speed_cache=None)
+    if cache is not None:
+        # bounded to about 256 MB: the damped eigenvectors (2 n_e x 2 n_e complex, half kept
+        # twice) and the two damping matrices of each speed; a 2000-speed map of a pair on
+        # Timoshenko shafts (35 elastic modes) fits
+        ne, nd = prep.n_elastic, prep.n_dof
+        entry = 16 * 4 * ne * ne + 8 * (ne * ne + nd * nd) + 1
+        if len(cache) >= max(64, int(256e6 // entry)):
+            cache.clear()
+        cache[key] = out
+    return out

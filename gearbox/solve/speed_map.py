@@ -196,7 +196,8 @@ class _Ticker:
 @small_matrix_work
 def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
                       stability: dict | None = None, progress=None,
-                      chunk: int = 200, tx=None, tracked=None) -> SpeedMapResult:
+                      chunk: int = 200, tx=None, tracked=None,
+                      prepared=None) -> SpeedMapResult:
     """r.m.s. and order tracks of each output against speed (:mod:`gearbox.solve.order_tracks`)
     and, with ``stability`` (e.g. :data:`DEFAULT_STABILITY`), the Floquet multipliers of each
     LTV speed.
@@ -207,6 +208,8 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     of the order tracks (default with ``tx``: :func:`order_tracks.named_orders`).
     ``progress(done, total)`` is called as the speeds are solved and scanned (``done``: speeds
     done, a float that counts each pass over the speeds in part; ``total``: the speeds).
+    ``prepared``: :func:`gearbox.solve.periodic.prepare` of the solved system (the averaged one
+    for LTI), to reuse.
     """
     from .order_tracks import named_orders, output_map
     from .outputs import define_outputs
@@ -223,7 +226,7 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     outputs = define_outputs(tx, solved, dofs)
     if tracked is None:
         tracked = named_orders(tx, system=solved) if tx is not None else ()
-    prep = prepare(solved)
+    prep = prepared if prepared is not None else prepare(solved)
     n_tr = len(tracked)
     order_rms = np.zeros((speeds.size, len(dofs), n_tr))
     mean = np.zeros((speeds.size, len(dofs)))
@@ -316,7 +319,7 @@ def _converged_map(system, speeds, family, dofs, *, model, stability, progress, 
     chosen = {float(f): family.sets[int(k)] for f, k in zip(speeds, index)}
     result = speed_map_of_system(system, speeds, lambda f: chosen[float(f)], dofs, model=model,
                                  stability=stability, progress=tick, chunk=chunk, tx=tx,
-                                 tracked=tracked)
+                                 tracked=tracked, prepared=prep)
     accuracy = {"tolerance": family.tolerance, "estimate_factor": ESTIMATE_FACTOR,
                 "unconverged": int(np.sum(~(est <= family.tolerance))),
                 "max_estimate": float(np.max(est)), "labels": list(family.labels)}
