@@ -10,6 +10,7 @@ from collections import OrderedDict
 import numpy as np
 
 from ..core.errors import SpecError
+from ..core.threads import limited_blas_threads
 from .integrators import CollocationMatrices, ModalModel, SubstepMaps, lobatto_nodes
 from .stepper import Stepper, StepReport
 
@@ -75,7 +76,8 @@ class ExponentialStepper(Stepper):
             raise SpecError(problems)
         super().__init__(system, method, t0, theta0, q0, qdot0, options)
         self.nodes = lobatto_nodes(options["order"])
-        self.model = ModalModel(system, self.torque_dofs)
+        with limited_blas_threads():
+            self.model = ModalModel(system, self.torque_dofs)
         # with a gyroscopic term the mean system depends on the speed: one model per speed
         self._gyroscopic = system.has_gyroscopic
         self._models = OrderedDict()
@@ -154,10 +156,13 @@ class ExponentialStepper(Stepper):
         key = hk if speed_key is None else (hk, speed_key)
         maps = self._cache.get(key)
         if maps is None:
-            model = self._model_at(speed_key)
-            mats = CollocationMatrices(model, hk, self.nodes)
-            maps = (SubstepMaps(mats, model.Cz, self.n_mesh, self.table.means)
-                    if self.n_mesh else mats)
+            # one BLAS thread (gearbox.core.threads): small matrices, and the same bits whatever
+            # the host process's BLAS threads (an FMU and the replay of its log agree)
+            with limited_blas_threads():
+                model = self._model_at(speed_key)
+                mats = CollocationMatrices(model, hk, self.nodes)
+                maps = (SubstepMaps(mats, model.Cz, self.n_mesh, self.table.means)
+                        if self.n_mesh else mats)
             self._cache[key] = maps
             if len(self._cache) > self._CACHE_SIZE:
                 self._cache.popitem(last=False)

@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from ..core.errors import SolverError, SpecError
+from ..core.threads import limited_blas_threads
 from .integrators import ltv_rhs
 from .stepper import Stepper, StepReport
 
@@ -42,7 +43,8 @@ class ScipyRKStepper(Stepper):
         self._solver_class = {"rk45": RK45, "dop853": DOP853}[method]
         n = system.n_dof
         M = np.asarray(system.M, dtype=float)
-        self._Minv = np.linalg.inv(M)
+        with limited_blas_threads():        # the same bits whatever the host's BLAS threads
+            self._Minv = np.linalg.inv(M)
         self._Ks = np.asarray(system.K_support, dtype=float)
         self._Cs = None if system.C_support is None else system.support_damping()
         self._G1 = np.asarray(system.G1, dtype=float) if system.has_gyroscopic else None
