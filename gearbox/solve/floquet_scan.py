@@ -382,21 +382,22 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
     for j in range(n_sub):
         Dj = D[j]                                                     # (s, r, r)
         # (I + G'' D'') z' = (CzE' - G'_0 D_0 Cz) x;  x+ = (E - H_0 D_0 Cz) x - H'' D'' z'
-        GD = np.einsum("bikxy,kyz->bikxz", G[:, :, 1:], Dj[1:])       # (B, sp, sp, r, r)
+        GD = G[:, :, 1:] @ Dj[1:]                                     # (B, sp, sp, r, r)
         lhs = np.eye(q) + GD.transpose(0, 1, 3, 2, 4).reshape(B, q, q)
         D0Cz = Dj[0] @ Cz                                             # (r, n2)
         rhs = (CzE - G[:, :, 0] @ D0Cz).reshape(B, q, n2)
         z = np.linalg.solve(lhs, rhs).reshape(B, sp, r, n2)
-        HD = np.einsum("bkxy,kyz->bkxz", H[:, 1:], Dj[1:])            # (B, sp, n2, r)
-        T = E - H[:, 0] @ D0Cz - np.einsum("bkxy,bkyz->bxz", HD, z)
+        HD = H[:, 1:] @ Dj[1:]                                        # (B, sp, n2, r)
+        T = E - H[:, 0] @ D0Cz - (HD @ z).sum(axis=1)
         Phi = T @ Phi
     mu = np.linalg.eigvals(Phi)
     return np.abs(mu).max(axis=1) if mu.shape[1] else np.zeros(B)
 
 
 def _expm_batched(X: np.ndarray) -> np.ndarray:
-    """exp of each matrix of a stack (..., n, n): scaling and squaring of the degree-18 Taylor
-    polynomial, as :func:`gearbox.transient.integrators.expm`, in groups of equal scaling."""
+    """exp of each matrix of a stack (..., n, n): scaling to norm <= 1/4 and squaring of the
+    degree-13 Taylor polynomial (its remainder, 0.25^14 / 14! = 4e-20, is far below rounding),
+    in groups of equal scaling."""
     out = np.empty_like(X)
     norm = np.abs(X).sum(axis=-2).max(axis=-1)
     sc = np.where(norm > 0.25, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.25)), 0).astype(int)
@@ -406,7 +407,7 @@ def _expm_batched(X: np.ndarray) -> np.ndarray:
         Y = X[sel] / 2.0 ** k
         E = np.broadcast_to(I, Y.shape).copy()
         term = E.copy()
-        for i in range(1, 19):
+        for i in range(1, 14):
             term = term @ Y / i
             E = E + term
         for _ in range(int(k)):
