@@ -350,24 +350,38 @@ def assemble_bearing_damping(tx: Transmission) -> np.ndarray:
     n = 6 * len(tx.gears)
     C = np.zeros((n, n))
     for s in tx.shafts:
-        c = np.array([b.damping for b in s.bearings], dtype=float)
-        if not np.any(c > 0):
-            continue
-        U = bearing_displacement_rows(tx, s)
-        for k in range(len(s.bearings)):
-            C += U[k].T @ (c[k][:, None] * U[k])
+        gears, Cs = shaft_bearing_damping(tx, s)
+        if Cs is not None:
+            idx = np.concatenate([gear_dofs(tx, g) for g in gears])
+            C[np.ix_(idx, idx)] += Cs
     return 0.5 * (C + C.T)
 
 
+def shaft_bearing_damping(tx: Transmission, shaft: Shaft):
+    """The bearing dampers of one massless shaft on its gears' DOFs, as :func:`shaft_matrix` gives
+    its stiffness: (gear names in seat order, sum_k U_k^T diag(c_b) U_k (6 n_g square)), or
+    (gears, None) for a shaft without dampers (see :func:`assemble_bearing_damping`)."""
+    gears = [seat.gear for seat in shaft.gears]
+    c = np.array([b.damping for b in shaft.bearings], dtype=float)
+    if not np.any(c > 0):
+        return gears, None
+    cols = np.concatenate([gear_dofs(tx, g) for g in gears])
+    U = bearing_displacement_rows(tx, shaft)[:, :, cols]
+    C = np.zeros((cols.size, cols.size))
+    for k in range(len(shaft.bearings)):
+        C += U[k].T @ (c[k][:, None] * U[k])
+    return gears, C
+
+
 def rayleigh_matrix(sd: SupportDamping, M: np.ndarray, K_support: np.ndarray,
-                    K_mean: np.ndarray, dof_names) -> np.ndarray:
+                    rigid_modes) -> np.ndarray:
     """alpha M_e + beta K_support, M_e = M - M R R^T M with R the M-orthonormal rigid-body modes
-    of the mean stiffness K_mean (a free train's rotation is not damped; K_support has them in
-    its null space already). [N s/m, N s, N m s]"""
+    of the mean stiffness (a free train's rotation is not damped; K_support has them in its null
+    space already). ``rigid_modes()`` gives R, asked only when alpha > 0 (the gear model and the
+    model with shaft nodes split their modes differently). [N s/m, N s, N m s]"""
     C = np.zeros_like(M)
     if sd.alpha > 0:
-        R = modal_split(M, K_mean, dof_names).rigid
-        MR = M @ R
+        MR = M @ rigid_modes()
         C += sd.alpha * (M - MR @ MR.T)
     if sd.beta > 0:
         C += sd.beta * K_support
@@ -448,7 +462,8 @@ def build_system(tx: Transmission, mesh_functions: dict | None = None,
     C = assemble_bearing_damping(tx)
     if tx.support_damping.active:
         K_mean = K_support + sum(t.W.T @ t.S_mean() @ t.W for t in terms)
-        C = C + rayleigh_matrix(tx.support_damping, M, K_support, K_mean, names)
+        C = C + rayleigh_matrix(tx.support_damping, M, K_support,
+                                lambda: modal_split(M, K_mean, names).rigid)
     return LTVSystem(dof_names=names, M=M, K_support=K_support,
                      C_support=C if np.any(C) else None,
                      G1=assemble_gyroscopic(tx) if gyroscopic else None,

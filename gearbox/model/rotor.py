@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import SolverError
-from .assembly import (DOF_LABELS, bearing_displacement_rows, gear_mass_matrix, mesh_mean_S,
-                       mesh_w_rows, shaft_matrix)
+from .assembly import (DOF_LABELS, gear_mass_matrix, mesh_mean_S, mesh_w_rows, rayleigh_matrix,
+                       shaft_bearing_damping, shaft_matrix)
 from .description import Shaft, Transmission
 from .kinematics import speed_ratios
 from .modal import ModalSplit
@@ -191,14 +191,9 @@ def build_rotor(tx: Transmission, element_length: float | None = None) -> RotorM
             gears, Kc = shaft_matrix(s)
             idx = np.concatenate([gear_at[g] for g in gears])
             Ks[np.ix_(idx, idx)] += Kc
-            if any(any(b.damping) for b in s.bearings):
-                # bearing dampers on the massless shaft's static deflection shape, as in
-                # gearbox.model.assembly.assemble_bearing_damping
-                U = bearing_displacement_rows(tx, s)
-                cols = np.concatenate([gear_cols[g] for g in gears])
-                for k, b in enumerate(s.bearings):
-                    Uk = U[k][:, cols]
-                    Cs[np.ix_(idx, idx)] += Uk.T @ (np.asarray(b.damping)[:, None] * Uk)
+            _, Cb = shaft_bearing_damping(tx, s)    # on the static deflection shape
+            if Cb is not None:
+                Cs[np.ix_(idx, idx)] += Cb
         nodes.append(ShaftNodes(s.name, pos, table, r))
     for g in tx.gears:
         idx = gear_at[g.name]
@@ -216,15 +211,9 @@ def build_rotor(tx: Transmission, element_length: float | None = None) -> RotorM
         rows[m.name] = (W, S)
         Km += W.T @ S @ W
     M, Ks = 0.5 * (M + M.T), 0.5 * (Ks + Ks.T)
-    sd = tx.support_damping
-    if sd.active:
-        # alpha M_e + beta K_support as in gearbox.model.assembly.rayleigh_matrix, with the
-        # rigid modes found by rotor_split (light nodes on stiff bearings, see there)
-        if sd.alpha > 0:
-            split = rotor_split(M, Ks + Km)
-            MR = M @ split.rigid
-            Cs += sd.alpha * (M - MR @ MR.T)
-        Cs += sd.beta * Ks
+    if tx.support_damping.active:
+        # the rigid modes by rotor_split (light nodes on stiff bearings, see there)
+        Cs += rayleigh_matrix(tx.support_damping, M, Ks, lambda: rotor_split(M, Ks + Km).rigid)
     Cs = 0.5 * (Cs + Cs.T)
     return RotorModel(dof_names=tuple(dofs.names), M=M, K_support=Ks,
                       K_mesh=Km, G1=G1, gear_dofs={g: np.asarray(v) for g, v in gear_at.items()},

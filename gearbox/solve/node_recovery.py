@@ -85,10 +85,7 @@ def accelerations(system: LTVSystem, theta, q, qdot, speed_hz: float | None = No
     """
     theta = np.atleast_1d(np.asarray(theta, dtype=float))
     q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
-    force = -np.asarray(system.K_support, dtype=float) @ q
-    if system.C_support is not None:
-        force -= np.asarray(system.C_support, dtype=float) @ qdot
-    force -= _gyroscopic(system, speed_hz) @ qdot
+    force = _support_force(system, speed_hz, q, qdot)
     if system.meshes:
         W, cd = mesh_rows(system)
         vals = CoefficientTable(system.meshes).values(theta)         # (n_t, n_mesh, 6)
@@ -108,10 +105,7 @@ def jerks(system: LTVSystem, theta, speed_hz: float, q, qdot, qddot) -> np.ndarr
     """
     theta = np.atleast_1d(np.asarray(theta, dtype=float))
     q, qdot, qddot = np.atleast_2d(q), np.atleast_2d(qdot), np.atleast_2d(qddot)
-    force = -np.asarray(system.K_support, dtype=float) @ qdot
-    if system.C_support is not None:
-        force -= np.asarray(system.C_support, dtype=float) @ qddot
-    force -= _gyroscopic(system, speed_hz) @ qddot
+    force = _support_force(system, speed_hz, qdot, qddot)
     if system.meshes:
         W, cd = mesh_rows(system)
         rate = 2.0 * np.pi * float(speed_hz)
@@ -124,6 +118,16 @@ def jerks(system: LTVSystem, theta, speed_hz: float, q, qdot, qddot) -> np.ndarr
             + rate * _S_times(slopes, z, vals[..., 3].T)
         force -= W.T @ g
     return np.linalg.solve(np.asarray(system.M, dtype=float), force)
+
+
+def _support_force(system: LTVSystem, speed_hz, x, xdot) -> np.ndarray:
+    """- K_support x - (C_support + Omega G1) x': the constant part of the equations of motion
+    (of q, q' in :func:`accelerations`, of their derivatives q', q'' in :func:`jerks`)."""
+    force = -np.asarray(system.K_support, dtype=float) @ x
+    if system.C_support is not None:
+        force -= np.asarray(system.C_support, dtype=float) @ xdot
+    force -= _gyroscopic(system, speed_hz) @ xdot
+    return force
 
 
 def _gyroscopic(system: LTVSystem, speed_hz) -> np.ndarray:

@@ -78,9 +78,8 @@ class ExponentialStepper(Stepper):
         self.nodes = lobatto_nodes(options["order"])
         with limited_blas_threads():
             self.model = ModalModel(system, self.torque_dofs)
-        # with a gyroscopic term the mean system depends on the speed: one model per speed
+        # with a gyroscopic term the mean system depends on the speed (the maps are keyed by it)
         self._gyroscopic = system.has_gyroscopic
-        self._models = OrderedDict()
         self._cache = OrderedDict()
         self._tau_cache = {}
         # (h, ulp(t_end), SubstepMaps, speed key) of the last lookup
@@ -115,17 +114,6 @@ class ExponentialStepper(Stepper):
         digits = 12 if rel <= 1e-12 else max(6, min(12, int(-math.log10(rel))))
         return float(f"{h:.{digits}g}")
 
-    def _model_at(self, speed_key) -> ModalModel:
-        """The mean system at a speed: the gyroscopic term Omega G1 joins the damping."""
-        if speed_key is None:
-            return self.model
-        model = self._models.get(speed_key)
-        if model is None:
-            model = self._models[speed_key] = self.model.at_speed(speed_key)
-            if len(self._models) > self._CACHE_SIZE:
-                self._models.popitem(last=False)
-        return model
-
     #: significant digits of the speed the gyroscopic term of a step is taken at
     GYROSCOPIC_SPEED_DIGITS = 5
 
@@ -159,7 +147,8 @@ class ExponentialStepper(Stepper):
             # one BLAS thread (gearbox.core.threads): small matrices, and the same bits whatever
             # the host process's BLAS threads (an FMU and the replay of its log agree)
             with limited_blas_threads():
-                model = self._model_at(speed_key)
+                # the mean system at the speed: Omega G1 joins the damping
+                model = self.model if speed_key is None else self.model.at_speed(speed_key)
                 mats = CollocationMatrices(model, hk, self.nodes)
                 maps = (SubstepMaps(mats, model.Cz, self.n_mesh, self.table.means)
                         if self.n_mesh else mats)
