@@ -1,9 +1,12 @@
 """Shared builders of small transmissions for the tests (plain dicts, as a TOML file would be)."""
 import copy
 
+import numpy as np
 import pytest
 
 from gearbox.core.threads import limited_blas_threads
+from gearbox.transient.methods import create_stepper
+from gearbox.transient.stepper import StepInputs
 
 
 @pytest.fixture(autouse=True, scope="session")
@@ -39,3 +42,16 @@ def pair_dict(*, helix=0.0, pressure=20.0, offset=0.0, a=0.1, b=0.1, shaft_d=0.0
 @pytest.fixture
 def pair():
     return copy.deepcopy(pair_dict())
+
+
+def follow(system, st, method, times, **opts):
+    """q (n_dof, n_t) of a time stepper started on a steady state ``st`` (its state at t = 0)
+    and advanced at its speed through ``times`` [s]."""
+    _, q0 = st.time_history(np.array([0.0]))
+    _, v0 = st.time_history(np.array([0.0]), derivative=1)
+    stepper = create_stepper(system, method, q0=q0[:, 0], qdot0=v0[:, 0], **opts)
+    out = []
+    for t in times:
+        stepper.advance(t, StepInputs(st.speed_hz))
+        out.append(stepper.q.copy())
+    return np.array(out).T

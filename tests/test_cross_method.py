@@ -3,6 +3,7 @@ paper's harmonic-set comparison at 30 Hz, and Floquet stability against divergen
 integration. References: Vinayak et al. (1995) §5.3 (Figs. 10-13), docs/model.md §5."""
 import numpy as np
 import pytest
+from conftest import follow
 
 from gearbox.core.errors import SolverError
 from gearbox.io.description_file import load
@@ -20,22 +21,6 @@ DOF = "pinion.y"
 @pytest.fixture(scope="module")
 def tx():
     return load("config1")
-
-
-def start_on(st):
-    _, q0 = st.time_history(np.array([0.0]))
-    _, v0 = st.time_history(np.array([0.0]), derivative=1)
-    return q0[:, 0], v0[:, 0]
-
-
-def follow(system, st, method, times, **opts):
-    q0, v0 = start_on(st)
-    stepper = create_stepper(system, method, q0=q0, qdot0=v0, **opts)
-    out = []
-    for t in times:
-        stepper.advance(t, StepInputs(st.speed_hz))
-        out.append(stepper.q.copy())
-    return np.array(out).T
 
 
 def test_rk45_started_from_harmonic_balance_stays_on_it(tx):

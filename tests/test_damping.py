@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import pair_dict
+from conftest import follow, pair_dict
 
 from gearbox.core.errors import SpecError
 from gearbox.core.fourier import FourierSeries
@@ -239,19 +239,13 @@ def test_time_stepper_from_the_steady_state_stays_on_it_with_support_damping(dam
     system = build(damped_config1, ModelSettings(case="I", damping=1e-5))
     f = 120.0
     st = hb.solve(system, f, list(range(0, 120 * system.period_revs + 1, system.period_revs)))
-    _, q0 = st.time_history(np.array([0.0]))
-    _, v0 = st.time_history(np.array([0.0]), derivative=1)
     P = minimal_period(system, f)
     times = np.linspace(P / 40, 4 * P, 160)
     _, ref = st.time_history(times)
     i = system.dof_index("pinion.y")
     for method, opts in (("fast", {}), ("rk45", {"rtol": 1e-10})):
-        stepper = create_stepper(system, method, q0=q0[:, 0], qdot0=v0[:, 0], **opts)
-        got = []
-        for t in times:
-            stepper.advance(t, StepInputs(f))
-            got.append(stepper.q[i])
-        err = np.sqrt(np.mean((np.array(got) - ref[i]) ** 2))
+        got = follow(system, st, method, times, **opts)[i]
+        err = np.sqrt(np.mean((got - ref[i]) ** 2))
         assert err < 1e-4 * st.rms("pinion.y"), method
 
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import pair_dict
+from conftest import follow, pair_dict
 
 from gearbox.core.fourier import FourierSeries
 from gearbox.io.description_file import load
@@ -110,20 +110,14 @@ def test_harmonic_balance_equals_exact_shooting_with_the_gyroscopic_term(spinnin
 def test_time_steppers_stay_on_the_gyroscopic_steady_state(spinning):
     _, system, _ = spinning
     st = hb.solve(system, F_HIGH, _set(system))
-    _, q0 = st.time_history(np.array([0.0]))
-    _, v0 = st.time_history(np.array([0.0]), derivative=1)
     P = minimal_period(system, F_HIGH)
     times = np.linspace(P / 40, 4 * P, 160)
     _, ref = st.time_history(times)
-    for dof in ("pinion.y", "pinion.theta_x"):
-        i = system.dof_index(dof)
-        for method, opts in (("fast", {}), ("rk45", {"rtol": 1e-10})):
-            stepper = create_stepper(system, method, q0=q0[:, 0], qdot0=v0[:, 0], **opts)
-            got = []
-            for t in times:
-                stepper.advance(t, StepInputs(F_HIGH))
-                got.append(stepper.q[i])
-            err = np.sqrt(np.mean((np.array(got) - ref[i]) ** 2))
+    for method, opts in (("fast", {}), ("rk45", {"rtol": 1e-10})):
+        q = follow(system, st, method, times, **opts)
+        for dof in ("pinion.y", "pinion.theta_x"):
+            i = system.dof_index(dof)
+            err = np.sqrt(np.mean((q[i] - ref[i]) ** 2))
             assert err < 1e-4 * st.rms(dof), (dof, method)
 
 
