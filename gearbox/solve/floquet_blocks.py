@@ -64,6 +64,19 @@ class Decomposition:
             lam = self._free_eigenvalues   # no gyroscopic part: the same at every speed
         return np.concatenate([ones, np.exp(lam * period)])
 
+    def free_max_modulus(self, speeds_hz, periods) -> np.ndarray:
+        """max |mu| of :meth:`free_multipliers` at many speeds [Hz] with their periods [s]
+        at once, (n,) (0 where the class has no multiplier at all)."""
+        f = np.asarray(speeds_hz, dtype=float)
+        P = np.asarray(periods, dtype=float)
+        if self.free_A.size == 0:
+            return np.full(f.shape, 1.0 if self.n_rigid else 0.0)
+        if np.any(self.free_G):
+            return np.array([np.abs(self.free_multipliers(x, p)).max() for x, p in zip(f, P)])
+        # the same exp(lambda P) as free_multipliers, all speeds in one call
+        out = np.abs(np.exp(np.multiply.outer(P, self._free_eigenvalues))).max(axis=1)
+        return np.maximum(out, 1.0) if self.n_rigid else out
+
     @cached_property
     def _free_eigenvalues(self) -> np.ndarray:
         # computed once: a speed map asks at every speed (2000 eigen-analyses of the 40 x 40

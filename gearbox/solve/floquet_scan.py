@@ -36,6 +36,7 @@ from ..core.fourier import FourierSeries
 from ..transient.integrators import CoefficientTable, ModalModel, lagrange_monomials, lobatto_nodes
 from .collocation_shooting import CollocationShooting
 from .floquet_blocks import decompose
+from .periodic import stiffness_orders
 from .shooting import minimal_period
 
 #: relative speed resolution of the unstable-range edges
@@ -221,7 +222,7 @@ def _scan(ef, speeds_hz, resolution, progress):
     f_sorted = speeds[order]
     n = speeds.size
     # the modes no mesh deflects: time-invariant, exact at any speed
-    free = np.array([_free_max(dec, system, f) for f in f_sorted])
+    free = dec.free_max_modulus(f_sorted, _periods(system, f_sorted))
     cheap = np.ones((len(classes), n))
     for j0 in range(0, n, 500):
         sl = slice(j0, min(n, j0 + 500))
@@ -264,9 +265,12 @@ def _scan(ef, speeds_hz, resolution, progress):
                        sum(cl.n_exact for cl in classes), n_pred)
 
 
-def _free_max(dec, system, f) -> float:
-    mu = dec.free_multipliers(f, minimal_period(system, f, include_force=False))
-    return float(np.abs(mu).max()) if mu.size else 0.0
+def _periods(system, f_sorted) -> np.ndarray:
+    """minimal_period(system, f, include_force=False) [s] of every speed, in one division."""
+    g = 0
+    for k in stiffness_orders(system):
+        g = math.gcd(g, int(k))
+    return system.period_revs / f_sorted / (g if g > 0 else 1)
 
 
 def _settle(cl, samples, todo, limit):
@@ -397,19 +401,23 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
 def _expm_batched(X: np.ndarray) -> np.ndarray:
     """exp of each matrix of a stack (..., n, n): scaling to norm <= 1/4 and squaring of the
     degree-13 Taylor polynomial (its remainder, 0.25^14 / 14! = 4e-20, is far below rounding),
-    in groups of equal scaling."""
+    in groups of equal scaling. The polynomial is evaluated by Paterson-Stockmeyer, in powers
+    of Y^4 with cubic coefficients: six matrix products instead of thirteen."""
     out = np.empty_like(X)
     norm = np.abs(X).sum(axis=-2).max(axis=-1)
     sc = np.where(norm > 0.25, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.25)), 0).astype(int)
     I = np.eye(X.shape[-1])
+    c = [1.0 / math.factorial(i) for i in range(14)]
     for k in np.unique(sc):
         sel = sc == k
         Y = X[sel] / 2.0 ** k
-        E = np.broadcast_to(I, Y.shape).copy()
-        term = E.copy()
-        for i in range(1, 14):
-            term = term @ Y / i
-            E = E + term
+        Y2 = Y @ Y
+        Y3 = Y2 @ Y
+        Y4 = Y2 @ Y2
+
+        def cubic(j):                   # sum_{i < 4} c_{4j+i} Y^i
+            return c[4 * j] * I + c[4 * j + 1] * Y + c[4 * j + 2] * Y2 + c[4 * j + 3] * Y3
+        E = cubic(0) + Y4 @ (cubic(1) + Y4 @ (cubic(2) + Y4 @ (c[12] * I + c[13] * Y)))
         for _ in range(int(k)):
             E = E @ E
         out[sel] = E

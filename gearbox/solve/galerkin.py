@@ -18,6 +18,10 @@ from .krylov import gmres_batched
 from .periodic import Prepared, at_base_frequency
 
 _MEMORY_ELEMENTS = 4_000_000  # complex elements per batched block matrix chunk (~64 MB)
+# receptance elements (speeds x orders x modes) per chunk of the directly solved classes: ~1 MB,
+# so that the element-wise receptance arithmetic stays in cache (a third faster on
+# configuration 1, case II, than 64 MB chunks; the same to the bit, each speed is computed alone)
+_CACHE_ELEMENTS = 65_536
 ITERATIVE_MIN_SIZE = 96       # classes with fewer reduced unknowns are always solved directly
 
 
@@ -84,10 +88,16 @@ def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np
         LF = f_eta @ Vbot_inv.T                                       # (c, 2n_e)
         CV = C_out @ Vtop
         dLF = d * LF
-        R = (U * d[..., None, :]) @ L
-        P = dLF @ U.T
-        Yf = dLF @ CV.T
-        Yg = (CV * d[..., None, :]) @ L
+        # every product is one matrix product over the modes, all harmonics and speeds as its
+        # rows: R_..ab = sum_m d_..m U_am L_mb, Yg_..ob = sum_m d_..m CV_om L_mb (thousands of
+        # r x r products otherwise, each a separate call)
+        m, r, o = lam.size, U.shape[0], CV.shape[0]
+        lead = d.shape[:-1]
+        d2, dLF2 = d.reshape(-1, m), dLF.reshape(-1, m)
+        R = (d2 @ (U.T[:, :, None] * L[:, None, :]).reshape(m, r * r)).reshape(*lead, r, r)
+        P = (dLF2 @ U.T).reshape(*lead, r)
+        Yf = (dLF2 @ CV.T).reshape(*lead, o)
+        Yg = (d2 @ (CV.T[:, :, None] * L[:, None, :]).reshape(m, o * r)).reshape(*lead, o, r)
         return R, P, Yf, Yg
     # direct fallback for (nearly) defective damped eigenvectors
     n_e = prep.n_elastic
@@ -235,6 +245,8 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
             coupled = bool(np.any(T0))
             per_speed = idx.shape[0] * c * c * r * r * 3
         chunk = max(1, _MEMORY_ELEMENTS // max(1, per_speed))
+        if not iterative:
+            chunk = max(1, min(chunk, _CACHE_ELEMENTS // max(1, idx.size * prep.n_elastic * 2)))
         for s0 in range(0, S, chunk):
             w = w0[s0:s0 + chunk]
             R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out)
