@@ -119,10 +119,13 @@ def _difference(q_small, hs_small, q_big, hs_big):
 
 def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep=None,
                   statistics: dict | None = None, tolerance_solver=hb.SPEED_MAP_TOLERANCE,
-                  progress=None):
+                  progress=None, coefficients: dict | None = None):
     """r.m.s. of each output at each speed from the smallest set of ``family`` that meets its
     tolerance. ``progress(k)``, when given, is called with the number of speeds settled after
-    each set (those that met the tolerance; after the last set, the rest).
+    each set (those that met the tolerance; after the last set, the rest). ``coefficients``,
+    when given (a dict), receives for each speed (its position in ``speeds_hz``) the two-sided
+    coefficients (n_dofs, 2 |H| - 1) of its accepted set, as
+    :func:`gearbox.solve.harmonic_balance.response_coefficients` gives them.
 
     Returns
     -------
@@ -163,6 +166,8 @@ def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep
         rms[pending] = r
         set_index[pending] = j
         estimate[pending] = e
+        if coefficients is not None:
+            coefficients.update(zip(pending.tolist(), q))
         ok = e <= family.tolerance
         pending, q_prev, hs_prev = pending[~ok], q[~ok], hs
         if progress is not None:

@@ -142,6 +142,17 @@ class _Class:
         self.n_exact += 1
         return self.exact.max_multiplier(f, self.periods(f)[0])
 
+    def exact_values(self, fs) -> list:
+        """:meth:`exact_value` at several speeds; one batched pass over them
+        (:func:`mesh_cycle_multipliers`) where the stiffness is mesh-periodic (the whole period
+        is then one mesh cycle, and the cheap pass is the exact one)."""
+        fs = [float(f) for f in fs]
+        if self.cheap is not self.exact or not fs:
+            return [self.exact_value(f) for f in fs]
+        self.n_exact += len(fs)
+        return [float(v) for v in mesh_cycle_multipliers(self.cheap.system, np.array(fs),
+                                                         self.mesh_gcd or 1)]
+
     def predicted(self, lo, hi):
         """[(centre [Hz], damped half-width [Hz])] of the first-order tongues in [lo, hi]."""
         s = self.system
@@ -274,52 +285,54 @@ def _periods(system, f_sorted) -> np.ndarray:
 
 
 def _settle(cl, samples, todo, limit):
-    """Evaluate ``todo`` exactly, then every neighbour of an exact unstable sample."""
-    for f in todo:
-        v, ex = samples.get(f, (None, False))
-        if not ex:
-            samples[f] = (cl.exact_value(f), True)
-    while True:
+    """Evaluate ``todo`` exactly, then every neighbour of an exact unstable sample (each round
+    of evaluations batched, :meth:`_Class.exact_values`)."""
+    more = [f for f in dict.fromkeys(todo) if not samples.get(f, (None, False))[1]]
+    while more:
+        for f, v in zip(more, cl.exact_values(more)):
+            samples[f] = (v, True)
         keys = sorted(samples)
-        more = []
+        more = set()
         for i, f in enumerate(keys):
             v, ex = samples[f]
             if ex and v > limit:
                 for nb in (i - 1, i + 1):
                     if 0 <= nb < len(keys) and not samples[keys[nb]][1]:
-                        more.append(keys[nb])
-        if not more:
-            return
-        for f in set(more):
-            samples[f] = (cl.exact_value(f), True)
+                        more.add(keys[nb])
+        more = sorted(more)
 
 
 def _ranges(cl, samples, limit, resolution):
     """Unstable ranges of one class with bisected edges (each end on the stable side)."""
     keys = sorted(samples)
     bad = [samples[f][0] > limit for f in keys]
-    out, start = [], None
+    runs, brackets, start = [], [], None
     for i, f in enumerate(keys):
         if bad[i] and start is None:
-            start = keys[0] if i == 0 else _edge(cl, keys[i - 1], f, limit, resolution)
+            start = i
         if bad[i] and (i + 1 == len(keys) or not bad[i + 1]):
-            end = f if i + 1 == len(keys) else _edge(cl, keys[i + 1], f, limit, resolution)
-            out.append((start, end))
+            runs.append((start, i))
+            for nb, j in ((start - 1, start), (i + 1, i)):
+                if 0 <= nb < len(keys):
+                    brackets.append((keys[nb], keys[j]))
             start = None
-    return out
+    edge = dict(zip(brackets, _edges(cl, brackets, limit, resolution)))
+    return [(keys[0] if i == 0 else edge[(keys[i - 1], keys[i])],
+             keys[j] if j + 1 == len(keys) else edge[(keys[j + 1], keys[j])]) for i, j in runs]
 
 
-def _edge(cl, stable_f, unstable_f, limit, resolution):
-    """Bisect between a stable and an unstable speed; returns the stable end of the last
-    bracket (within ``resolution`` relative of the edge)."""
-    a, b = stable_f, unstable_f
-    while abs(b - a) > resolution * min(a, b):
-        m = 0.5 * (a + b)
-        if cl.exact_value(m) > limit:
-            b = m
-        else:
-            a = m
-    return a
+def _edges(cl, brackets, limit, resolution):
+    """Bisect each (stable, unstable) pair of speeds; returns the stable end of each last
+    bracket (within ``resolution`` relative of the edge). The brackets are bisected together,
+    one batched evaluation of their midpoints per step."""
+    ab = [list(x) for x in brackets]
+    while True:
+        live = [k for k, (a, b) in enumerate(ab) if abs(b - a) > resolution * min(a, b)]
+        if not live:
+            return [a for a, _ in ab]
+        mids = [0.5 * (ab[k][0] + ab[k][1]) for k in live]
+        for k, m, v in zip(live, mids, cl.exact_values(mids)):
+            ab[k][1 if v > limit else 0] = m
 
 
 # ---------------------------------------------------------------------------------------------
@@ -356,27 +369,13 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
         D[:, :, 2 * m, 2 * m + 1] = D[:, :, 2 * m + 1, 2 * m] = dv[:, :, m, 1]
         D[:, :, 2 * m + 1, 2 * m + 1] = dv[:, :, m, 2]
     B = f.size
-    A = np.broadcast_to(model.A, (B, n2, n2)).copy()
-    if system.has_gyroscopic:
-        A = np.array([model.at_speed(float(x)).A for x in f])
-    N = n2 + s * r
-    Abar = np.zeros((B, N, N))
-    Abar[:, :n2, :n2] = A
-    Abar[:, :n2, n2:n2 + r] = model.B
-    for k in range(s - 1):
-        a = n2 + k * r
-        Abar[:, a:a + r, a + r:a + 2 * r] = np.eye(r)
     L = lagrange_monomials(nodes)
-    fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
     To, Ti, Cz = model.T_out, model.T_in, model.Cz
-    Ec, Wc = [], []                     # per node c_i, i >= 1: x(c h) maps, physical
-    for c in nodes[1:]:
-        Ex = _expm_batched((c * h)[:, None, None] * Abar)
-        Ik = [Ex[:, :n2, n2 + k * r:n2 + (k + 1) * r] for k in range(s)]
-        Wj = [sum(L[j, k] * fact[k] / h[:, None, None] ** k * Ik[k] for k in range(s))
-              for j in range(s)]
-        Ec.append(To @ Ex[:, :n2, :n2] @ Ti)
-        Wc.append(np.stack([To @ w for w in Wj], axis=1))             # (B, s, n2, r)
+    maps = None if system.has_gyroscopic else _node_maps_modal(model, h, nodes, L)
+    if maps is None:
+        Ec, Wc = _node_maps_expm(model, system, f, h, nodes, L)
+    else:
+        Ec, Wc = maps
     E, H = Ec[-1], Wc[-1]
     CzE = np.stack([Cz @ e for e in Ec], axis=1)                      # (B, s-1, r, n2)
     G = np.stack([Cz @ w for w in Wc], axis=1)                        # (B, s-1, s, r, r)
@@ -396,6 +395,88 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
         Phi = T @ Phi
     mu = np.linalg.eigvals(Phi)
     return np.abs(mu).max(axis=1) if mu.shape[1] else np.zeros(B)
+
+
+def _node_maps_expm(model, system, f, h, nodes, L):
+    """([Ec], [Wc]) of each node c_i, i >= 1: the maps of x(c h) from x_n (B, n2, n2) and from
+    the node inputs (B, s, n2, r), physical coordinates, from the exponential of the augmented
+    generator [[A, B, 0..], [0, 0, I, ..], ..] (Van Loan), one batched exponential per node."""
+    s, B = nodes.size, f.size
+    n2, r = model.A.shape[0], model.B.shape[1]
+    A = np.broadcast_to(model.A, (B, n2, n2)).copy()
+    if system.has_gyroscopic:
+        A = np.array([model.at_speed(float(x)).A for x in f])
+    N = n2 + s * r
+    Abar = np.zeros((B, N, N))
+    Abar[:, :n2, :n2] = A
+    Abar[:, :n2, n2:n2 + r] = model.B
+    for k in range(s - 1):
+        a = n2 + k * r
+        Abar[:, a:a + r, a + r:a + 2 * r] = np.eye(r)
+    fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
+    To, Ti = model.T_out, model.T_in
+    Ec, Wc = [], []
+    for c in nodes[1:]:
+        Ex = _expm_batched((c * h)[:, None, None] * Abar)
+        Ik = [Ex[:, :n2, n2 + k * r:n2 + (k + 1) * r] for k in range(s)]
+        Wj = [sum(L[j, k] * fact[k] / h[:, None, None] ** k * Ik[k] for k in range(s))
+              for j in range(s)]
+        Ec.append(To @ Ex[:, :n2, :n2] @ Ti)
+        Wc.append(np.stack([To @ w for w in Wj], axis=1))             # (B, s, n2, r)
+    return Ec, Wc
+
+
+#: largest condition number of the eigenvectors of the mean generator for which the node maps
+#: are taken from its eigen-decomposition (else from the augmented exponential)
+MODAL_MAPS_CONDITION = 1e3
+
+
+def _node_maps_modal(model, h, nodes, L):
+    """:func:`_node_maps_expm` from the eigen-decomposition A = V diag(lambda) V^-1 of the mean
+    generator (the same at every speed without a gyroscopic term), or None when V is not well
+    conditioned (a defective or nearly defective A).
+
+    With t = c h, e^{tA} = V diag(e^{t lambda}) V^-1 and the input weights are
+    int_0^t e^{(t-s)A} B s^k/k! ds = V diag(t^{k+1} phi_{k+1}(t lambda)) V^-1 B, phi_j(z) =
+    sum_m z^m / (m + j)!: element-wise functions of the eigenvalues instead of a matrix
+    exponential per speed and node, the same maps to rounding (the speed only scales t)."""
+    lam, V = np.linalg.eig(model.A)
+    if not (np.all(np.isfinite(lam)) and np.linalg.cond(V) <= MODAL_MAPS_CONDITION):
+        return None
+    Vi = np.linalg.inv(V)
+    ToV, ViTi, ViB = model.T_out @ V, Vi @ model.T_in, Vi @ model.B
+    s, B, n2, r = nodes.size, h.size, lam.size, model.B.shape[1]
+    fact = [float(math.factorial(k)) for k in range(s)]
+    Ec, Wc = [], []
+    for c in nodes[1:]:
+        phi = _phi_functions((c * h)[:, None] * lam[None, :], s)         # s + 1 of (B, n2)
+        Ec.append(np.real((ToV[None] * phi[0][:, None, :]).reshape(B * n2, n2)
+                          @ ViTi).reshape(B, n2, n2))
+        # node j's weight: sum_k L_jk k!/h^k t^{k+1} phi_{k+1} = h sum_k L_jk k! c^{k+1} phi_{k+1}
+        w = np.stack([h[:, None] * sum(L[j, k] * fact[k] * c ** (k + 1) * phi[k + 1]
+                                       for k in range(s)) for j in range(s)], axis=1)
+        Wc.append(np.real((ToV[None, None] * w[:, :, None, :]).reshape(B * s * n2, n2)
+                          @ ViB).reshape(B, s, n2, r))
+    return Ec, Wc
+
+
+def _phi_functions(z: np.ndarray, s: int) -> list:
+    """[phi_0(z), ..., phi_s(z)] element-wise, phi_0 = e^z, phi_j(z) = sum_m z^m / (m + j)!:
+    by the recurrence phi_j = (phi_{j-1} - 1/(j-1)!) / z where |z| >= 2 (each step divides
+    the error by |z|), by the series (26 terms, remainder < 1e-18 of phi_j) below."""
+    out = [np.exp(z)]
+    small = np.abs(z) < 2.0
+    zz = np.where(small, 1.0, z)
+    for j in range(1, s + 1):
+        out.append((out[-1] - 1.0 / math.factorial(j - 1)) / zz)
+    if small.any():
+        zs = z[small]
+        for j in range(1, s + 1):
+            acc = np.full(zs.shape, 1.0 / math.factorial(25 + j), dtype=complex)
+            for m in range(24, -1, -1):
+                acc = acc * zs + 1.0 / math.factorial(m + j)
+            out[j][small] = acc
+    return out
 
 
 def _expm_batched(X: np.ndarray) -> np.ndarray:

@@ -56,7 +56,7 @@ def named_orders(tx: Transmission, mesh_orders: int = 4, shaft_orders: int = 2,
 
 
 def output_map(prep: Prepared, speeds_hz: np.ndarray, H: np.ndarray, outputs, period_revs: int,
-               tracked=(), *, tolerance=None, statistics=None):
+               tracked=(), *, tolerance=None, statistics=None, known=None):
     """r.m.s., tracked orders, means and contact-loss flags of outputs at many speeds.
 
     Parameters
@@ -70,6 +70,10 @@ def output_map(prep: Prepared, speeds_hz: np.ndarray, H: np.ndarray, outputs, pe
     period_revs : int
     tracked : sequence of int
         Base orders whose r.m.s. is returned.
+    known : dict, optional
+        {DOF row: (n_s, 2 |H| - 1) two-sided coefficients} already solved for these speeds and
+        this set by :func:`gearbox.solve.harmonic_balance.response_coefficients` for that row
+        alone (the same operations as here), used instead of solving a DOF output again.
 
     Returns
     -------
@@ -90,9 +94,12 @@ def output_map(prep: Prepared, speeds_hz: np.ndarray, H: np.ndarray, outputs, pe
             # a DOF alone, by the very operations of harmonic_balance.response_rms, so a map of
             # DOFs is bit for bit the one it gives (replays of older logs compare bits)
             j = int(np.flatnonzero(o.terms[0].row)[0])
-            q = solve_reduced(prep, hs, w0, prep.elastic[j:j + 1], F_hs, tolerance,
-                              statistics)[:, 0]
-            q = q + np.einsum("r,srk->sk", prep.rigid[j], rigid)
+            if known is not None and j in known:
+                q = known[j]
+            else:
+                q = solve_reduced(prep, hs, w0, prep.elastic[j:j + 1], F_hs, tolerance,
+                                  statistics)[:, 0]
+                q = q + np.einsum("r,srk->sk", prep.rigid[j], rigid)
             X[:, r] = q
             dof_rms[i] = np.sqrt(np.sum(np.abs(q[:, hs != 0]) ** 2, axis=1))
         else:

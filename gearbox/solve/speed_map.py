@@ -197,7 +197,7 @@ class _Ticker:
 def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV",
                       stability: dict | None = None, progress=None,
                       chunk: int = 200, tx=None, tracked=None,
-                      prepared=None) -> SpeedMapResult:
+                      prepared=None, known=None) -> SpeedMapResult:
     """r.m.s. and order tracks of each output against speed (:mod:`gearbox.solve.order_tracks`)
     and, with ``stability`` (e.g. :data:`DEFAULT_STABILITY`), the Floquet multipliers of each
     LTV speed.
@@ -209,7 +209,9 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
     ``progress(done, total)`` is called as the speeds are solved and scanned (``done``: speeds
     done, a float that counts each pass over the speeds in part; ``total``: the speeds).
     ``prepared``: :func:`gearbox.solve.periodic.prepare` of the solved system (the averaged one
-    for LTI), to reuse.
+    for LTI), to reuse. ``known``: (DOF row, {speed [Hz]: two-sided coefficients of that row
+    with the speed's set}) already computed, alone, by the same operations (the accuracy-driven
+    sets' last solve), taken instead of solving that DOF output again.
     """
     from .order_tracks import named_orders, output_map
     from .outputs import define_outputs
@@ -255,9 +257,12 @@ def speed_map_of_system(system, speeds_hz, harmonics, dofs, *, model: str = "LTV
             sel = js[index[js] == key]
             H = hb.HarmonicSet.from_orders(sets[int(key)])
             stats = {}
+            rows = None
+            if known is not None and all(float(f) in known[1] for f in speeds[sel]):
+                rows = {known[0]: np.stack([known[1][float(f)] for f in speeds[sel]])}
             got = output_map(prep, speeds[sel], H.orders, outputs, system.period_revs,
                              [k for _, k in tracked], tolerance=hb.SPEED_MAP_TOLERANCE,
-                             statistics=stats)
+                             statistics=stats, known=rows)
             _merge_statistics(solver, stats)
             rms[sel], order_rms[sel], mean[sel], unload[sel] = (
                 got["rms"], got["orders"], got["mean"], got["unloading"])
@@ -312,14 +317,23 @@ def _converged_map(system, speeds, family, dofs, *, model, stability, progress, 
     # three passes over the speeds: choosing the sets, solving, the Floquet scan
     scanned = stability is not None and model == "LTV"
     tick = _Ticker(progress, speeds.size, 2 + scanned)
+    coefficients = {}
     for j0 in range(0, speeds.size, step):
         js = np.arange(j0, min(speeds.size, j0 + step))
+        part: dict = {}
         _, index[js], est[js], _ = converged_rms(sys_, speeds[js], family, idx, prep=prep,
-                                                 statistics=stats, progress=tick)
+                                                 statistics=stats, progress=tick,
+                                                 coefficients=part)
+        coefficients.update((float(speeds[js[p]]), q[0]) for p, q in part.items())
     chosen = {float(f): family.sets[int(k)] for f, k in zip(speeds, index)}
+    # one DOF solved alone by direct solves: the map's solve of that output would repeat the
+    # very same operations (bit for bit), so its accepted coefficients are taken instead; with
+    # iterative solves the map solves again (its solver statistics count them)
+    known = (idx[0], coefficients) if len(idx) == 1 and not stats.get("iterative_solves") \
+        else None
     result = speed_map_of_system(system, speeds, lambda f: chosen[float(f)], dofs, model=model,
                                  stability=stability, progress=tick, chunk=chunk, tx=tx,
-                                 tracked=tracked, prepared=prep)
+                                 tracked=tracked, prepared=prep, known=known)
     accuracy = {"tolerance": family.tolerance, "estimate_factor": ESTIMATE_FACTOR,
                 "unconverged": int(np.sum(~(est <= family.tolerance))),
                 "max_estimate": float(np.max(est)), "labels": list(family.labels)}
