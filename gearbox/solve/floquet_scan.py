@@ -368,12 +368,18 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
         D[:, :, 2 * m, 2 * m] = dv[:, :, m, 0]
         D[:, :, 2 * m, 2 * m + 1] = D[:, :, 2 * m + 1, 2 * m] = dv[:, :, m, 1]
         D[:, :, 2 * m + 1, 2 * m + 1] = dv[:, :, m, 2]
+    # a mesh row that deflects nothing (the rocking row of a class of in-plane modes) has zero
+    # input and zero output columns: its terms are exactly zero, and it is left out
+    live = np.any(model.Cz != 0, axis=1) | np.any(model.B != 0, axis=0)
+    if not live.all():
+        D = D[:, :, live][:, :, :, live]
+        r = int(live.sum())
+    Bin, Cz = model.B[:, live], model.Cz[live]
     B = f.size
     L = lagrange_monomials(nodes)
-    To, Ti, Cz = model.T_out, model.T_in, model.Cz
-    maps = None if system.has_gyroscopic else _node_maps_modal(model, h, nodes, L)
+    maps = None if system.has_gyroscopic else _node_maps_modal(model, Bin, h, nodes, L)
     if maps is None:
-        Ec, Wc = _node_maps_expm(model, system, f, h, nodes, L)
+        Ec, Wc = _node_maps_expm(model, Bin, system, f, h, nodes, L)
     else:
         Ec, Wc = maps
     E, H = Ec[-1], Wc[-1]
@@ -397,19 +403,19 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
     return np.abs(mu).max(axis=1) if mu.shape[1] else np.zeros(B)
 
 
-def _node_maps_expm(model, system, f, h, nodes, L):
+def _node_maps_expm(model, Bin, system, f, h, nodes, L):
     """([Ec], [Wc]) of each node c_i, i >= 1: the maps of x(c h) from x_n (B, n2, n2) and from
     the node inputs (B, s, n2, r), physical coordinates, from the exponential of the augmented
     generator [[A, B, 0..], [0, 0, I, ..], ..] (Van Loan), one batched exponential per node."""
     s, B = nodes.size, f.size
-    n2, r = model.A.shape[0], model.B.shape[1]
+    n2, r = model.A.shape[0], Bin.shape[1]
     A = np.broadcast_to(model.A, (B, n2, n2)).copy()
     if system.has_gyroscopic:
         A = np.array([model.at_speed(float(x)).A for x in f])
     N = n2 + s * r
     Abar = np.zeros((B, N, N))
     Abar[:, :n2, :n2] = A
-    Abar[:, :n2, n2:n2 + r] = model.B
+    Abar[:, :n2, n2:n2 + r] = Bin
     for k in range(s - 1):
         a = n2 + k * r
         Abar[:, a:a + r, a + r:a + 2 * r] = np.eye(r)
@@ -431,7 +437,7 @@ def _node_maps_expm(model, system, f, h, nodes, L):
 MODAL_MAPS_CONDITION = 1e3
 
 
-def _node_maps_modal(model, h, nodes, L):
+def _node_maps_modal(model, Bin, h, nodes, L):
     """:func:`_node_maps_expm` from the eigen-decomposition A = V diag(lambda) V^-1 of the mean
     generator (the same at every speed without a gyroscopic term), or None when V is not well
     conditioned (a defective or nearly defective A).
@@ -444,8 +450,8 @@ def _node_maps_modal(model, h, nodes, L):
     if not (np.all(np.isfinite(lam)) and np.linalg.cond(V) <= MODAL_MAPS_CONDITION):
         return None
     Vi = np.linalg.inv(V)
-    ToV, ViTi, ViB = model.T_out @ V, Vi @ model.T_in, Vi @ model.B
-    s, B, n2, r = nodes.size, h.size, lam.size, model.B.shape[1]
+    ToV, ViTi, ViB = model.T_out @ V, Vi @ model.T_in, Vi @ Bin
+    s, B, n2, r = nodes.size, h.size, lam.size, Bin.shape[1]
     fact = [float(math.factorial(k)) for k in range(s)]
     Ec, Wc = [], []
     for c in nodes[1:]:

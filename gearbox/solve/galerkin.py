@@ -83,10 +83,16 @@ def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np
     B = prep.B
     if prep.modal is not None:
         lam, Vtop, Vbot_inv = prep.modal
+        U, CV = B @ Vtop, C_out @ Vtop                                # (r, 2n_e), (o, 2n_e)
+        # modes that neither the mesh rows nor the outputs see (below 1e-12 of the largest, the
+        # rounding of the modal analysis, as forced_part judges couplings) add nothing to any
+        # product: left out (out of plane of a spur pair: 16 of 22 modes of configuration 1)
+        seen = _seen(U) | _seen(CV)
+        if not seen.all():
+            lam, U, CV, Vbot_inv = lam[seen], U[:, seen], CV[:, seen], Vbot_inv[seen]
         d = 1.0 / (1j * omega[..., None] - lam)                       # (S, c, 2n_e)
-        U, L = B @ Vtop, Vbot_inv @ B.T                               # (r, 2n_e), (2n_e, r)
+        L = Vbot_inv @ B.T                                            # (2n_e, r)
         LF = f_eta @ Vbot_inv.T                                       # (c, 2n_e)
-        CV = C_out @ Vtop
         dLF = d * LF
         # every product is one matrix product over the modes, all harmonics and speeds as its
         # rows: R_..ab = sum_m d_..m U_am L_mb, Yg_..ob = sum_m d_..m CV_om L_mb (thousands of
@@ -107,6 +113,12 @@ def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np
                          axis=-1)
     X = np.linalg.solve(Z, np.broadcast_to(rhs, Z.shape[:-2] + rhs.shape[-2:]))
     return B @ X[..., 1:], (B @ X[..., :1])[..., 0], (C_out @ X[..., :1])[..., 0], C_out @ X[..., 1:]
+
+
+def _seen(X: np.ndarray) -> np.ndarray:
+    """Columns of X with an entry above 1e-12 of its largest (none when X is zero)."""
+    a = np.abs(X)
+    return a.max(axis=0, initial=0.0) > 1e-12 * max(a.max(initial=0.0), 1e-300)
 
 
 def forced_part(prep: Prepared, f_eta: np.ndarray) -> Prepared:
@@ -258,7 +270,10 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
                 TE = T0 + 1j * w[:, None, None, None, None, None] * T1   # (s, n, c, c, r, r)
                 # block (k, l) = R_k dS_{k-l} E_l; r = 2 per mesh, so sum explicitly
                 TEm = TE.transpose(0, 1, 2, 4, 3, 5).reshape(w.size, idx.shape[0], c, r, N)
-                G = (R @ TEm).reshape(w.size, idx.shape[0], N, N) + np.eye(N)
+                # one row (a spur mesh's line of action): R is a scalar per order, and the
+                # product an element-wise one (the same numbers, without a call per order)
+                RT = R * TEm if r == 1 else R @ TEm
+                G = RT.reshape(w.size, idx.shape[0], N, N) + np.eye(N)
                 try:
                     z = np.linalg.solve(G, P.reshape(w.size, idx.shape[0], N, 1))
                 except np.linalg.LinAlgError as exc:
