@@ -1,11 +1,10 @@
-"""The installed version of gearbox (what logs, FMUs and ``--version`` record)."""
+"""The version of gearbox (what logs, FMUs and ``--version`` record)."""
 import functools
-from importlib.metadata import PackageNotFoundError, version
 
-try:
-    VERSION = version("gearbox")
-except PackageNotFoundError:  # running from a source tree or inside an FMU
-    VERSION = "0.1.0"
+#: the single source of the package version: pyproject.toml reads it ([tool.setuptools.dynamic]),
+#: so an installed package, a source tree and an FMU agree without a package-metadata lookup at
+#: start-up (importlib.metadata costs a tenth of the CLI's start-up)
+VERSION = "0.1.0"
 
 
 @functools.lru_cache(maxsize=1)

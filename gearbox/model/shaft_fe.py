@@ -27,7 +27,12 @@ TZ = (5, 11)
 # theta_x = -dy/dz: the y-z plane in the standard (w, dw/dz) convention is (y, -theta_x)
 _SYZ = np.array([1.0, -1.0, 1.0, -1.0])
 
-_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(5)    # exact for degree 9 (products of cubics)
+
+@lru_cache(maxsize=1)
+def _gauss() -> tuple:
+    """5-point Gauss-Legendre nodes and weights on [-1, 1], exact for degree 9 (products of
+    cubics); made on first use (numpy.polynomial is not imported with gearbox)."""
+    return np.polynomial.legendre.leggauss(5)
 
 
 @dataclass(frozen=True)
@@ -103,8 +108,9 @@ def _plane_matrices(L: float, sec: Section):
         [6 * L, (4 + phi) * L * L, -6 * L, (2 - phi) * L * L],
         [-12, -6 * L, 12, -6 * L],
         [6 * L, (2 - phi) * L * L, -6 * L, (4 + phi) * L * L]])
-    xi = 0.5 * (_GAUSS_X + 1.0)
-    w = 0.5 * L * _GAUSS_W
+    gx, gw = _gauss()
+    xi = 0.5 * (gx + 1.0)
+    w = 0.5 * L * gw
     N, Nr = _shape_functions(xi, L, phi)
     mt = sec.rho * sec.A * (N * w) @ N.T
     rr = (Nr * w) @ Nr.T

@@ -469,7 +469,8 @@ def _node_maps_modal(model, Bin, h, nodes, L):
 def _phi_functions(z: np.ndarray, s: int) -> list:
     """[phi_0(z), ..., phi_s(z)] element-wise, phi_0 = e^z, phi_j(z) = sum_m z^m / (m + j)!:
     by the recurrence phi_j = (phi_{j-1} - 1/(j-1)!) / z where |z| >= 2 (each step divides
-    the error by |z|), by the series (26 terms, remainder < 1e-18 of phi_j) below."""
+    the error by |z|); below, phi_s by its series (26 terms, remainder < 1e-18 of it) and the
+    others downwards, phi_{j-1} = z phi_j + 1/(j-1)! (no cancellation for |z| < 2)."""
     out = [np.exp(z)]
     small = np.abs(z) < 2.0
     zz = np.where(small, 1.0, z)
@@ -477,11 +478,13 @@ def _phi_functions(z: np.ndarray, s: int) -> list:
         out.append((out[-1] - 1.0 / math.factorial(j - 1)) / zz)
     if small.any():
         zs = z[small]
-        for j in range(1, s + 1):
-            acc = np.full(zs.shape, 1.0 / math.factorial(25 + j), dtype=complex)
-            for m in range(24, -1, -1):
-                acc = acc * zs + 1.0 / math.factorial(m + j)
-            out[j][small] = acc
+        acc = np.full(zs.shape, 1.0 / math.factorial(25 + s), dtype=complex)
+        for m in range(24, -1, -1):
+            acc = acc * zs + 1.0 / math.factorial(m + s)
+        out[s][small] = acc
+        for j in range(s, 1, -1):
+            acc = acc * zs + 1.0 / math.factorial(j - 1)
+            out[j - 1][small] = acc
     return out
 
 

@@ -256,6 +256,9 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
             T1 = T0 * (ks[:, None, :, None, None] * prep.D)
             coupled = bool(np.any(T0))
             per_speed = idx.shape[0] * c * c * r * r * 3
+        # where each class's orders and their conjugates go in the output, all classes at once
+        flat = idx.ravel()
+        conj_flat = np.array([index[-int(k)] for k in hs[flat]], dtype=np.int64)
         chunk = max(1, _MEMORY_ELEMENTS // max(1, per_speed))
         if not iterative:
             chunk = max(1, min(chunk, _CACHE_ELEMENTS // max(1, idx.size * prep.n_elastic * 2)))
@@ -285,10 +288,9 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
                 vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             else:
                 vals = Yf
-            for n, cls in enumerate(idx):
-                out[s0:s0 + chunk, :, cls] = vals[:, n].transpose(0, 2, 1)
-                conj_idx = [index[-int(k)] for k in hs[cls]]
-                out[s0:s0 + chunk, :, conj_idx] = np.conj(vals[:, n].transpose(0, 2, 1))
+            block = vals.transpose(0, 3, 1, 2).reshape(w.size, o, -1)    # (s, o, n c)
+            out[s0:s0 + chunk, :, flat] = block
+            out[s0:s0 + chunk, :, conj_flat] = np.conj(block)
     return out
 
 
