@@ -113,6 +113,7 @@ class _Class:
                       if self.mesh_gcd != g else self.exact)
         self.cycles = self.mesh_gcd // g if g else 1      # mesh cycles in the whole period
         self.n_exact = 0
+        self._cycle = None
 
     def periods(self, f):
         N = self.system.period_revs
@@ -121,7 +122,7 @@ class _Class:
 
     def cheap_values(self, speeds) -> np.ndarray:
         """:meth:`cheap_value` at many speeds at once (:func:`mesh_cycle_multipliers`)."""
-        mu = mesh_cycle_multipliers(self.cheap.system, speeds, self.mesh_gcd or 1)
+        mu = self.mesh_cycle()(speeds)
         if self.cheap is self.exact:
             self.n_exact += mu.size
             return mu
@@ -150,8 +151,13 @@ class _Class:
         if self.cheap is not self.exact or not fs:
             return [self.exact_value(f) for f in fs]
         self.n_exact += len(fs)
-        return [float(v) for v in mesh_cycle_multipliers(self.cheap.system, np.array(fs),
-                                                         self.mesh_gcd or 1)]
+        return [float(v) for v in self.mesh_cycle()(np.array(fs))]
+
+    def mesh_cycle(self) -> "MeshCycle":
+        """The batched one-mesh-cycle pass of the cheap system (made once)."""
+        if self._cycle is None:
+            self._cycle = MeshCycle(self.cheap.system, self.mesh_gcd or 1)
+        return self._cycle
 
     def predicted(self, lo, hi):
         """[(centre [Hz], damped half-width [Hz])] of the first-order tongues in [lo, hi]."""
@@ -342,65 +348,81 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
                            max_phase_step: float = 1.0) -> np.ndarray:
     """max |mu| of the homogeneous equations over the period N / (order f) at many speeds f
     [Hz]: the exponential collocation of :class:`CollocationShooting` (same nodes, same
-    sub-step rule), batched over the speeds.
+    sub-step rule), batched over the speeds (:class:`MeshCycle`)."""
+    return MeshCycle(system, order, collocation_order=collocation_order,
+                     max_phase_step=max_phase_step)(speeds_hz)
+
+
+class MeshCycle:
+    """:func:`mesh_cycle_multipliers` of one system, its speed-independent part made once.
 
     Over one period the sub-step count and the node angles do not depend on the speed (the
     period is a fixed angle), so the mesh functions are evaluated once; only the sub-step size
     h = P / n_sub, and with a gyroscopic term the mean system, change with the speed. The
-    collocation matrices of all speeds come from one batched exponential per node.
+    collocation matrices of all speeds come from the eigen-decomposition of the mean generator
+    (:func:`_node_maps_modal`) or else one batched exponential per node. A scan keeps one per
+    class: it evaluates a few speeds at a time while it settles and bisects.
     """
-    f = np.asarray(speeds_hz, dtype=float)
-    nodes = lobatto_nodes(collocation_order)
-    s = nodes.size
-    model = ModalModel(system, np.zeros(0, dtype=np.int64))
-    table = CoefficientTable(system.meshes)
-    n_mesh = len(system.meshes)
-    n2, r = model.A.shape[0], model.B.shape[1]
-    angle = 2.0 * math.pi * system.period_revs / order               # the period [rad]
-    rate = table.max_rate()
-    n_sub = max(1, math.ceil(angle * rate / max_phase_step * (1 - 1e-12))) if rate > 0 else 1
-    h = angle / (2.0 * math.pi * f) / n_sub                           # (B,)
-    theta = (np.arange(n_sub)[:, None] + nodes[None, :]) * (angle / n_sub)
-    vals = table.values(theta)                                        # (n_sub, s, n_mesh, 6)
-    D = np.zeros((n_sub, s, r, r))
-    dv = vals[..., :3] - table.means[None, None, :, :3]
-    for m in range(n_mesh):
-        D[:, :, 2 * m, 2 * m] = dv[:, :, m, 0]
-        D[:, :, 2 * m, 2 * m + 1] = D[:, :, 2 * m + 1, 2 * m] = dv[:, :, m, 1]
-        D[:, :, 2 * m + 1, 2 * m + 1] = dv[:, :, m, 2]
-    # a mesh row that deflects nothing (the rocking row of a class of in-plane modes) has zero
-    # input and zero output columns: its terms are exactly zero, and it is left out
-    live = np.any(model.Cz != 0, axis=1) | np.any(model.B != 0, axis=0)
-    if not live.all():
-        D = D[:, :, live][:, :, :, live]
-        r = int(live.sum())
-    Bin, Cz = model.B[:, live], model.Cz[live]
-    B = f.size
-    L = lagrange_monomials(nodes)
-    maps = None if system.has_gyroscopic else _node_maps_modal(model, Bin, h, nodes, L)
-    if maps is None:
-        Ec, Wc = _node_maps_expm(model, Bin, system, f, h, nodes, L)
-    else:
-        Ec, Wc = maps
-    E, H = Ec[-1], Wc[-1]
-    CzE = np.stack([Cz @ e for e in Ec], axis=1)                      # (B, s-1, r, n2)
-    G = np.stack([Cz @ w for w in Wc], axis=1)                        # (B, s-1, s, r, r)
-    sp = s - 1
-    q = sp * r
-    Phi = np.broadcast_to(np.eye(n2), (B, n2, n2)).copy()
-    for j in range(n_sub):
-        Dj = D[j]                                                     # (s, r, r)
-        # (I + G'' D'') z' = (CzE' - G'_0 D_0 Cz) x;  x+ = (E - H_0 D_0 Cz) x - H'' D'' z'
-        GD = G[:, :, 1:] @ Dj[1:]                                     # (B, sp, sp, r, r)
-        lhs = np.eye(q) + GD.transpose(0, 1, 3, 2, 4).reshape(B, q, q)
-        D0Cz = Dj[0] @ Cz                                             # (r, n2)
-        rhs = (CzE - G[:, :, 0] @ D0Cz).reshape(B, q, n2)
-        z = np.linalg.solve(lhs, rhs).reshape(B, sp, r, n2)
-        HD = H[:, 1:] @ Dj[1:]                                        # (B, sp, n2, r)
-        T = E - H[:, 0] @ D0Cz - (HD @ z).sum(axis=1)
-        Phi = T @ Phi
-    mu = np.linalg.eigvals(Phi)
-    return np.abs(mu).max(axis=1) if mu.shape[1] else np.zeros(B)
+
+    def __init__(self, system, order: int, *, collocation_order: int = 6,
+                 max_phase_step: float = 1.0):
+        self.system = system
+        self.nodes = nodes = lobatto_nodes(collocation_order)
+        s = nodes.size
+        self.model = model = ModalModel(system, np.zeros(0, dtype=np.int64))
+        table = CoefficientTable(system.meshes)
+        n_mesh = len(system.meshes)
+        r = model.B.shape[1]
+        self.angle = angle = 2.0 * math.pi * system.period_revs / order   # the period [rad]
+        rate = table.max_rate()
+        self.n_sub = n_sub = (max(1, math.ceil(angle * rate / max_phase_step * (1 - 1e-12)))
+                              if rate > 0 else 1)
+        theta = (np.arange(n_sub)[:, None] + nodes[None, :]) * (angle / n_sub)
+        vals = table.values(theta)                                    # (n_sub, s, n_mesh, 6)
+        D = np.zeros((n_sub, s, r, r))
+        dv = vals[..., :3] - table.means[None, None, :, :3]
+        for m in range(n_mesh):
+            D[:, :, 2 * m, 2 * m] = dv[:, :, m, 0]
+            D[:, :, 2 * m, 2 * m + 1] = D[:, :, 2 * m + 1, 2 * m] = dv[:, :, m, 1]
+            D[:, :, 2 * m + 1, 2 * m + 1] = dv[:, :, m, 2]
+        # a mesh row that deflects nothing (the rocking row of a class of in-plane modes) has
+        # zero input and zero output columns: its terms are exactly zero, and it is left out
+        live = np.any(model.Cz != 0, axis=1) | np.any(model.B != 0, axis=0)
+        if not live.all():
+            D = D[:, :, live][:, :, :, live]
+        self.D, self.Bin, self.Cz = D, model.B[:, live], model.Cz[live]
+        self.L = lagrange_monomials(nodes)
+        self.basis = None if system.has_gyroscopic else _modal_basis(model, self.Bin)
+
+    def __call__(self, speeds_hz) -> np.ndarray:
+        f = np.asarray(speeds_hz, dtype=float)
+        nodes, model, D, Cz, n_sub = self.nodes, self.model, self.D, self.Cz, self.n_sub
+        s, n2, r = nodes.size, model.A.shape[0], Cz.shape[0]
+        h = self.angle / (2.0 * math.pi * f) / n_sub              # (B,)
+        B = f.size
+        if self.basis is not None:
+            Ec, Wc = _node_maps_modal(self.basis, h, nodes, self.L)
+        else:
+            Ec, Wc = _node_maps_expm(model, self.Bin, self.system, f, h, nodes, self.L)
+        E, H = Ec[-1], Wc[-1]
+        CzE = np.stack([Cz @ e for e in Ec], axis=1)                  # (B, s-1, r, n2)
+        G = np.stack([Cz @ w for w in Wc], axis=1)                    # (B, s-1, s, r, r)
+        sp = s - 1
+        q = sp * r
+        Phi = np.broadcast_to(np.eye(n2), (B, n2, n2)).copy()
+        for j in range(n_sub):
+            Dj = D[j]                                                 # (s, r, r)
+            # (I + G'' D'') z' = (CzE' - G'_0 D_0 Cz) x;  x+ = (E - H_0 D_0 Cz) x - H'' D'' z'
+            GD = G[:, :, 1:] @ Dj[1:]                                 # (B, sp, sp, r, r)
+            lhs = np.eye(q) + GD.transpose(0, 1, 3, 2, 4).reshape(B, q, q)
+            D0Cz = Dj[0] @ Cz                                         # (r, n2)
+            rhs = (CzE - G[:, :, 0] @ D0Cz).reshape(B, q, n2)
+            z = np.linalg.solve(lhs, rhs).reshape(B, sp, r, n2)
+            HD = H[:, 1:] @ Dj[1:]                                    # (B, sp, n2, r)
+            T = E - H[:, 0] @ D0Cz - (HD @ z).sum(axis=1)
+            Phi = T @ Phi
+        mu = np.linalg.eigvals(Phi)
+        return np.abs(mu).max(axis=1) if mu.shape[1] else np.zeros(B)
 
 
 def _node_maps_expm(model, Bin, system, f, h, nodes, L):
@@ -437,21 +459,27 @@ def _node_maps_expm(model, Bin, system, f, h, nodes, L):
 MODAL_MAPS_CONDITION = 1e3
 
 
-def _node_maps_modal(model, Bin, h, nodes, L):
-    """:func:`_node_maps_expm` from the eigen-decomposition A = V diag(lambda) V^-1 of the mean
-    generator (the same at every speed without a gyroscopic term), or None when V is not well
-    conditioned (a defective or nearly defective A).
+def _modal_basis(model, Bin):
+    """(lambda, T_out V, V^-1 T_in, V^-1 B) of the eigen-decomposition A = V diag(lambda) V^-1
+    of the mean generator, or None when V is not well conditioned (a defective or nearly
+    defective A, e.g. rigid modes): :func:`_node_maps_modal` then does not apply."""
+    lam, V = np.linalg.eig(model.A)
+    if not (np.all(np.isfinite(lam)) and np.linalg.cond(V) <= MODAL_MAPS_CONDITION):
+        return None
+    Vi = np.linalg.inv(V)
+    return lam, model.T_out @ V, Vi @ model.T_in, Vi @ Bin
+
+
+def _node_maps_modal(basis, h, nodes, L):
+    """:func:`_node_maps_expm` from the eigen-decomposition of the mean generator
+    (:func:`_modal_basis`, the same at every speed without a gyroscopic term).
 
     With t = c h, e^{tA} = V diag(e^{t lambda}) V^-1 and the input weights are
     int_0^t e^{(t-s)A} B s^k/k! ds = V diag(t^{k+1} phi_{k+1}(t lambda)) V^-1 B, phi_j(z) =
     sum_m z^m / (m + j)!: element-wise functions of the eigenvalues instead of a matrix
     exponential per speed and node, the same maps to rounding (the speed only scales t)."""
-    lam, V = np.linalg.eig(model.A)
-    if not (np.all(np.isfinite(lam)) and np.linalg.cond(V) <= MODAL_MAPS_CONDITION):
-        return None
-    Vi = np.linalg.inv(V)
-    ToV, ViTi, ViB = model.T_out @ V, Vi @ model.T_in, Vi @ Bin
-    s, B, n2, r = nodes.size, h.size, lam.size, Bin.shape[1]
+    lam, ToV, ViTi, ViB = basis
+    s, B, n2, r = nodes.size, h.size, lam.size, ViB.shape[1]
     fact = [float(math.factorial(k)) for k in range(s)]
     Ec, Wc = [], []
     for c in nodes[1:]:
