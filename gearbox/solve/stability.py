@@ -66,7 +66,7 @@ class FloquetScanner:
         self.system, self.method, self.rtol = system, method, rtol
         self.approximation = ""
         self._stepper = None            # of the whole scanned system, made for monodromy()
-        self._coupled = None
+        self._split = None              # (coupled stepper or None, rest), made on first use
         if method == "collocation":
             scanned = system
             mesh_part = _mesh_periodic_part(system)
@@ -78,12 +78,18 @@ class FloquetScanner:
                                           "terms left out of the Floquet scan)")
             self._scanned = scanned
             self._options = {"order": order, "max_phase_step": max_phase_step, "max_step": 1.0}
-            # the scan integrates only the modes the meshes reach (directly or through the
-            # damping); the others are a constant-coefficient system whose multipliers are
-            # exp(lambda P) exactly (a Craig-Bampton system: 16 of 36 modes for the example pair)
-            coupled, self._rest = mesh_coupled_part(scanned)
-            self._coupled = None if coupled is None else create_stepper(coupled, "fast",
-                                                                        **self._options)
+
+    def _coupled_split(self):
+        """(stepper of the modes the meshes reach or None, eigenvalues of the others at a
+        speed): the per-speed collocation integrates only the modes the meshes reach (directly
+        or through the damping); the others are a constant-coefficient system whose
+        multipliers are exp(lambda P) exactly (a Craig-Bampton system: 16 of 36 modes for the
+        example pair). Made on first use: a speed map's :meth:`scan` does not need it."""
+        if self._split is None:
+            coupled, rest = mesh_coupled_part(self._scanned)
+            self._split = (None if coupled is None
+                           else create_stepper(coupled, "fast", **self._options), rest)
+        return self._split
 
     @small_matrix_work
     def multipliers(self, speed_hz: float) -> np.ndarray:
@@ -173,15 +179,16 @@ class FloquetScanner:
         return self._exact
 
     def _collocation(self, speed_hz: float) -> np.ndarray:
-        if self._coupled is None:
+        coupled, rest = self._coupled_split()
+        if coupled is None:
             return np.linalg.eigvals(self.monodromy(speed_hz))
         f = float(speed_hz)
         if not (np.isfinite(f) and f > 0):
             raise SpecError([Problem("speed_hz", "must be finite and > 0 [Hz]", speed_hz)])
         P = minimal_period(self._scanned, f, include_force=False)
-        mu = np.linalg.eigvals(self._coupled.transition_matrix(P, f)) \
-            if self._coupled.system.n_dof else np.zeros(0, complex)
-        return np.concatenate([mu, np.exp(self._rest(f) * P)])
+        mu = np.linalg.eigvals(coupled.transition_matrix(P, f)) \
+            if coupled.system.n_dof else np.zeros(0, complex)
+        return np.concatenate([mu, np.exp(rest(f) * P)])
 
 
 def mesh_coupled_part(system: LTVSystem):
