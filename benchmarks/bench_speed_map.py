@@ -4,13 +4,19 @@
 1-1800 Hz, pinion.y, harmonic sets chosen per speed for an r.m.s. waveform error <= 1e-3,
 Floquet flags), as a fresh process: start-up, imports and model build included. In the same run:
 
-- today's code path (the ``main`` branch, exported to a temporary folder with ``git archive``
-  and run the same way, its default: the paper's (4, 4) set plus the excitation orders), when
-  the repository has that branch; its accuracy at the five speeds of docs/forced_response.md
-  is in tests/test_converged_sets.py;
+- the ``main`` branch (exported to a temporary folder with ``git archive`` and run the same
+  way, at its own defaults), when the repository has that branch, and the largest differences
+  of its map from this code's default map: r.m.s., stable flags, bisected unstable intervals
+  (compared when both defaults choose the same sets on the same grid);
 - the paper's fixed (4, 4) set with this code (``--mesh-harmonics 4 --shaft-harmonics 4``);
 - RK45 run from rest to steady state (14 / (zeta_1 omega_1) plus one mesh cycle) at one speed,
   times 2000 for a map (the time-domain alternative).
+
+The CLI runs (this code's default, (4, 4), main's default) are each timed ``REPEATS`` times,
+alternating, and the median is printed (one run each when one takes more than 10 s): a
+one-second run on the shared machine varies by 10-20 % from one run to the next. The header
+says whether Python's bytecode cache is off (PYTHONDONTWRITEBYTECODE): then every module is
+compiled at each start-up.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_speed_map.py [CASE ...]
 """
@@ -27,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+REPEATS = 3
 
 
 def cli(python, args, env=None, cwd=None):
@@ -41,6 +48,32 @@ def cli(python, args, env=None, cwd=None):
         if done.returncode != 0:
             raise RuntimeError(done.stderr)
         return wall, json.loads(out.read_text())["maps"]["LTV"], done.stdout.strip()
+
+
+def median_cli(python, runs):
+    """Each (args, env, cwd) of ``runs`` timed REPEATS times, alternating (once when a run
+    takes more than 10 s): [(median wall [s], map, stdout)] in the order given."""
+    walls = [[] for _ in runs]
+    last = [None] * len(runs)
+    for k in range(REPEATS):
+        if k and max(max(w) for w in walls) > 10.0:
+            break
+        for i, (args, env, cwd) in enumerate(runs):
+            wall, m, text = cli(python, args, env=env, cwd=cwd)
+            walls[i].append(wall)
+            last[i] = (m, text)
+    return [(float(np.median(w)), m, text) for w, (m, text) in zip(walls, last)]
+
+
+def differences(a, b) -> str:
+    """Largest differences of map b from map a: r.m.s. (relative), flags, interval ends."""
+    ra, rb = np.array(a["rms"]["pinion.y"]), np.array(b["rms"]["pinion.y"])
+    rel = float(np.max(np.abs(ra - rb) / np.abs(ra)))
+    flags = sum(x != y for x, y in zip(a["stable"], b["stable"]))
+    ia, ib = np.array(a["unstable_intervals"]), np.array(b["unstable_intervals"])
+    ends = (f"interval ends within {np.max(np.abs(ia - ib)) if ia.size else 0.0:.1e} Hz"
+            if ia.shape == ib.shape else f"{len(ia)} against {len(ib)} unstable intervals")
+    return f"r.m.s. within {rel:.1e} (relative), {flags} flags differ, {ends}"
 
 
 def baseline_tree(tmp: Path):
@@ -92,8 +125,11 @@ def main(cases):
            "MKL_NUM_THREADS": "1"}
     out("`gearbox speedmap config1 --case X` at its defaults (2000 points 1-1800 Hz, pinion.y, "
         "r.m.s. tolerance 1e-3, Floquet flags), fresh process, start-up included")
-    out("1-minute load average at start %.2f on %d CPUs; OPENBLAS_NUM_THREADS=1"
-        % (os.getloadavg()[0], os.cpu_count()))
+    out("1-minute load average at start %.2f on %d CPUs; OPENBLAS_NUM_THREADS=1; bytecode "
+        "cache %s; median of %d runs" % (os.getloadavg()[0], os.cpu_count(),
+                                         "off (PYTHONDONTWRITEBYTECODE)"
+                                         if os.environ.get("PYTHONDONTWRITEBYTECODE") else "on",
+                                         REPEATS))
     with tempfile.TemporaryDirectory() as tmp:
         base = baseline_tree(Path(tmp))
         if base is not None:
@@ -101,32 +137,33 @@ def main(cases):
                                  capture_output=True, text=True).stdout.strip()
             out(f"main branch at {rev}")
         for case in cases:
-            wall, m, text = cli(sys.executable, ["--case", case], env=env)
+            runs = [(["--case", case], env, None),
+                    (["--case", case, "--mesh-harmonics", "4", "--shaft-harmonics", "4"], env,
+                     None)]
+            if base is not None:
+                runs.append((["--case", case], {**env, "PYTHONPATH": str(base)}, str(base)))
+            got = median_cli(sys.executable, runs)
+            (wall, m, text), (wall_p, mp, _) = got[0], got[1]
             idx = np.array(m["set_index"], dtype=int)
             sizes = np.array([len(s) for s in m["harmonic_sets"]])[idx]
             est = np.array(m["error_estimate"], dtype=float)
-            out(f"case {case:3s} default (converged)  {wall:7.1f} s   orders per speed "
+            out(f"case {case:3s} default (converged)  {wall:7.2f} s   orders per speed "
                 f"{sizes.min()}-{sizes.max()} (median {int(np.median(sizes))}), largest error "
                 f"estimate {est.max():.1e}, unconverged {m['accuracy']['unconverged']}, "
                 f"unstable points {sum(1 for v in m['stable'] if v is False)}")
-            wall_p, mp, _ = cli(sys.executable, ["--case", case, "--mesh-harmonics", "4",
-                                                 "--shaft-harmonics", "4"], env=env)
-            out(f"         paper (4,4) + excitation  {wall_p:7.1f} s   {len(mp['harmonic_sets'][0])}"
-                f" orders (ratio default / this {wall / wall_p:.2f})")
+            out(f"         paper (4,4) + excitation  {wall_p:7.2f} s   "
+                f"{len(mp['harmonic_sets'][0])} orders (ratio default / this {wall / wall_p:.2f})")
             if base is not None:
-                wall_b, mb, _ = cli(sys.executable, ["--case", case],
-                                    env={**env, "PYTHONPATH": str(base)}, cwd=str(base))
-                same = np.array_equal(mb["speeds_hz"], mp["speeds_hz"])
-                if same:
-                    diff = np.max(np.abs(np.array(mb["rms"]["pinion.y"])
-                                         - np.array(mp["rms"]["pinion.y"]))
-                                  / np.array(mp["rms"]["pinion.y"]))
-                    check = f"r.m.s. equal to this code's (4,4) map within {diff:.1e}"
-                else:
-                    check = "its default speed grid differs, r.m.s. not compared"
-                out(f"         main branch default       {wall_b:7.1f} s   "
-                    f"{len(mb['harmonic_sets'][0])} orders (ratio default / main "
-                    f"{wall / wall_b:.2f}; {check})")
+                wall_b, mb, _ = got[2]
+                same = (np.array_equal(mb["speeds_hz"], m["speeds_hz"])
+                        and mb["harmonic_sets"] == m["harmonic_sets"]
+                        and mb["set_index"] == m["set_index"])
+                check = (differences(mb, m) if same else
+                         "its default grid or sets differ, maps not compared")
+                out(f"         main branch default       {wall_b:7.2f} s   "
+                    f"{len(mb['harmonic_sets'][0])}-{len(mb['harmonic_sets'][-1])} orders "
+                    f"(ratio default / main {wall / wall_b:.2f}; this code's map against main's: "
+                    f"{check})")
             t_rk = rk45_per_speed(case, 120.0)
             out(f"         RK45 to steady state      {t_rk:7.1f} s at 120 Hz -> 2000 points "
                 f"~{2000 * t_rk / 3600:.1f} h (ratio {2000 * t_rk / wall:.0f}x the default map)")
