@@ -170,3 +170,55 @@ def test_speed_map_reports_intervals_json_and_csv(config1, tmp_path):
     assert a == pytest.approx(lo, rel=2e-4) and b == pytest.approx(hi, rel=2e-4)
     data = json.loads((tmp_path / "m.json").read_text())["maps"]["LTV"]
     assert data["unstable_intervals"] == [[a, b]]
+
+
+@pytest.fixture(scope="module")
+def spinning_pair():
+    """The Timoshenko pair of examples/spur_pair_shafts.toml with its gyroscopic term: the mean
+    generator of each class depends on the speed."""
+    from pathlib import Path
+    tx = load(Path(__file__).parents[1] / "examples" / "spur_pair_shafts.toml")
+    system = build(tx, ModelSettings(gyroscopic=True))
+    assert system.has_gyroscopic
+    return system
+
+
+def test_batched_mesh_cycle_with_speed_dependent_mean_system_equals_the_scanner(spinning_pair):
+    """The batched pass (node maps from one eigen-analysis of each speed's mean generator)
+    against the one-speed collocation product (matrix exponentials of that speed's system)."""
+    speeds = np.geomspace(5.0, 200.0, 7)
+    blocks = decompose(spinning_pair).blocks
+    assert max(b.system.n_dof for b in blocks) >= 12        # the spin couples the planes
+    for b in blocks:
+        got = mesh_cycle_multipliers(b.system, speeds, 918)
+        ref = [CollocationShooting(b.system).max_multiplier(f, 1.0 / (27 * f)) for f in speeds]
+        assert np.allclose(got, ref, rtol=1e-11)
+
+
+def test_node_maps_by_eigen_analysis_equal_the_augmented_exponential(spinning_pair, config1,
+                                                                       monkeypatch):
+    """Both ways to the collocation node maps agree (speed-independent and per-speed mean
+    generators), and speeds whose eigenvectors are too ill-conditioned take the exponential:
+    with the condition limit at 0 every speed does, with the same multipliers."""
+    from gearbox.solve import floquet_scan as fsc
+    from gearbox.transient.integrators import (ModalModel, lagrange_monomials,
+                                               lobatto_nodes)
+    nodes = lobatto_nodes(6)
+    L = lagrange_monomials(nodes)
+    f = np.geomspace(5.0, 1800.0, 9)
+    for system in (config1["I"], spinning_pair):
+        for b in decompose(system).blocks:
+            model = ModalModel(b.system, np.zeros(0, dtype=np.int64))
+            A = (np.array([model.at_speed(x).A for x in f]) if b.system.has_gyroscopic
+                 else model.A)
+            h = 1e-4 * 30.0 / f
+            E1, W1 = fsc._node_maps_eig(A, model.B, model.T_out, model.T_in, h, nodes, L)
+            E2, W2 = fsc._node_maps_expm(np.broadcast_to(A, (f.size,) + model.A.shape),
+                                         model.B, model.T_out, model.T_in, h, nodes, L)
+            for a, c in zip(E1 + W1, E2 + W2):
+                assert np.abs(a - c).max() < 1e-12 * np.abs(c).max()
+        mu = mesh_cycle_multipliers(decompose(system).blocks[0].system, f, 918)
+        monkeypatch.setattr(fsc, "EIG_CONDITION_LIMIT", 0.0)
+        again = mesh_cycle_multipliers(decompose(system).blocks[0].system, f, 918)
+        monkeypatch.undo()
+        assert np.allclose(again, mu, rtol=1e-12)

@@ -408,3 +408,30 @@ def test_transient_part_needs_no_scipy(tmp_path):
                           timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.split()[0] == "36"
+
+
+def test_gyroscopic_speed_map_receptances_equal_physical_solves_at_every_speed(ltv):
+    """The speed map takes the gyroscopic receptance of each harmonic order as a rational
+    function of the speed (one eigen-analysis per order, gearbox.solve.galerkin._order_modes);
+    against the Galerkin solve in physical coordinates at each speed (solve_full: the damping
+    C_support + Omega G1 assembled at that speed, no modal basis), from 2 Hz, where every
+    harmonic is far below the modes (the regime where a rational form could cancel), to 300
+    Hz, across the mesh-order resonances."""
+    assert ltv.has_gyroscopic
+    H = [0, MESH, MESH2]
+    speeds = np.array([2.0, 11.3, 47.0, 95.0, 180.0, 300.0])
+    dofs = [ltv.dof_index(d) for d in ("pinion.y", "pinion.theta_x", "gear.theta_y")]
+    prep = hb.prepare(ltv)
+    q = hb.response_coefficients(prep, ltv.period_revs, speeds, H, dofs, tolerance=None)
+    for j, f in enumerate(speeds):
+        full = hb.solve_full(ltv, f, H)
+        ref = full.Q[dofs]                              # one-sided orders 0, MESH, MESH2
+        got = q[j][:, len(H) - 1:]
+        assert np.abs(got - ref).max() < 1e-9 * np.abs(ref[:, 1:]).max(), f
+        # the tilt is coupled across planes by the spin: not negligible
+    tilt = hb.response_coefficients(prep, ltv.period_revs, speeds[-1:], H, dofs[1:2],
+                                    tolerance=None)
+    plain = hb.prepare(build(load(EXAMPLE), ModelSettings(gyroscopic=False)))
+    tilt0 = hb.response_coefficients(plain, ltv.period_revs, speeds[-1:], H, dofs[1:2],
+                                     tolerance=None)
+    assert np.abs(tilt - tilt0).max() > 1e-3 * np.abs(tilt).max()

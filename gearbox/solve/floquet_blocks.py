@@ -64,6 +64,22 @@ class Decomposition:
             lam = self._free_eigenvalues   # no gyroscopic part: the same at every speed
         return np.concatenate([ones, np.exp(lam * period)])
 
+    def free_max(self, speeds_hz: np.ndarray, periods: np.ndarray) -> np.ndarray:
+        """max |mu| of :meth:`free_multipliers` at many speeds [Hz] with their periods [s] (one
+        batched eigen-analysis when the gyroscopic part makes it speed-dependent); 0 where
+        there is nothing outside the blocks."""
+        f = np.asarray(speeds_hz, dtype=float)
+        out = np.full(f.size, 1.0 if self.n_rigid else 0.0)
+        if self.free_A.size == 0:
+            return out
+        if np.any(self.free_G):
+            lam = np.linalg.eigvals(self.free_A[None] + (2.0 * np.pi * f)[:, None, None]
+                                    * self.free_G[None])
+        else:
+            lam = np.broadcast_to(self._free_eigenvalues, (f.size, self.free_A.shape[0]))
+        mu = np.abs(np.exp(lam * np.asarray(periods, dtype=float)[:, None])).max(axis=1)
+        return np.maximum(out, mu)
+
     @cached_property
     def _free_eigenvalues(self) -> np.ndarray:
         # computed once: a speed map asks at every speed (2000 eigen-analyses of the 40 x 40

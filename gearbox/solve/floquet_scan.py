@@ -221,7 +221,8 @@ def _scan(ef, speeds_hz, resolution, progress):
     f_sorted = speeds[order]
     n = speeds.size
     # the modes no mesh deflects: time-invariant, exact at any speed
-    free = np.array([_free_max(dec, system, f) for f in f_sorted])
+    # the period scales as 1 / f: N / g at 1 Hz
+    free = dec.free_max(f_sorted, minimal_period(system, 1.0, include_force=False) / f_sorted)
     cheap = np.ones((len(classes), n))
     for j0 in range(0, n, 500):
         sl = slice(j0, min(n, j0 + 500))
@@ -262,11 +263,6 @@ def _scan(ef, speeds_hz, resolution, progress):
     inv[order] = np.arange(n)
     return FloquetScan(speeds, mmax[inv], stable[inv], exact_all[inv], merged, resolution,
                        sum(cl.n_exact for cl in classes), n_pred)
-
-
-def _free_max(dec, system, f) -> float:
-    mu = dec.free_multipliers(f, minimal_period(system, f, include_force=False))
-    return float(np.abs(mu).max()) if mu.size else 0.0
 
 
 def _settle(cl, samples, todo, limit):
@@ -330,7 +326,10 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
     Over one period the sub-step count and the node angles do not depend on the speed (the
     period is a fixed angle), so the mesh functions are evaluated once; only the sub-step size
     h = P / n_sub, and with a gyroscopic term the mean system, change with the speed. The
-    collocation matrices of all speeds come from one batched exponential per node.
+    collocation matrices of all speeds come from the eigen-decomposition of the mean generator
+    (once, or once per speed with a gyroscopic term) and the phi-functions of its eigenvalues
+    (:func:`_node_maps_eig`); mean systems too close to defective take the batched exponential
+    of the augmented generator instead (:func:`_node_maps_expm`).
     """
     f = np.asarray(speeds_hz, dtype=float)
     nodes = lobatto_nodes(collocation_order)
@@ -352,27 +351,21 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
         D[:, :, 2 * m, 2 * m + 1] = D[:, :, 2 * m + 1, 2 * m] = dv[:, :, m, 1]
         D[:, :, 2 * m + 1, 2 * m + 1] = dv[:, :, m, 2]
     B = f.size
-    A = np.broadcast_to(model.A, (B, n2, n2)).copy()
-    if system.has_gyroscopic:
-        A = np.array([model.at_speed(float(x)).A for x in f])
-    N = n2 + s * r
-    Abar = np.zeros((B, N, N))
-    Abar[:, :n2, :n2] = A
-    Abar[:, :n2, n2:n2 + r] = model.B
-    for k in range(s - 1):
-        a = n2 + k * r
-        Abar[:, a:a + r, a + r:a + 2 * r] = np.eye(r)
+    # the mean generator: one for all speeds, or one per speed with a gyroscopic term
+    A = (np.array([model.at_speed(float(x)).A for x in f]) if system.has_gyroscopic
+         else model.A)
     L = lagrange_monomials(nodes)
-    fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
     To, Ti, Cz = model.T_out, model.T_in, model.Cz
-    Ec, Wc = [], []                     # per node c_i, i >= 1: x(c h) maps, physical
-    for c in nodes[1:]:
-        Ex = _expm_batched((c * h)[:, None, None] * Abar)
-        Ik = [Ex[:, :n2, n2 + k * r:n2 + (k + 1) * r] for k in range(s)]
-        Wj = [sum(L[j, k] * fact[k] / h[:, None, None] ** k * Ik[k] for k in range(s))
-              for j in range(s)]
-        Ec.append(To @ Ex[:, :n2, :n2] @ Ti)
-        Wc.append(np.stack([To @ w for w in Wj], axis=1))             # (B, s, n2, r)
+    # per node c_i, i >= 1: x(c h) maps in physical coordinates, Ec (B, n2, n2) from the state
+    # and Wc (B, s, n2, r) from the node values of the input
+    Ec, Wc = _node_maps_eig(A, model.B, To, Ti, h, nodes, L)
+    bad = np.flatnonzero(~np.isfinite(Ec[0]).all(axis=(1, 2)))
+    if bad.size:
+        # (nearly) defective mean systems: the exponential of the augmented generator
+        Ab = A[bad] if A.ndim == 3 else np.broadcast_to(A, (bad.size,) + A.shape)
+        Eb, Wb = _node_maps_expm(Ab, model.B, To, Ti, h[bad], nodes, L)
+        for i in range(s - 1):
+            Ec[i][bad], Wc[i][bad] = Eb[i], Wb[i]
     E, H = Ec[-1], Wc[-1]
     CzE = np.stack([Cz @ e for e in Ec], axis=1)                      # (B, s-1, r, n2)
     G = np.stack([Cz @ w for w in Wc], axis=1)                        # (B, s-1, s, r, r)
@@ -392,6 +385,98 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
         Phi = T @ Phi
     mu = np.linalg.eigvals(Phi)
     return np.abs(mu).max(axis=1) if mu.shape[1] else np.zeros(B)
+
+
+#: largest 1-norm condition number of the eigenvectors of the mean generator for the node maps
+#: by eigen-decomposition (their error is about this times the rounding); beyond it, by the
+#: exponential of the augmented generator
+EIG_CONDITION_LIMIT = 1e6
+
+
+def _phi(z: np.ndarray, count: int) -> np.ndarray:
+    """phi_1 ... phi_count of z elementwise, shape (count,) + z.shape: phi_0 = e^z,
+    phi_j(z) = (phi_{j-1}(z) - 1/(j-1)!) / z, by that recurrence for |z| >= 1 (it loses at most
+    a factor ~e / phi_count(1) of rounding there) and by the Taylor series sum_i z^i / (i+j)!
+    below (30 terms: the remainder is under 1e-32)."""
+    out = np.empty((count,) + z.shape, dtype=complex)
+    small = np.abs(z) < 1.0
+    big = ~small
+    zb = z[big]
+    p = np.exp(zb)
+    for j in range(1, count + 1):
+        p = (p - 1.0 / math.factorial(j - 1)) / zb
+        out[j - 1][big] = p
+    zs = z[small]
+    for j in range(1, count + 1):
+        acc = np.zeros(zs.shape, dtype=complex)
+        for i in range(29, -1, -1):                 # Horner in z of sum z^i / (i+j)!
+            acc = acc * zs + 1.0 / math.factorial(i + j)
+        out[j - 1][small] = acc
+    return out
+
+
+def _node_maps_eig(A, Bin, To, Ti, h, nodes, L):
+    """Node maps of the exponential collocation by the eigen-decomposition of the mean
+    generator A = V diag(lambda) V^-1 ((n2, n2), or (B, n2, n2) per speed).
+
+    Over t = c h from the node values u_j of the input, interpolated by sum_j l_j(tau / h) u_j:
+    x(t) = e^{tA} x0 + sum_j [sum_k L[j, k] k! h^-k t^(k+1) phi_(k+1)(tA)] B u_j (the integral
+    of e^{(t - tau) A} tau^k / k!, variation of constants), so every map is V (a diagonal)
+    V^-1: O(n2^2) per speed and node instead of the exponential of the augmented (n2 + s r)
+    generator. Returns lists over the nodes i >= 1 of Ec (B, n2, n2) and Wc (B, s, n2, r);
+    speeds whose eigenvectors are worse conditioned than :data:`EIG_CONDITION_LIMIT` are NaN.
+    """
+    s = nodes.size
+    Bn = h.size
+    lam, V = np.linalg.eig(A)
+    Vinv = np.linalg.inv(V)
+    cond = np.abs(V).sum(axis=-2).max(axis=-1) * np.abs(Vinv).sum(axis=-2).max(axis=-1)
+    lam = np.broadcast_to(lam, (Bn, lam.shape[-1]))
+    TV = To @ V                                            # (.., n2, n2)
+    VT = Vinv @ Ti
+    VB = Vinv @ Bin                                        # (.., n2, r)
+    fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
+    Ec, Wc = [], []
+    for c in nodes[1:]:
+        t = c * h                                          # (B,)
+        z = t[:, None] * lam                               # (B, n2)
+        ph = _phi(z, s)                                    # (s, B, n2): phi_1 .. phi_s
+        Ec.append(np.real((TV * np.exp(z)[:, None, :]) @ VT))
+        # weights of node j: sum_k L[j, k] k! h^-k t^(k+1) phi_(k+1)  =  h sum_k L[j,k] k! c^(k+1)
+        wk = (fact * c ** np.arange(1, s + 1))[:, None, None] * ph     # (s, B, n2)
+        dj = h[None, :, None] * np.einsum("jk,kbn->jbn", L, wk)        # (s, B, n2)
+        weighted = dj.transpose(1, 0, 2)[..., None] * VB[..., None, :, :]    # (B, s, n2, r)
+        Wc.append(np.real(TV[..., None, :, :] @ weighted))
+    bad = ~(cond <= EIG_CONDITION_LIMIT)
+    if np.any(bad):
+        for i in range(len(Ec)):
+            Ec[i][np.broadcast_to(bad, (Bn,))] = np.nan
+    return Ec, Wc
+
+
+def _node_maps_expm(A, Bin, To, Ti, h, nodes, L):
+    """:func:`_node_maps_eig` by the exponential of the augmented generator [[A, B, 0], [0, J]]
+    (J shifts the input's Taylor coefficients): any mean system, defective or not."""
+    s = nodes.size
+    Bn = h.size
+    n2, r = Bin.shape
+    N = n2 + s * r
+    Abar = np.zeros((Bn, N, N))
+    Abar[:, :n2, :n2] = A
+    Abar[:, :n2, n2:n2 + r] = Bin
+    for k in range(s - 1):
+        a = n2 + k * r
+        Abar[:, a:a + r, a + r:a + 2 * r] = np.eye(r)
+    fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
+    Ec, Wc = [], []
+    for c in nodes[1:]:
+        Ex = _expm_batched((c * h)[:, None, None] * Abar)
+        Ik = [Ex[:, :n2, n2 + k * r:n2 + (k + 1) * r] for k in range(s)]
+        Wj = [sum(L[j, k] * fact[k] / h[:, None, None] ** k * Ik[k] for k in range(s))
+              for j in range(s)]
+        Ec.append(To @ Ex[:, :n2, :n2] @ Ti)
+        Wc.append(np.stack([To @ w for w in Wj], axis=1))             # (B, s, n2, r)
+    return Ec, Wc
 
 
 def _expm_batched(X: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.errors import SolverError
 from .krylov import gmres_batched
-from .periodic import Prepared, at_base_frequency
+from .periodic import CONDITION_LIMIT, Prepared
 
 _MEMORY_ELEMENTS = 4_000_000  # complex elements per batched block matrix chunk (~64 MB)
 ITERATIVE_MIN_SIZE = 96       # classes with fewer reduced unknowns are always solved directly
@@ -69,14 +69,35 @@ def preconditioner_gcd(prep: Prepared) -> int:
     return g
 
 
-def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np.ndarray):
-    """Mean-system receptance products for harmonics at angular frequencies omega (..., c).
+def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np.ndarray,
+                 w: np.ndarray | None = None, ks: np.ndarray | None = None):
+    """Mean-system receptance products for harmonics at angular frequencies omega (S, ..., c).
 
     Returns R = B H B^T (..., c, r, r), P = B H f (..., c, r), Yf = C_out H f (..., c, o),
     Yg = C_out H B^T (..., c, o, r), with H the elastic modal receptance and f = f_eta
-    (broadcastable to (..., c, n_e)).
+    (broadcastable to (..., c, n_e)). With a gyroscopic term (``prep.G_modal``) the damping of
+    speed j is C_modal + w[j] G_modal: then omega = w[:, None, None] * ks, ``w`` (S,) the base
+    angular frequencies [rad/s] and ``ks`` (n_cls, c) the orders.
     """
     B = prep.B
+    if prep.G_modal is not None:
+        Cw = prep.C_modal + w[:, None, None, None, None] * prep.G_modal
+        per_order = _order_modes(prep, ks)
+        if per_order is None:     # a (nearly) defective order: LU at every speed and order
+            return _direct_receptances(prep, omega, f_eta, C_out, Cw)
+        lam, Vt, Vb = per_order                 # (n, c, 2n_e), (n, c, n_e, 2n_e), (n, c, 2n_e, n_e)
+        # order 0 (lambda = 1 on the first half): H = Omega^-2 at every speed
+        moving = (ks != 0)[None, :, :, None]
+        d = lam / (1.0 - w[:, None, None, None] * lam * moving)       # (S, n, c, 2n_e)
+        U, L = B @ Vt, Vb @ B.T                                       # (n, c, r, 2n_e), (.., r)
+        LF = np.einsum("ncjk,nck->ncj", Vb, f_eta)                    # (n, c, 2n_e)
+        CV = C_out @ Vt                                               # (n, c, o, 2n_e)
+        dLF = d * LF
+        R = (U * d[..., None, :]) @ L
+        P = np.einsum("sncj,ncrj->sncr", dLF, U)
+        Yf = np.einsum("sncj,ncoj->snco", dLF, CV)
+        Yg = (CV * d[..., None, :]) @ L
+        return R, P, Yf, Yg
     if prep.modal is not None:
         lam, Vtop, Vbot_inv = prep.modal
         d = 1.0 / (1j * omega[..., None] - lam)                       # (S, c, 2n_e)
@@ -90,9 +111,72 @@ def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np
         Yg = (CV * d[..., None, :]) @ L
         return R, P, Yf, Yg
     # direct fallback for (nearly) defective damped eigenvectors
+    return _direct_receptances(prep, omega, f_eta, C_out, prep.C_modal)
+
+
+def _order_modes(prep: Prepared, ks: np.ndarray):
+    """Per order k, the receptance of the gyroscopic mean system as a function of the base
+    angular frequency w0: at omega = k w0,
+
+        Z(w0) = Omega^2 - omega^2 I + i omega (C + w0 G)
+              = Omega^2 + w0 (i k C) + w0^2 (i k G - k^2 I)
+
+    (G = ``prep.G_modal``) is quadratic in w0, so with S = diag(omega_n), P = S^-1 i k C S^-1,
+    Q = S^-1 (i k G - k^2 I) S^-1 and mu = 1 / w0, Z^-1 = w0^-2 S^-1 (mu^2 + mu P + Q)^-1 S^-1,
+    whose companion matrix [[0, I], [-Q, -P]] = V diag(lambda) V^-1 gives
+    H(w0) = S^-1 V_top diag(lambda / (1 - w0 lambda)) (V^-1)_bot S^-1 (the 1 / w0 part of
+    mu^2 / (mu - lambda) vanishes exactly: V_top (V^-1)_bot = 0). One eigen-analysis per order
+    serves every speed of a map, as the modal receptance does without gyroscopic term; order 0
+    is H = Omega^-2. Decompositions are kept in ``prep.speed_cache`` by order.
+
+    Returns (lambda, V_top S^-1-scaled, (V^-1)_bot scaled) gathered to ks.shape, or None when
+    the eigenvectors of an order are worse conditioned than CONDITION_LIMIT.
+    """
+    ne = prep.n_elastic
+    cache = prep.speed_cache if prep.speed_cache is not None else {}
+    si = 1.0 / np.sqrt(prep.omega2)
+    table = {}
+    for k in np.unique(ks):
+        key = ("order", int(k))
+        entry = cache.get(key)
+        if entry is None:
+            if k == 0:
+                # Z = Omega^2 at every speed: lambda = 1 on one half of the coordinates
+                lam = np.concatenate([np.ones(ne), np.zeros(ne)]).astype(complex)
+                Vt = np.hstack([np.diag(si), np.zeros((ne, ne))]).astype(complex)
+                Vb = np.vstack([np.diag(si), np.zeros((ne, ne))]).astype(complex)
+                entry = (lam, Vt, Vb)
+            else:
+                kk = float(k)
+                Pm = (1j * kk) * (si[:, None] * prep.C_modal * si[None, :])
+                Qm = si[:, None] * (1j * kk * prep.G_modal - kk * kk * np.eye(ne)) * si[None, :]
+                Lc = np.block([[np.zeros((ne, ne)), np.eye(ne)], [-Qm, -Pm]])
+                lam, V = np.linalg.eig(Lc)
+                Vinv = np.linalg.inv(V)
+                cond = np.abs(V).sum(axis=0).max() * np.abs(Vinv).sum(axis=0).max()
+                entry = (None if not cond < CONDITION_LIMIT else
+                         (lam, si[:, None] * V[:ne], Vinv[:, ne:] * si[None, :]))
+            # bounded to about 128 MB (each entry 4 n_e^2 complex)
+            if len(cache) >= max(64, int(128e6 // (64 * ne * ne + 32 * ne + 1))):
+                cache.clear()
+            cache[key] = entry
+        if entry is None:
+            return None
+        table[int(k)] = entry
+    flat = [table[int(k)] for k in ks.ravel()]
+    shape = ks.shape
+    return tuple(np.array([e[i] for e in flat]).reshape(shape + flat[0][i].shape)
+                 for i in range(3))
+
+
+def _direct_receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray,
+                        C_out: np.ndarray, C_modal: np.ndarray):
+    """:func:`_receptances` by LU of Omega^2 - omega^2 I + i omega C_modal (C_modal
+    broadcastable to omega's shape + (n_e, n_e))."""
+    B = prep.B
     n_e = prep.n_elastic
     Z = (np.diag(prep.omega2) - omega[..., None, None] ** 2 * np.eye(n_e)
-         + 1j * omega[..., None, None] * prep.C_modal)
+         + 1j * omega[..., None, None] * C_modal)
     rhs = np.concatenate([f_eta[..., None], np.broadcast_to(B.T, f_eta.shape[:-1] + B.T.shape)],
                          axis=-1)
     X = np.linalg.solve(Z, np.broadcast_to(rhs, Z.shape[:-2] + rhs.shape[-2:]))
@@ -119,6 +203,8 @@ def forced_part(prep: Prepared, f_eta: np.ndarray) -> Prepared:
     tiny = 1e-12
     Bm = np.abs(prep.B) > tiny * max(np.abs(prep.B).max(), 1e-300)             # (r, n_e)
     Cm = np.abs(prep.C_modal) > tiny * max(np.abs(prep.C_modal).max(), 1e-300)
+    if prep.G_modal is not None:      # modes coupled by the gyroscopic term at any speed
+        Cm |= np.abs(prep.G_modal) > tiny * max(np.abs(prep.G_modal).max(), 1e-300)
     Sm = np.zeros((r, r), dtype=bool)
     for Sk in prep.S.values():
         Sm |= np.abs(Sk) > 0
@@ -203,11 +289,7 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     blocks, to a relative residual ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds
     that do not get there are solved by LU. ``statistics`` (a dict) receives the counts.
     """
-    if prep.speed_dependent:
-        # the gyroscopic mean system (its receptance) differs per speed: one speed at a time
-        return np.concatenate([solve_reduced(at_base_frequency(prep, w), hs, np.array([w]),
-                                             C_out, F_hs, tolerance, statistics)
-                               for w in np.asarray(w0, dtype=float)], axis=0)
+    w0 = np.asarray(w0, dtype=float)
     S, o = w0.size, C_out.shape[0]
     out = np.zeros((S, o, hs.size), dtype=complex)
     f_eta_all = (prep.elastic.T @ F_hs).T                             # (n_hs, n_e)
@@ -234,10 +316,12 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
             T1 = T0 * (ks[:, None, :, None, None] * prep.D)
             coupled = bool(np.any(T0))
             per_speed = idx.shape[0] * c * c * r * r * 3
+        if prep.speed_dependent:                                      # direct receptances
+            per_speed += idx.shape[0] * c * prep.n_elastic * (prep.n_elastic + r + 1)
         chunk = max(1, _MEMORY_ELEMENTS // max(1, per_speed))
         for s0 in range(0, S, chunk):
             w = w0[s0:s0 + chunk]
-            R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out)
+            R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out, w, ks)
             if coupled and iterative:
                 z = _iterative(prep, ks, A0, R, P, w, float(tolerance), statistics)
                 g = _apply_sparse(prep, ks, A0, w, z)
