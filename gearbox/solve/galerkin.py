@@ -41,9 +41,10 @@ def classes(prep: Prepared, hs: np.ndarray):
 
 
 def _toeplitz(prep: Prepared, ks: np.ndarray) -> np.ndarray:
-    """dS_{k-l} blocks (variation only) for one class, shape (c, c, r, r)."""
+    """dS_{k-l} blocks (variation only) for one class of orders ks (..., c), shape
+    (..., c, c, r, r)."""
     r = prep.rank
-    diff = ks[:, None] - ks[None, :]
+    diff = ks[..., :, None] - ks[..., None, :]
     top = max(prep.S)
     table = np.zeros((top + 1, r, r), dtype=complex)
     for k, Sk in prep.S.items():
@@ -391,7 +392,9 @@ def _iterative(prep, ks, A0, R, P, w, tolerance, statistics):
         for size, group in by_size.items():
             pos = np.array(group)                                     # (n_b, size)
             sub = (pos[..., None] * r + np.arange(r)).reshape(pos.shape[0], size * r)
-            A0b = np.array([A[sb][:, sb].toarray() for sb in sub])    # (n_b, q, q)
+            # dS_{k-l} of the block's orders, dense (the entries of A at rows and columns sub)
+            A0b = _toeplitz(prep, ks[m][pos]).transpose(0, 1, 3, 2, 4).reshape(
+                pos.shape[0], size * r, size * r)                     # (n_b, q, q)
             TEb = A0b[None] * (1.0 + 1j * w[:, None, None, None] * lD[sub][None, :, None, :])
             Rb = Rm[:, pos]                                           # (s, n_b, size, r, r)
             Gb = np.einsum("sbkac,sbkcq->sbkaq", Rb,
@@ -409,10 +412,17 @@ def _iterative(prep, ks, A0, R, P, w, tolerance, statistics):
             y = (A @ (x * (1.0 + 1j * w[act, None] * lD)).T).T
             return x + (Rm[act] @ y.reshape(-1, c, r, 1)).reshape(-1, N)
 
+        chosen = {}                   # the block inverses of the active speeds, by active set
+
         def preconditioner(x, act):
+            key = act.tobytes()
+            if key not in chosen:     # a GMRES cycle keeps its active set: gathered once
+                chosen.clear()
+                full = act.size == s_
+                chosen[key] = [(sub, inv if full else inv[act]) for sub, inv in blocks]
             y = np.empty_like(x)
-            for sub, inv in blocks:
-                y[:, sub] = np.einsum("sbij,sbj->sbi", inv[act], x[:, sub])
+            for sub, inv in chosen[key]:
+                y[:, sub] = (inv @ x[:, sub][..., None])[..., 0]
             return y
 
         b = P[:, m].reshape(s_, N)
