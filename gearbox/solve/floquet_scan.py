@@ -36,7 +36,6 @@ from ..core.fourier import FourierSeries
 from ..transient.integrators import CoefficientTable, ModalModel, lagrange_monomials, lobatto_nodes
 from .collocation_shooting import CollocationShooting
 from .floquet_blocks import decompose
-from .periodic import stiffness_orders
 from .shooting import minimal_period
 
 #: relative speed resolution of the unstable-range edges
@@ -239,7 +238,8 @@ def _scan(ef, speeds_hz, resolution, progress):
     f_sorted = speeds[order]
     n = speeds.size
     # the modes no mesh deflects: time-invariant, exact at any speed
-    free = dec.free_max_modulus(f_sorted, _periods(system, f_sorted))
+    # the period scales as 1 / f: N / g at 1 Hz
+    free = dec.free_max(f_sorted, minimal_period(system, 1.0, include_force=False) / f_sorted)
     cheap = np.ones((len(classes), n))
     for j0 in range(0, n, 500):
         sl = slice(j0, min(n, j0 + 500))
@@ -280,14 +280,6 @@ def _scan(ef, speeds_hz, resolution, progress):
     inv[order] = np.arange(n)
     return FloquetScan(speeds, mmax[inv], stable[inv], exact_all[inv], merged, resolution,
                        sum(cl.n_exact for cl in classes), n_pred)
-
-
-def _periods(system, f_sorted) -> np.ndarray:
-    """minimal_period(system, f, include_force=False) [s] of every speed, in one division."""
-    g = 0
-    for k in stiffness_orders(system):
-        g = math.gcd(g, int(k))
-    return system.period_revs / f_sorted / (g if g > 0 else 1)
 
 
 def _settle(cl, samples, todo, limit):
@@ -354,14 +346,17 @@ def mesh_cycle_multipliers(system, speeds_hz, order: int, *, collocation_order: 
 
 
 class MeshCycle:
-    """:func:`mesh_cycle_multipliers` of one system, its speed-independent part made once.
+    """:func:`mesh_cycle_multipliers` of one system, its speed-independent part made once (a
+    scan keeps one per class: it evaluates a few speeds at a time while it settles and
+    bisects).
 
     Over one period the sub-step count and the node angles do not depend on the speed (the
     period is a fixed angle), so the mesh functions are evaluated once; only the sub-step size
     h = P / n_sub, and with a gyroscopic term the mean system, change with the speed. The
     collocation matrices of all speeds come from the eigen-decomposition of the mean generator
-    (:func:`_node_maps_modal`) or else one batched exponential per node. A scan keeps one per
-    class: it evaluates a few speeds at a time while it settles and bisects.
+    (once, or once per speed with a gyroscopic term) and the phi-functions of its eigenvalues
+    (:func:`_node_maps_eig`); mean systems too close to defective take the batched exponential
+    of the augmented generator instead (:func:`_node_maps_expm`).
     """
 
     def __init__(self, system, order: int, *, collocation_order: int = 6,
@@ -392,18 +387,27 @@ class MeshCycle:
             D = D[:, :, live][:, :, :, live]
         self.D, self.Bin, self.Cz = D, model.B[:, live], model.Cz[live]
         self.L = lagrange_monomials(nodes)
-        self.basis = None if system.has_gyroscopic else _modal_basis(model, self.Bin)
 
     def __call__(self, speeds_hz) -> np.ndarray:
         f = np.asarray(speeds_hz, dtype=float)
-        nodes, model, D, Cz, n_sub = self.nodes, self.model, self.D, self.Cz, self.n_sub
-        s, n2, r = nodes.size, model.A.shape[0], Cz.shape[0]
-        h = self.angle / (2.0 * math.pi * f) / n_sub              # (B,)
+        nodes, model, D, Cz, L = self.nodes, self.model, self.D, self.Cz, self.L
+        s, n2, r, n_sub = nodes.size, model.A.shape[0], Cz.shape[0], self.n_sub
+        h = self.angle / (2.0 * math.pi * f) / n_sub                  # (B,)
         B = f.size
-        if self.basis is not None:
-            Ec, Wc = _node_maps_modal(self.basis, h, nodes, self.L)
-        else:
-            Ec, Wc = _node_maps_expm(model, self.Bin, self.system, f, h, nodes, self.L)
+        # the mean generator: one for all speeds, or one per speed with a gyroscopic term
+        A = (np.array([model.at_speed(float(x)).A for x in f]) if self.system.has_gyroscopic
+             else model.A)
+        To, Ti = model.T_out, model.T_in
+        # per node c_i, i >= 1: x(c h) maps in physical coordinates, Ec (B, n2, n2) from the
+        # state and Wc (B, s, n2, r) from the node values of the input
+        Ec, Wc = _node_maps_eig(A, self.Bin, To, Ti, h, nodes, L)
+        bad = np.flatnonzero(~np.isfinite(Ec[0]).all(axis=(1, 2)))
+        if bad.size:
+            # (nearly) defective mean systems: the exponential of the augmented generator
+            Ab = A[bad] if A.ndim == 3 else np.broadcast_to(A, (bad.size,) + A.shape)
+            Eb, Wb = _node_maps_expm(Ab, self.Bin, To, Ti, h[bad], nodes, L)
+            for i in range(s - 1):
+                Ec[i][bad], Wc[i][bad] = Eb[i], Wb[i]
         E, H = Ec[-1], Wc[-1]
         CzE = np.stack([Cz @ e for e in Ec], axis=1)                  # (B, s-1, r, n2)
         G = np.stack([Cz @ w for w in Wc], axis=1)                    # (B, s-1, s, r, r)
@@ -425,24 +429,87 @@ class MeshCycle:
         return np.abs(mu).max(axis=1) if mu.shape[1] else np.zeros(B)
 
 
-def _node_maps_expm(model, Bin, system, f, h, nodes, L):
-    """([Ec], [Wc]) of each node c_i, i >= 1: the maps of x(c h) from x_n (B, n2, n2) and from
-    the node inputs (B, s, n2, r), physical coordinates, from the exponential of the augmented
-    generator [[A, B, 0..], [0, 0, I, ..], ..] (Van Loan), one batched exponential per node."""
-    s, B = nodes.size, f.size
-    n2, r = model.A.shape[0], Bin.shape[1]
-    A = np.broadcast_to(model.A, (B, n2, n2)).copy()
-    if system.has_gyroscopic:
-        A = np.array([model.at_speed(float(x)).A for x in f])
+#: largest 1-norm condition number of the eigenvectors of the mean generator for the node maps
+#: by eigen-decomposition (their error is about this times the rounding); beyond it, by the
+#: exponential of the augmented generator
+EIG_CONDITION_LIMIT = 1e6
+
+
+def _phi(z: np.ndarray, count: int) -> np.ndarray:
+    """phi_1 ... phi_count of z elementwise, shape (count,) + z.shape: phi_0 = e^z,
+    phi_j(z) = (phi_{j-1}(z) - 1/(j-1)!) / z, by that recurrence for |z| >= 1 (it loses at most
+    a factor ~e / phi_count(1) of rounding there) and by the Taylor series sum_i z^i / (i+j)!
+    below (30 terms: the remainder is under 1e-32)."""
+    out = np.empty((count,) + z.shape, dtype=complex)
+    small = np.abs(z) < 1.0
+    big = ~small
+    zb = z[big]
+    p = np.exp(zb)
+    for j in range(1, count + 1):
+        p = (p - 1.0 / math.factorial(j - 1)) / zb
+        out[j - 1][big] = p
+    zs = z[small]
+    for j in range(1, count + 1):
+        acc = np.zeros(zs.shape, dtype=complex)
+        for i in range(29, -1, -1):                 # Horner in z of sum z^i / (i+j)!
+            acc = acc * zs + 1.0 / math.factorial(i + j)
+        out[j - 1][small] = acc
+    return out
+
+
+def _node_maps_eig(A, Bin, To, Ti, h, nodes, L):
+    """Node maps of the exponential collocation by the eigen-decomposition of the mean
+    generator A = V diag(lambda) V^-1 ((n2, n2), or (B, n2, n2) per speed).
+
+    Over t = c h from the node values u_j of the input, interpolated by sum_j l_j(tau / h) u_j:
+    x(t) = e^{tA} x0 + sum_j [sum_k L[j, k] k! h^-k t^(k+1) phi_(k+1)(tA)] B u_j (the integral
+    of e^{(t - tau) A} tau^k / k!, variation of constants), so every map is V (a diagonal)
+    V^-1: O(n2^2) per speed and node instead of the exponential of the augmented (n2 + s r)
+    generator. Returns lists over the nodes i >= 1 of Ec (B, n2, n2) and Wc (B, s, n2, r);
+    speeds whose eigenvectors are worse conditioned than :data:`EIG_CONDITION_LIMIT` are NaN.
+    """
+    s = nodes.size
+    Bn = h.size
+    lam, V = np.linalg.eig(A)
+    Vinv = np.linalg.inv(V)
+    cond = np.abs(V).sum(axis=-2).max(axis=-1) * np.abs(Vinv).sum(axis=-2).max(axis=-1)
+    lam = np.broadcast_to(lam, (Bn, lam.shape[-1]))
+    TV = To @ V                                            # (.., n2, n2)
+    VT = Vinv @ Ti
+    VB = Vinv @ Bin                                        # (.., n2, r)
+    fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
+    Ec, Wc = [], []
+    for c in nodes[1:]:
+        t = c * h                                          # (B,)
+        z = t[:, None] * lam                               # (B, n2)
+        ph = _phi(z, s)                                    # (s, B, n2): phi_1 .. phi_s
+        Ec.append(np.real((TV * np.exp(z)[:, None, :]) @ VT))
+        # weights of node j: sum_k L[j, k] k! h^-k t^(k+1) phi_(k+1)  =  h sum_k L[j,k] k! c^(k+1)
+        wk = (fact * c ** np.arange(1, s + 1))[:, None, None] * ph     # (s, B, n2)
+        dj = h[None, :, None] * np.einsum("jk,kbn->jbn", L, wk)        # (s, B, n2)
+        weighted = dj.transpose(1, 0, 2)[..., None] * VB[..., None, :, :]    # (B, s, n2, r)
+        Wc.append(np.real(TV[..., None, :, :] @ weighted))
+    bad = ~(cond <= EIG_CONDITION_LIMIT)
+    if np.any(bad):
+        for i in range(len(Ec)):
+            Ec[i][np.broadcast_to(bad, (Bn,))] = np.nan
+    return Ec, Wc
+
+
+def _node_maps_expm(A, Bin, To, Ti, h, nodes, L):
+    """:func:`_node_maps_eig` by the exponential of the augmented generator [[A, B, 0], [0, J]]
+    (J shifts the input's Taylor coefficients): any mean system, defective or not."""
+    s = nodes.size
+    Bn = h.size
+    n2, r = Bin.shape
     N = n2 + s * r
-    Abar = np.zeros((B, N, N))
+    Abar = np.zeros((Bn, N, N))
     Abar[:, :n2, :n2] = A
     Abar[:, :n2, n2:n2 + r] = Bin
     for k in range(s - 1):
         a = n2 + k * r
         Abar[:, a:a + r, a + r:a + 2 * r] = np.eye(r)
     fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
-    To, Ti = model.T_out, model.T_in
     Ec, Wc = [], []
     for c in nodes[1:]:
         Ex = _expm_batched((c * h)[:, None, None] * Abar)
@@ -454,88 +521,22 @@ def _node_maps_expm(model, Bin, system, f, h, nodes, L):
     return Ec, Wc
 
 
-#: largest condition number of the eigenvectors of the mean generator for which the node maps
-#: are taken from its eigen-decomposition (else from the augmented exponential)
-MODAL_MAPS_CONDITION = 1e3
-
-
-def _modal_basis(model, Bin):
-    """(lambda, T_out V, V^-1 T_in, V^-1 B) of the eigen-decomposition A = V diag(lambda) V^-1
-    of the mean generator, or None when V is not well conditioned (a defective or nearly
-    defective A, e.g. rigid modes): :func:`_node_maps_modal` then does not apply."""
-    lam, V = np.linalg.eig(model.A)
-    if not (np.all(np.isfinite(lam)) and np.linalg.cond(V) <= MODAL_MAPS_CONDITION):
-        return None
-    Vi = np.linalg.inv(V)
-    return lam, model.T_out @ V, Vi @ model.T_in, Vi @ Bin
-
-
-def _node_maps_modal(basis, h, nodes, L):
-    """:func:`_node_maps_expm` from the eigen-decomposition of the mean generator
-    (:func:`_modal_basis`, the same at every speed without a gyroscopic term).
-
-    With t = c h, e^{tA} = V diag(e^{t lambda}) V^-1 and the input weights are
-    int_0^t e^{(t-s)A} B s^k/k! ds = V diag(t^{k+1} phi_{k+1}(t lambda)) V^-1 B, phi_j(z) =
-    sum_m z^m / (m + j)!: element-wise functions of the eigenvalues instead of a matrix
-    exponential per speed and node, the same maps to rounding (the speed only scales t)."""
-    lam, ToV, ViTi, ViB = basis
-    s, B, n2, r = nodes.size, h.size, lam.size, ViB.shape[1]
-    fact = [float(math.factorial(k)) for k in range(s)]
-    Ec, Wc = [], []
-    for c in nodes[1:]:
-        phi = _phi_functions((c * h)[:, None] * lam[None, :], s)         # s + 1 of (B, n2)
-        Ec.append(np.real((ToV[None] * phi[0][:, None, :]).reshape(B * n2, n2)
-                          @ ViTi).reshape(B, n2, n2))
-        # node j's weight: sum_k L_jk k!/h^k t^{k+1} phi_{k+1} = h sum_k L_jk k! c^{k+1} phi_{k+1}
-        w = np.stack([h[:, None] * sum(L[j, k] * fact[k] * c ** (k + 1) * phi[k + 1]
-                                       for k in range(s)) for j in range(s)], axis=1)
-        Wc.append(np.real((ToV[None, None] * w[:, :, None, :]).reshape(B * s * n2, n2)
-                          @ ViB).reshape(B, s, n2, r))
-    return Ec, Wc
-
-
-def _phi_functions(z: np.ndarray, s: int) -> list:
-    """[phi_0(z), ..., phi_s(z)] element-wise, phi_0 = e^z, phi_j(z) = sum_m z^m / (m + j)!:
-    by the recurrence phi_j = (phi_{j-1} - 1/(j-1)!) / z where |z| >= 2 (each step divides
-    the error by |z|); below, phi_s by its series (26 terms, remainder < 1e-18 of it) and the
-    others downwards, phi_{j-1} = z phi_j + 1/(j-1)! (no cancellation for |z| < 2)."""
-    out = [np.exp(z)]
-    small = np.abs(z) < 2.0
-    zz = np.where(small, 1.0, z)
-    for j in range(1, s + 1):
-        out.append((out[-1] - 1.0 / math.factorial(j - 1)) / zz)
-    if small.any():
-        zs = z[small]
-        acc = np.full(zs.shape, 1.0 / math.factorial(25 + s), dtype=complex)
-        for m in range(24, -1, -1):
-            acc = acc * zs + 1.0 / math.factorial(m + s)
-        out[s][small] = acc
-        for j in range(s, 1, -1):
-            acc = acc * zs + 1.0 / math.factorial(j - 1)
-            out[j - 1][small] = acc
-    return out
-
-
 def _expm_batched(X: np.ndarray) -> np.ndarray:
     """exp of each matrix of a stack (..., n, n): scaling to norm <= 1/4 and squaring of the
     degree-13 Taylor polynomial (its remainder, 0.25^14 / 14! = 4e-20, is far below rounding),
-    in groups of equal scaling. The polynomial is evaluated by Paterson-Stockmeyer, in powers
-    of Y^4 with cubic coefficients: six matrix products instead of thirteen."""
+    in groups of equal scaling."""
     out = np.empty_like(X)
     norm = np.abs(X).sum(axis=-2).max(axis=-1)
     sc = np.where(norm > 0.25, np.ceil(np.log2(np.maximum(norm, 1e-300) / 0.25)), 0).astype(int)
     I = np.eye(X.shape[-1])
-    c = [1.0 / math.factorial(i) for i in range(14)]
     for k in np.unique(sc):
         sel = sc == k
         Y = X[sel] / 2.0 ** k
-        Y2 = Y @ Y
-        Y3 = Y2 @ Y
-        Y4 = Y2 @ Y2
-
-        def cubic(j):                   # sum_{i < 4} c_{4j+i} Y^i
-            return c[4 * j] * I + c[4 * j + 1] * Y + c[4 * j + 2] * Y2 + c[4 * j + 3] * Y3
-        E = cubic(0) + Y4 @ (cubic(1) + Y4 @ (cubic(2) + Y4 @ (c[12] * I + c[13] * Y)))
+        E = np.broadcast_to(I, Y.shape).copy()
+        term = E.copy()
+        for i in range(1, 14):
+            term = term @ Y / i
+            E = E + term
         for _ in range(int(k)):
             E = E @ E
         out[sel] = E
