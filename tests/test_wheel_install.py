@@ -59,8 +59,22 @@ def test_wheel_holds_the_package_and_its_data_only(installed):
     assert all(n.startswith(("gearbox/", "gearbox-0")) for n in names), names
     for needed in ("gearbox/data/config1.toml", "gearbox/data/config2.toml",
                    "gearbox/data/config3.toml", "gearbox/fmi/sources/gearbox_fmu.py",
-                   "gearbox/fmi/sources/signal_source.py", "gearbox/cli/__main__.py"):
+                   "gearbox/fmi/sources/signal_source.py", "gearbox/cli/__main__.py",
+                   "gearbox/transient/stepper_kernel.c"):
         assert needed in names, needed
+
+
+def test_installed_wheel_compiles_and_uses_the_stepper_kernel(installed, tmp_path):
+    code = ("import os; os.environ['GEARBOX_KERNEL_CACHE'] = os.environ['CACHE']\n"
+            "from gearbox.model.settings import build, ModelSettings\n"
+            "from gearbox.io.description_file import load\n"
+            "from gearbox.transient.methods import create_stepper\n"
+            "st = create_stepper(build(load('config1'), ModelSettings()), 'fast')\n"
+            "print(st.options['kernel'])")
+    env = dict(installed["env"], CACHE=str(tmp_path / "cache"))
+    r = run([sys.executable, "-c", code], cwd=installed["cwd"], env=env)
+    assert r.stdout.split() == ["c"], r.stdout + r.stderr
+    assert list((tmp_path / "cache").glob("stepper_kernel-*.so")), "no library in the cache"
 
 
 def test_import_resolves_to_the_installed_wheel(installed):

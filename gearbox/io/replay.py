@@ -212,8 +212,12 @@ def _replay_transient(run: Run, system, progress=None):
     if not isinstance(solver["method"], str) or not isinstance(solver["options"], dict):
         raise LogError(f"{run.path}: solver_settings: the method must be a name and the options "
                        "a JSON object")
+    options = dict(solver["options"])
+    if solver["method"] == "fast":
+        # the kernel the run used: a log written before the option existed ran numpy
+        options.setdefault("kernel", "numpy")
     try:
-        stepper = create_stepper(system, solver["method"], **solver["options"])
+        stepper = create_stepper(system, solver["method"], **options)
     except SpecError as err:
         raise LogError(f"{run.path}: the logged method and options are not accepted by this "
                        "gearbox: " + "; ".join(map(str, err.problems))) from None

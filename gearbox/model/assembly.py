@@ -423,7 +423,7 @@ def mesh_terms(tx: Transmission, mesh_functions, period_revs: int, w_rows) -> li
             e = FourierSeries.zero(period_revs)
         a0, a1, a2 = stiffness_coefficients(m.stiffness_per_length, G, h)
         terms.append(MeshTerm(name=m.name, W=w_rows(m), a0=a0, a1=a1, a2=a2, ste=e,
-                              damping=m.damping))
+                              damping=m.damping, sources=(float(m.stiffness_per_length), G, h)))
     return terms
 
 

@@ -40,6 +40,10 @@ class MeshTerm:
         Static transmission error e(theta) along the line of action [m]; positive e compresses.
     damping : float
         c_d [s], mesh damping proportional to the mesh stiffness (eq. 21).
+    sources : (float, FourierSeries, FourierSeries) or None
+        (K [N/m^2], Gamma [m], h [m]) that a0, a1, a2 were formed from (eq. 15), so that a
+        solver can evaluate Gamma and h and form a0, a1, a2 pointwise (a2 as a series has
+        about three times the orders of Gamma); None when a0, a1, a2 are given directly.
     """
 
     name: str
@@ -49,6 +53,7 @@ class MeshTerm:
     a2: FourierSeries
     ste: FourierSeries
     damping: float = 0.0
+    sources: tuple | None = None
 
     def S(self, theta: float) -> np.ndarray:
         """2x2 stiffness coefficient matrix at angle theta [N/m, N, N m]."""
@@ -121,7 +126,8 @@ class LTVSystem:
         N = self.period_revs
         meshes = tuple(replace(m, a0=FourierSeries.constant(m.a0.mean, N),
                                a1=FourierSeries.constant(m.a1.mean, N),
-                               a2=FourierSeries.constant(m.a2.mean, N)) for m in self.meshes)
+                               a2=FourierSeries.constant(m.a2.mean, N), sources=None)
+                       for m in self.meshes)
         return replace(self, meshes=meshes)
 
     def mean_stiffness(self) -> np.ndarray:

@@ -1,16 +1,20 @@
 """The stepper method "fast": exponential Lobatto collocation (see :mod:`gearbox.transient.stepper`).
 
-Listed in :data:`gearbox.transient.methods.METHODS`; numpy only.
+Listed in :data:`gearbox.transient.methods.METHODS`. The matrices are built with numpy; the
+sequential part runs in numpy or in the compiled kernel of :mod:`gearbox.transient.ckernel`
+(option ``kernel``).
 """
 from __future__ import annotations
 
 import math
+import sys
 from collections import OrderedDict
 
 import numpy as np
 
 from ..core.errors import SpecError
 from ..core.threads import limited_blas_threads
+from . import ckernel
 from .integrators import CollocationMatrices, ModalModel, SubstepMaps, lobatto_nodes
 from .stepper import Stepper, StepReport
 
@@ -56,10 +60,19 @@ class ExponentialStepper(Stepper):
         current speed. The error is governed by how fast u varies (mesh harmonics times the
         response), not by the natural frequencies, which are integrated exactly.
     max_mesh_deflection : float [m], divergence guard.
+    kernel : {"auto", "c", "numpy"}, default "auto"
+        Where the sequential part runs: ``"c"`` the compiled kernel
+        (:mod:`gearbox.transient.ckernel`, built at first use with the system C compiler),
+        ``"numpy"`` the numpy path (the reference), ``"auto"`` the kernel when it builds, else
+        numpy with a one-line notice. The two agree to rounding (~1e-13 relative), not to the
+        bit, so :attr:`options` holds the kernel actually used (``"c"`` or ``"numpy"``): a run
+        log records it and a replay runs the same one.
     """
 
     default_options = {"order": 6, "max_step": 1e-4, "max_phase_step": 2.5,
-                       "max_mesh_deflection": 1e-2}
+                       "max_mesh_deflection": 1e-2, "kernel": "auto"}
+    #: reasons already reported by the "auto" fallback (one notice per reason and process)
+    _noticed: set = set()
     _CACHE_SIZE = 16
     _CHUNK = 256
     _DIRECT = 2          # up to this many sub-steps per interval: SubstepMaps.step each
@@ -72,8 +85,24 @@ class ExponentialStepper(Stepper):
             h = options[key]
             if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
                 problems.append((f"options.{key}", "must be a positive finite number", h))
+        kernel = options.get("kernel")
+        if kernel not in ("auto", "c", "numpy"):
+            problems.append(("options.kernel", "must be 'auto', 'c' or 'numpy'", kernel))
         if problems:
             raise SpecError(problems)
+        lib = None
+        if kernel != "numpy":
+            lib = ckernel.load()
+            if lib is None:
+                reason = ckernel.failure()
+                if kernel == "c":
+                    raise SpecError([("options.kernel", "'c' needs the compiled stepper kernel, "
+                                      f"which is not available: {reason}", kernel)])
+                if reason not in self._noticed:
+                    self._noticed.add(reason)
+                    print(f"gearbox: stepper kernel 'c' not available ({reason}); using numpy",
+                          file=sys.stderr)
+        options["kernel"] = "numpy" if lib is None else "c"
         super().__init__(system, method, t0, theta0, q0, qdot0, options)
         self.nodes = lobatto_nodes(options["order"])
         with limited_blas_threads():
@@ -87,6 +116,9 @@ class ExponentialStepper(Stepper):
         self._phase_cache = {}      # (2 pi speed, n_sub, h) -> CoefficientTable.phase_factors
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
+        self._lib = lib if self.n_mesh else None        # no mesh: E x + b, numpy is enough
+        self._source = (ckernel.harmonic_source(self.table, system.meshes)
+                        if self._lib is not None else None)
 
     def substeps(self, dt: float, speed_hz: float, speed_hz_end: float | None = None,
                  t_end: float = 0.0) -> int:
@@ -152,6 +184,10 @@ class ExponentialStepper(Stepper):
                 mats = CollocationMatrices(model, hk, self.nodes)
                 maps = (SubstepMaps(mats, model.Cz, self.n_mesh, self.table.means)
                         if self.n_mesh else mats)
+                if self._lib is not None:
+                    maps.kernel = ckernel.KernelModel(self._lib, mats, model.Cz, self.n_mesh,
+                                                      self.table.means, self.nodes, self._source,
+                                                      self.table.period_rad)
             self._cache[key] = maps
             if len(self._cache) > self._CACHE_SIZE:
                 self._cache.popitem(last=False)
@@ -213,6 +249,15 @@ class ExponentialStepper(Stepper):
         theta_mod = theta0 % self.table.period_rad
         a = 2.0 * math.pi * inputs.speed_hz
         c = math.pi * (inputs.end_speed_hz - inputs.speed_hz) / dt
+        if self._lib is not None:
+            # the compiled kernel: every sub-step of the interval in one call; node times as
+            # the numpy path forms them (maps.h for one or two sub-steps, else hs)
+            km = maps.kernel
+            x, ok = km.advance(x, theta_mod, a, c, maps.h if n_sub <= self._DIRECT else hs,
+                               n_sub, inputs.ste, inputs.torque, inputs.ste_mode != "add")
+            if not ok:                       # a singular stage system: the base class fails
+                x = np.full_like(x, np.nan)
+            return StepReport(x, n_sub, n_sub * s, 0, tuple(km.vals.tolist()), hs)
         if n_sub <= self._DIRECT:
             # the common case (one or two sub-steps per communication step): each sub-step
             # applied to the state directly, without forming its 2n x 2n matrix

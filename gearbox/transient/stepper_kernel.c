@@ -1,0 +1,368 @@
+/* Sequential part of the stepper method "fast" (gearbox/transient/exponential.py), in C.
+ *
+ * One call advances the state x = [q; q'] over the sub-steps of one or many communication
+ * intervals. Per sub-step it evaluates the mesh functions at the s collocation nodes, forms the
+ * low-rank stage system of the exponential collocation and applies the sub-step map (the same
+ * equations as SubstepMaps.step of gearbox/transient/integrators.py, written out):
+ *
+ *   u_j = -D_j z_j + f_j                       node inputs, D_j = dS at node j (2x2 per mesh)
+ *   z_0 = Cz x                                 the node-0 deflections are known
+ *   (I + [G_ij D_j]) z' = CzE' x + G'_0 u_0 + sum_j>=1 G'_j f_j + G'_t tau     (i, j >= 1)
+ *   x_next = E x + sum_j H_j u_j + H_t tau
+ *
+ * The mesh functions come either from the dense harmonic table (a0, a1, a2, e, a0 e, a1 e
+ * per mesh, kind 0) or, kind 1, from the contact length Gamma, the load offset h and the STE e
+ * of each mesh, with a0 = K Gamma, a1 = K Gamma h, a2 = K (Gamma h^2 + Gamma^3 / 12) formed at
+ * the node (eq. 15): a2 as a series carries thousands of orders where Gamma, h, e carry tens.
+ *
+ * Built without -ffast-math and with -ffp-contract=off: the results depend on the source and
+ * the platform's libm only (the run logs name the kernel; replay uses the same one).
+ * No allocation, no global state: everything lives in the caller's buffers.
+ */
+#include <math.h>
+#include <string.h>
+
+#define GBX_VERSION 1
+
+typedef struct {
+    int n2, r, s, g, n_mesh;     /* state size, 2 n_mesh, nodes, torque inputs, meshes */
+    int kind;                    /* 0: table of 6 columns per mesh; 1: Gamma, h, e per mesh */
+    int n_ord, n_col;            /* harmonic orders, complex columns of P */
+    int direct;                  /* 1: exp(i k phi) by cos/sin of each order; 0: BSGS */
+    int L, n_giant;              /* baby-step giant-step: k = L q + r */
+    double period, inv_lcm;      /* common period [rad], 1 / lcm(period_revs) */
+    const double *E, *H, *Ht, *CzE, *G, *Gt, *Cz;   /* CollocationMatrices, C order */
+    const double *nodes;         /* s node fractions of the sub-step */
+    const double *means;         /* (n_mesh, 6) mean of each mesh function */
+    const double *K;             /* (n_mesh,) stiffness per length [N/m^2] (kind 1) */
+    const double *orders;        /* (n_ord,) integer orders, as doubles */
+    const int *q_idx, *r_idx;    /* (n_ord,) giant and baby index of each order */
+    const double *P;             /* (n_ord, n_col, 2) coefficients (re, im), weights included */
+    double *work;                /* scratch, gbx_work_size doubles */
+} gbx_model;
+
+int gbx_version(void) { return GBX_VERSION; }
+
+/* Scratch layout: table (exponentials, columns) | node values | stage system | two states. */
+static long off_vals(const gbx_model *m)
+{
+    return 2L * (m->n_ord + m->L + m->n_giant + 2) + 2L * m->n_col;
+}
+
+static long off_stage(const gbx_model *m) { return off_vals(m) + 6L * m->s * m->n_mesh; }
+
+static long off_states(const gbx_model *m)
+{
+    long q = (long)(m->s - 1) * m->r;
+    /* D (s r 2) | f (s r) | A (q q) | z (q) | u (s r) | z_0 (r) */
+    return off_stage(m) + 4L * m->s * m->r + q * q + q + m->r;
+}
+
+/* past the states: the node factors exp(i k a hn c_i) of the nodes i >= 1 at a constant speed,
+ * behind a header (valid, a, hn), and the exponentials of one node */
+static long off_factors(const gbx_model *m) { return off_states(m) + 2L * m->n2; }
+
+long gbx_work_size(const gbx_model *m)
+{
+    return off_factors(m) + 4 + 2L * m->n_ord * m->s + 8;
+}
+
+/* exp(i k phi) of every order at the angle theta [rad]: (er, ei), n_ord each. */
+static void exps(const gbx_model *m, double theta, double *er, double *ei)
+{
+    double *gr = m->work + 2L * m->n_ord, *gi = gr + m->n_giant;   /* giant steps */
+    double *br = gi + m->n_giant, *bi = br + m->L;                 /* baby steps */
+    double th = fmod(theta, m->period);
+    if (th < 0.0)
+        th += m->period;
+    double phi = th * m->inv_lcm;
+    int k;
+    if (m->direct) {
+        for (k = 0; k < m->n_ord; k++) {
+            double p = m->orders[k] * phi;
+            er[k] = cos(p);
+            ei[k] = sin(p);
+        }
+        return;
+    }
+    for (k = 0; k < m->n_giant; k++) {
+        double p = (double)m->L * (double)k * phi;
+        gr[k] = cos(p);
+        gi[k] = sin(p);
+    }
+    for (k = 0; k < m->L; k++) {
+        double p = (double)k * phi;
+        br[k] = cos(p);
+        bi[k] = sin(p);
+    }
+    for (k = 0; k < m->n_ord; k++) {
+        int a = m->q_idx[k], b = m->r_idx[k];
+        er[k] = gr[a] * br[b] - gi[a] * bi[b];
+        ei[k] = gr[a] * bi[b] + gi[a] * br[b];
+    }
+}
+
+/* The mesh functions from the exponentials of every order: out (n_mesh, 6). */
+static void combine(const gbx_model *m, const double *er, const double *ei, double *out)
+{
+    double *col = m->work + 2L * (m->n_ord + m->L + m->n_giant);     /* n_col values */
+    int k, c;
+    for (c = 0; c < m->n_col; c++)
+        col[c] = 0.0;
+    for (k = 0; k < m->n_ord; k++) {
+        const double *p = m->P + 2L * k * m->n_col;
+        double a = er[k], b = ei[k];
+        for (c = 0; c < m->n_col; c++)
+            col[c] += p[2 * c] * a - p[2 * c + 1] * b;
+    }
+    if (m->kind == 0) {
+        memcpy(out, col, sizeof(double) * 6 * m->n_mesh);
+        return;
+    }
+    for (c = 0; c < m->n_mesh; c++) {
+        double G = col[3 * c], h = col[3 * c + 1], e = col[3 * c + 2], K = m->K[c];
+        double a0 = G * K, a1 = (G * h) * K, a2 = (G * h * h + G * G * G * (1.0 / 12.0)) * K;
+        double *o = out + 6 * c;
+        o[0] = a0; o[1] = a1; o[2] = a2; o[3] = e; o[4] = a0 * e; o[5] = a1 * e;
+    }
+}
+
+/* The mesh functions at one angle theta [rad]: out (n_mesh, 6). */
+static void mesh_values(const gbx_model *m, double theta, double *out)
+{
+    double *er = m->work, *ei = er + m->n_ord;
+    exps(m, theta, er, ei);
+    combine(m, er, ei, out);
+}
+
+/* Solve A y = b in place (A n x n row-major, overwritten), partial pivoting. 0: singular. */
+static int solve(double *A, double *b, int n)
+{
+    int i, j, k;
+    for (k = 0; k < n; k++) {
+        int p = k;
+        double best = fabs(A[k * n + k]);
+        for (i = k + 1; i < n; i++) {
+            double v = fabs(A[i * n + k]);
+            if (v > best) { best = v; p = i; }
+        }
+        if (!(best > 0.0))
+            return 0;
+        if (p != k) {
+            for (j = 0; j < n; j++) {
+                double t = A[k * n + j]; A[k * n + j] = A[p * n + j]; A[p * n + j] = t;
+            }
+            double t = b[k]; b[k] = b[p]; b[p] = t;
+        }
+        double inv = 1.0 / A[k * n + k];
+        for (i = k + 1; i < n; i++) {
+            double f = A[i * n + k] * inv;
+            if (f == 0.0)
+                continue;
+            for (j = k + 1; j < n; j++)
+                A[i * n + j] -= f * A[k * n + j];
+            b[i] -= f * b[k];
+        }
+    }
+    for (i = n - 1; i >= 0; i--) {
+        double v = b[i];
+        for (j = i + 1; j < n; j++)
+            v -= A[i * n + j] * b[j];
+        b[i] = v / A[i * n + i];
+    }
+    return 1;
+}
+
+/* One sub-step: x (n2) -> x_next (n2). vals (s, n_mesh, 6) at the nodes; mode 0 add, 1 replace.
+ * Returns 0 when the stage system is singular. */
+static int substep(const gbx_model *m, const double *x, double *x_next, const double *vals,
+                   const double *ste, const double *torque, int mode)
+{
+    const int n2 = m->n2, r = m->r, s = m->s, g = m->g, nm = m->n_mesh, sp = s - 1;
+    const int q = sp * r;
+    double *w = m->work + off_stage(m);
+    double *D = w;                    /* (s, r, 2): per node, per mesh row: the 2 entries */
+    double *f = D + (long)s * r * 2;  /* (s, r) forcing at the nodes */
+    double *A = f + (long)s * r;      /* (q, q) stage matrix */
+    double *z = A + (long)q * q;      /* (q) right side, then z' */
+    double *u = z + q;                /* (s r) node inputs */
+    double *zx = u + (long)s * r;     /* (r) z_0 */
+    int i, j, a, b, k;
+    for (j = 0; j < s; j++) {
+        for (k = 0; k < nm; k++) {
+            const double *v = vals + ((long)j * nm + k) * 6;
+            const double *mu = m->means + 6L * k;
+            double d0 = v[0] - mu[0], d1 = v[1] - mu[1], d2 = v[2] - mu[2];
+            double *Dj = D + ((long)j * r + 2 * k) * 2;
+            Dj[0] = d0; Dj[1] = d1;   /* row 2k:   [a0, a1] - means */
+            Dj[2] = d1; Dj[3] = d2;   /* row 2k+1: [a1, a2] - means */
+            double *fj = f + (long)j * r + 2 * k;
+            if (mode == 0) {
+                fj[0] = v[4] + v[0] * ste[k];
+                fj[1] = v[5] + v[1] * ste[k];
+            } else {
+                fj[0] = v[0] * ste[k];
+                fj[1] = v[1] * ste[k];
+            }
+        }
+    }
+    /* z_0 = Cz x, u_0 = -D_0 z_0 + f_0 */
+    for (i = 0; i < r; i++) {
+        const double *row = m->Cz + (long)i * n2;
+        double v = 0.0;
+        for (k = 0; k < n2; k++)
+            v += row[k] * x[k];
+        zx[i] = v;
+    }
+    for (i = 0; i < r; i += 2) {
+        const double *Di = D + (long)i * 2;
+        u[i] = f[i] - (Di[0] * zx[i] + Di[1] * zx[i + 1]);
+        u[i + 1] = f[i + 1] - (Di[2] * zx[i] + Di[3] * zx[i + 1]);
+    }
+    /* right side: CzE_i x + G_i0 u_0 + sum_j>=1 G_ij f_j + Gt_i tau;
+     * matrix: I + G_ij D_j (blocks i, j >= 1) */
+    for (i = 0; i < sp; i++) {
+        for (a = 0; a < r; a++) {
+            int row = i * r + a;
+            const double *ce = m->CzE + ((long)i * r + a) * n2;
+            double v = 0.0;
+            for (k = 0; k < n2; k++)
+                v += ce[k] * x[k];
+            const double *Gi0 = m->G + (((long)i * s + 0) * r + a) * r;
+            for (b = 0; b < r; b++)
+                v += Gi0[b] * u[b];
+            for (j = 1; j < s; j++) {
+                const double *Gij = m->G + (((long)i * s + j) * r + a) * r;
+                const double *fj = f + (long)j * r;
+                const double *Dj = D + (long)j * r * 2;
+                double *Arow = A + (long)row * q + (long)(j - 1) * r;
+                for (b = 0; b < r; b++)
+                    v += Gij[b] * fj[b];
+                /* (G_ij D_j)[a, c]: D_j is block-diagonal with 2x2 symmetric blocks */
+                for (b = 0; b < r; b += 2) {
+                    const double *Db = Dj + (long)b * 2;
+                    Arow[b] = Gij[b] * Db[0] + Gij[b + 1] * Db[2];
+                    Arow[b + 1] = Gij[b] * Db[1] + Gij[b + 1] * Db[3];
+                }
+            }
+            const double *Gti = m->Gt + ((long)i * r + a) * g;
+            for (b = 0; b < g; b++)
+                v += Gti[b] * torque[b];
+            z[row] = v;
+            A[(long)row * q + row] += 1.0;
+        }
+    }
+    if (!solve(A, z, q))
+        return 0;
+    for (j = 1; j < s; j++) {
+        const double *zj = z + (long)(j - 1) * r;
+        for (i = 0; i < r; i += 2) {
+            const double *Di = D + ((long)j * r + i) * 2;
+            u[j * r + i] = f[j * r + i] - (Di[0] * zj[i] + Di[1] * zj[i + 1]);
+            u[j * r + i + 1] = f[j * r + i + 1] - (Di[2] * zj[i] + Di[3] * zj[i + 1]);
+        }
+    }
+    /* x_next = E x + sum_j H_j u_j + Ht tau */
+    for (i = 0; i < n2; i++) {
+        const double *Ei = m->E + (long)i * n2;
+        double v = 0.0;
+        for (k = 0; k < n2; k++)
+            v += Ei[k] * x[k];
+        for (j = 0; j < s; j++) {
+            const double *Hj = m->H + ((long)j * n2 + i) * r;
+            const double *uj = u + (long)j * r;
+            for (b = 0; b < r; b++)
+                v += Hj[b] * uj[b];
+        }
+        const double *Hti = m->Ht + (long)i * g;
+        for (b = 0; b < g; b++)
+            v += Hti[b] * torque[b];
+        x_next[i] = v;
+    }
+    return 1;
+}
+
+/* Advance over n_steps communication intervals, each of n_sub[k] equal sub-steps.
+ *
+ * Per interval k (arrays indexed by k):
+ *   theta0[k]  angle at the start of the interval [rad] (reduced by the caller or not)
+ *   a[k], c[k] theta(tau) = theta0 + tau (a + c tau), tau the time in the interval [s]
+ *   hn[k]      sub-step the node times are formed with [s]
+ *   n_sub[k]   sub-steps
+ *   ste[k * n_mesh ..], torque[k * g ..], mode[k] (0 add, 1 replace)
+ * x (n2) is advanced in place; x_out (n_steps, n2) receives the state at the end of each
+ * interval and vals_out (n_steps, n_mesh, 6) the mesh functions at its last node (NULL: not
+ * stored). Returns the number of intervals completed: n_steps, or k when interval k failed
+ * (a singular stage system or a non-finite state; x then holds the state at its start).
+ */
+long gbx_advance(const gbx_model *m, double *x, long n_steps, const double *theta0,
+                 const double *a, const double *c, const double *hn, const long *n_sub,
+                 const double *ste, const double *torque, const int *mode,
+                 double *x_out, double *vals_out)
+{
+    const int n2 = m->n2, s = m->s, nm = m->n_mesh;
+    double *vals = m->work + off_vals(m);
+    double *x0 = m->work + off_states(m), *x1 = x0 + n2;
+    double *hdr = m->work + off_factors(m), *fac = hdr + 4;
+    double *er = fac + 2L * (s - 1) * m->n_ord, *ei = er + m->n_ord;
+    double *nr = m->work, *ni = nr + m->n_ord;
+    long k, j;
+    int i;
+    for (k = 0; k < n_steps; k++) {
+        memcpy(x0, x, sizeof(double) * n2);
+        for (j = 0; j < n_sub[k]; j++) {
+            if (c[k] != 0.0) {               /* a speed ramp: each node at its own angle */
+                for (i = 0; i < s; i++) {
+                    double tau = ((double)j + m->nodes[i]) * hn[k];
+                    double th = theta0[k] + tau * (a[k] + c[k] * tau);
+                    mesh_values(m, th, vals + (long)i * nm * 6);
+                }
+            } else {
+                /* a constant speed: the nodes' phase offsets from node 0 are the same every
+                 * sub-step, so their factors are kept and the exponentials are formed at one
+                 * angle per sub-step (as CoefficientTable.values_shifted does) */
+                if (!(hdr[0] == 1.0 && hdr[1] == a[k] && hdr[2] == hn[k])) {
+                    for (i = 1; i < s; i++) {
+                        double *fr = fac + 2L * (i - 1) * m->n_ord, *fi = fr + m->n_ord;
+                        exps(m, a[k] * (m->nodes[i] * hn[k]), fr, fi);
+                    }
+                    hdr[0] = 1.0; hdr[1] = a[k]; hdr[2] = hn[k];
+                }
+                double tau = (double)j * hn[k];
+                exps(m, theta0[k] + tau * a[k], er, ei);
+                combine(m, er, ei, vals);
+                for (i = 1; i < s; i++) {
+                    const double *fr = fac + 2L * (i - 1) * m->n_ord, *fi = fr + m->n_ord;
+                    int o;
+                    for (o = 0; o < m->n_ord; o++) {
+                        nr[o] = er[o] * fr[o] - ei[o] * fi[o];
+                        ni[o] = er[o] * fi[o] + ei[o] * fr[o];
+                    }
+                    combine(m, nr, ni, vals + (long)i * nm * 6);
+                }
+            }
+            if (!substep(m, x0, x1, vals, ste + (long)k * nm, torque + (long)k * m->g, mode[k]))
+                return k;
+            memcpy(x0, x1, sizeof(double) * n2);
+        }
+        double sum = 0.0;
+        for (i = 0; i < n2; i++)
+            sum += x0[i];
+        if (!isfinite(sum))
+            return k;
+        memcpy(x, x0, sizeof(double) * n2);
+        if (x_out)
+            memcpy(x_out + k * n2, x, sizeof(double) * n2);
+        if (vals_out)
+            memcpy(vals_out + k * nm * 6, vals + (long)(s - 1) * nm * 6, sizeof(double) * nm * 6);
+    }
+    return n_steps;
+}
+
+/* The mesh functions at n angles: out (n, n_mesh, 6) (for tests and the outputs). */
+void gbx_values(const gbx_model *m, long n, const double *theta, double *out)
+{
+    long k;
+    for (k = 0; k < n; k++)
+        mesh_values(m, theta[k], out + k * m->n_mesh * 6);
+}
