@@ -399,6 +399,44 @@ class TransientLog:
             if now >= self._next_flush:
                 self.flush()
 
+    def record_grid(self, grid, stepper, wall_time_s: float | None = None) -> None:
+        """Log the points of one :meth:`Stepper.advance_grid <gearbox.transient.stepper.Stepper.
+        advance_grid>` (``grid``, the stepper at its last point), as :meth:`record` would
+        log each; the outputs of the block come from :meth:`Stepper.outputs_of` (bit for bit
+        those of ``outputs()``). ``wall_time_s``: of the whole grid, shared evenly."""
+        k = len(grid.t)
+        if not k:
+            return
+        now = _perf_counter()
+        held = grid.inputs
+        if grid.mesh_values is None:
+            raise SpecError([Problem("grid.mesh_values", "points of a method that leaves the "
+                                     "mesh functions to outputs() are logged with record()",
+                                     None)])
+        dte, force = stepper.outputs_of(grid.x, grid.mesh_values, [held] * k)
+        speed_out = held.speed_hz if held.speed_hz_end is None else held.speed_hz_end
+        row = self._input_row(held, held)
+        with self._lock:
+            self._drain()
+            share = (now - self._wall_last if wall_time_s is None else wall_time_s) / k
+            if self._dt_ns is not None:
+                t_ns = self._t0_ns + (self.points + np.arange(k)) * self._dt_ns
+                off = np.abs(grid.t * 1e9 - t_ns) > 0.5 + 1e-12 * t_ns
+                if off.any():
+                    self.points += int(np.argmax(off))
+                    self._time_ns(float(grid.t[np.argmax(off)]))    # raises
+            x = grid.x
+            for i in range(k):
+                self._pending.append((float(grid.t[i]), float(grid.theta[i]), row, speed_out,
+                                      x[i].tobytes(), None, (dte[i], force[i]), held,
+                                      int(grid.steps[i]), int(grid.rhs_evaluations[i]),
+                                      int(grid.rejected_steps[i]), now, share))
+            self.points += k
+            self.t = float(grid.t[-1])
+            self._drain()
+            if now >= self._next_flush:
+                self.flush()
+
     def _input_row(self, inputs, held) -> tuple:
         """The ``/gear/inputs`` values of ``inputs`` but the time: (speed, end speed, torque,
         STE, mode); kept for the next point when it is the same immutable inputs object."""
@@ -581,11 +619,26 @@ def simulate(path, description_text: str, *, speed_hz: float, duration_s: float,
                       model_settings=settings, communication_step_s=step_s,
                       description_label=description_label, base_dir=base_dir,
                       **recorder_options) as log:
-        for k in range(1, n + 1):
-            stepper.advance(k * step_s, inputs)
-            log.record(inputs, stepper)
-            if progress is not None:
-                progress(k, n)
+        if stepper.options.get("kernel") == "c":
+            # the compiled kernel takes a block of points per call; the same states and log
+            # as one advance() and record() per point (tests/test_stepper_kernel.py)
+            for k0 in range(1, n + 1, TransientLog.BLOCK_ROWS):
+                k1 = min(n, k0 + TransientLog.BLOCK_ROWS - 1)
+                times = np.arange(k0, k1 + 1) * step_s
+                try:
+                    grid = stepper.advance_grid(times, inputs)
+                except SolverError as err:
+                    log.record_grid(err.grid, stepper)
+                    raise
+                log.record_grid(grid, stepper)
+                if progress is not None:
+                    progress(k1, n)
+        else:
+            for k in range(1, n + 1):
+                stepper.advance(k * step_s, inputs)
+                log.record(inputs, stepper)
+                if progress is not None:
+                    progress(k, n)
     return SimulationSummary(os.fspath(path), log.points, stepper.t, time.perf_counter() - wall,
                              stepper.outputs())
 

@@ -12,11 +12,11 @@ from collections import OrderedDict
 
 import numpy as np
 
-from ..core.errors import SpecError
+from ..core.errors import SolverError, SpecError
 from ..core.threads import limited_blas_threads
 from . import ckernel
 from .integrators import CollocationMatrices, ModalModel, SubstepMaps, lobatto_nodes
-from .stepper import Stepper, StepReport
+from .stepper import GridPoints, StepPoint, Stepper, StepReport
 
 
 # ---------------------------------------------------------------------------------------------
@@ -234,6 +234,99 @@ class ExponentialStepper(Stepper):
             for k in range(p):
                 Phi = T[k] @ Phi
         return Phi
+
+    def advance_grid(self, t_targets, inputs) -> GridPoints:
+        """:meth:`Stepper.advance_grid`; with the compiled kernel the whole grid is one pass:
+        the per-interval quantities of :meth:`_step_impl` (sub-steps, node spacing, angles)
+        are formed for all intervals at once with the same floating-point operations, and the
+        kernel advances over every interval that shares a set of matrices in one call. The
+        states are those of one :meth:`advance` per target, bit for bit (tested)."""
+        targets = np.asarray(t_targets, dtype=float).reshape(-1)
+        if (self._lib is None or self._status != "ready" or targets.size == 0
+                or not np.all(np.isfinite(targets))):
+            return super().advance_grid(targets, inputs)
+        p0 = self.point
+        T = np.concatenate([[p0.t], targets])
+        dt = np.diff(T)
+        if not np.all(dt > 0):
+            return super().advance_grid(targets, inputs)     # the base class reports it
+        inputs = self._check(targets[0], inputs)
+        s0, s1 = inputs.speed_hz, inputs.end_speed_hz
+        # substeps(), vectorized: the same operations on each interval
+        f = max(abs(s0), abs(s1))
+        h = self.options["max_step"]
+        if f * self._rate > 0:
+            h = min(h, self.options["max_phase_step"] / (2.0 * math.pi * f * self._rate))
+        ulp = np.spacing(np.abs(targets))
+        slack = 1e-12 * dt + 4.0 * ulp
+        n_sub = np.maximum(1, np.ceil((dt - slack) / h)).astype(np.int64)
+        hs = dt / n_sub
+        # theta at each interval start: advance's theta + pi dt (s0 + s1), accumulated in order
+        theta = np.add.accumulate(np.concatenate([[p0.theta], math.pi * dt * (s0 + s1)]))
+        theta_mod = np.remainder(theta[:-1], self.table.period_rad)
+        a = 2.0 * math.pi * s0
+        c = math.pi * (s1 - s0) / dt
+        key = self.speed_key(s0, inputs.end_speed_hz)
+        maps_of, seg = {}, []
+        for k, (hk, uk) in enumerate(zip(hs.tolist(), ulp.tolist())):
+            m = maps_of.get((hk, uk))
+            if m is None:
+                self._last_maps = (None, None, None, None)
+                m = maps_of[(hk, uk)] = self._matrices(hk, targets[k], key)
+            if not seg or seg[-1][0] is not m:
+                seg.append((m, k))
+        hn = hs.copy()
+        k_all = targets.size
+        xs = np.empty((k_all, 2 * self._n_dof))
+        vals = np.empty((k_all, self.n_mesh, 6))
+        ste = np.broadcast_to(inputs.ste, (k_all, self.n_mesh))
+        torque = np.broadcast_to(inputs.torque, (k_all, self.n_gears))
+        mode = np.full(k_all, int(inputs.ste_mode != "add"), dtype=np.int32)
+        x, done = p0.x, 0
+        for i, (m, k0) in enumerate(seg):
+            k1 = seg[i + 1][1] if i + 1 < len(seg) else k_all
+            few = n_sub[k0:k1] <= self._DIRECT
+            hn[k0:k1][few] = m.h
+            sl = slice(k0, k1)
+            xs[sl], vals[sl], got = m.kernel.advance_many(
+                x, theta_mod[sl], np.full(k1 - k0, a), c[sl], hn[sl], n_sub[sl], ste[sl],
+                torque[sl], mode[sl])
+            done = k0 + got
+            if got < k1 - k0:
+                break
+            x = xs[k1 - 1]
+        # the divergence guard of advance() on every point reached
+        if done:
+            defl = np.abs(xs[:done] @ self._W2[0:2 * self.n_mesh:2].T)
+            bad = np.nonzero(~np.isfinite(xs[:done]).all(axis=1)
+                             | (defl.max(axis=1) > self.options["max_mesh_deflection"]))[0]
+            if bad.size:
+                done = int(bad[0])
+        steps = self.steps + np.cumsum(n_sub[:done])
+        s = self.nodes.size
+        rhs = self.rhs_evaluations + s * np.cumsum(n_sub[:done])
+        rej = np.full(done, self.rejected_steps, dtype=np.int64)
+        mesh = vals[:done].reshape(done, -1).tolist()
+        mesh = [tuple(v) for v in mesh]
+        grid = GridPoints(targets[:done], theta[1:done + 1], xs[:done], mesh, steps, rhs, rej,
+                          inputs)
+        if done:
+            xe = xs[done - 1].copy()
+            xe.flags.writeable = False
+            self.point = StepPoint(float(targets[done - 1]), float(theta[done]), xe, inputs,
+                                   mesh[-1])
+            self.steps, self.rhs_evaluations = int(steps[-1]), int(rhs[-1])
+            self.last_step = float(hs[done - 1])
+        if done < k_all:
+            # the failing interval again, one step: advance() reports it as it would
+            try:
+                self.advance(float(targets[done]), inputs)
+            except SolverError as err:
+                err.grid = grid
+                raise
+            raise SolverError(f"{self.method}: the kernel failed at t = {targets[done]!r} s "
+                              "where a single step did not")     # pragma: no cover
+        return grid
 
     def _step_impl(self, t0, t1, x, theta0, inputs) -> StepReport:
         dt = t1 - t0

@@ -138,6 +138,33 @@ class StepReport(NamedTuple):
     next_step: float | None = None
 
 
+class GridPoints(NamedTuple):
+    """The communication points of :meth:`Stepper.advance_grid`, one row per target time.
+
+    Attributes
+    ----------
+    t, theta : ndarray (k,)  [s], [rad]
+    x : ndarray (k, 2 n_dof)
+        [q, q'] at each point [m, rad, m/s, rad/s].
+    mesh_values : list of k tuples or None
+        :attr:`StepPoint.mesh_values` of each point (None when the method leaves them to
+        :meth:`Stepper.outputs`).
+    steps, rhs_evaluations, rejected_steps : ndarray (k,) of int
+        The stepper's counters at each point.
+    inputs : StepInputs
+        The checked inputs held over every interval.
+    """
+
+    t: np.ndarray
+    theta: np.ndarray
+    x: np.ndarray
+    mesh_values: list | None
+    steps: np.ndarray
+    rhs_evaluations: np.ndarray
+    rejected_steps: np.ndarray
+    inputs: "StepInputs"
+
+
 class StepPoint(NamedTuple):
     """The stepper at its current time: immutable, replaced (never changed) by each step.
 
@@ -557,6 +584,39 @@ class Stepper:
             self.last_step = report.last_step
         if report.next_step is not None:
             self.next_step = report.next_step
+
+    def advance_grid(self, t_targets, inputs: StepInputs) -> GridPoints:
+        """:meth:`advance` to each of the increasing times ``t_targets`` [s] in turn, with the
+        same ``inputs`` held over every interval; the points of the grid.
+
+        The same states, bit for bit, as calling :meth:`advance` once per target (a method may
+        take the whole grid in one pass: ``"fast"`` with its compiled kernel does). On a
+        failure the stepper stays at the last good point and the SolverError carries the
+        points reached before it as ``err.grid`` (a GridPoints, possibly empty).
+        """
+        targets = np.asarray(t_targets, dtype=float).reshape(-1)
+        rows = []
+        try:
+            for tk in targets.tolist():
+                self.advance(tk, inputs)
+                p = self.point
+                rows.append((p.t, p.theta, p.x, p.mesh_values, self.steps,
+                             self.rhs_evaluations, self.rejected_steps))
+        except SolverError as err:
+            err.grid = self._grid(rows, self.point.inputs)
+            raise
+        return self._grid(rows, self.point.inputs)
+
+    def _grid(self, rows, inputs) -> GridPoints:
+        n2 = 2 * self._n_dof
+        if not rows:
+            e = np.zeros(0)
+            return GridPoints(e, e, np.zeros((0, n2)), [], e.astype(np.int64),
+                              e.astype(np.int64), e.astype(np.int64), inputs)
+        t, theta, x, mesh, st, rhs, rej = zip(*rows)
+        return GridPoints(np.array(t), np.array(theta), np.array(x).reshape(-1, n2),
+                          None if any(m is None for m in mesh) else list(mesh),
+                          np.array(st), np.array(rhs), np.array(rej), inputs)
 
     def _fail(self, message: str):
         self._status, self._message = "failed", message
