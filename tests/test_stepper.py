@@ -206,9 +206,10 @@ def pair_reference():
     return system, run(st, PAIR_TIMES, StepInputs(30.0, torque=np.array([0.02, 0.0])))
 
 
-def test_fast_agrees_with_dop853_on_ltv_pair(pair_reference):
+@pytest.mark.parametrize("kernel", ["numpy", "c"])
+def test_fast_agrees_with_dop853_on_ltv_pair(pair_reference, kernel):
     system, ref = pair_reference
-    st = create_stepper(system, "fast", q0=PAIR_Q0)
+    st = create_stepper(system, "fast", q0=PAIR_Q0, kernel=kernel)
     q = run(st, PAIR_TIMES, StepInputs(30.0, torque=np.array([0.02, 0.0])))
     assert st.steps == PAIR_TIMES.size                  # one sub-step per 1e-4 s at 30 Hz
     # measured 4.4e-6 (default order 6, h = 1e-4 s, transient included); FMU target 1e-3
@@ -218,13 +219,14 @@ def test_fast_agrees_with_dop853_on_ltv_pair(pair_reference):
     assert rel_rms(elastic(system, q), elastic(system, ref)) <= 5e-8     # measured 6e-9
 
 
+@pytest.mark.parametrize("kernel", ["numpy", "c"])
 @pytest.mark.parametrize("order", [2, 4, 6])
-def test_fast_method_order_of_convergence(pair_reference, order):
+def test_fast_method_order_of_convergence(pair_reference, order, kernel):
     system, ref = pair_reference
     errors = []
     for h in (1e-4, 5e-5, 2.5e-5):
         st = create_stepper(system, "fast", q0=PAIR_Q0, order=order, max_step=h,
-                            max_phase_step=1e9)
+                            max_phase_step=1e9, kernel=kernel)
         q = run(st, PAIR_TIMES, StepInputs(30.0, torque=np.array([0.02, 0.0])))
         errors.append(rel_rms(elastic(system, q), elastic(system, ref)))
     observed = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
@@ -232,7 +234,7 @@ def test_fast_method_order_of_convergence(pair_reference, order):
     assert np.all(observed <= order + 1.0), (errors, observed)
 
 
-@pytest.mark.parametrize("method", ["fast", "rk45"])
+@pytest.mark.parametrize("method", ["fast", "fast-numpy", "rk45"])
 def test_speed_ramp_run_up_agrees_across_methods(method):
     """Run-up 10 -> 40 Hz in 2e-4 s communication steps, each a linear ramp."""
     system = gear_pair()
@@ -240,8 +242,9 @@ def test_speed_ramp_run_up_agrees_across_methods(method):
     speed = lambda t: 10.0 + 30.0 * t / grid[-1]
     inputs = [StepInputs(speed(a), speed_hz_end=speed(b)) for a, b in zip(grid[:-1], grid[1:])]
     ref = run(create_stepper(system, "dop853", **TIGHT["dop853"]), grid[1:], inputs)
-    st = create_stepper(system, method, **({"rtol": 1e-9} if method == "rk45" else {}))
-    tol = {"fast": 2e-5, "rk45": 2e-8}[method]          # measured 4.0e-6 and 1.9e-9
+    options = {"rk45": {"rtol": 1e-9}, "fast-numpy": {"kernel": "numpy"}}.get(method, {})
+    st = create_stepper(system, method.split("-")[0], **options)
+    tol = {"fast": 2e-5, "fast-numpy": 2e-5, "rk45": 2e-8}[method]   # measured 4.0e-6, 1.9e-9
     assert rel_rms(elastic(system, run(st, grid[1:], inputs)), elastic(system, ref)) <= tol
     # theta = 2 pi * integral of the speed: 2 pi (10 t + 15 t^2 / T) at T
     assert st.theta == pytest.approx(2 * np.pi * (10.0 + 15.0) * grid[-1], rel=1e-14)

@@ -306,7 +306,7 @@ class ExponentialStepper(Stepper):
         s = self.nodes.size
         rhs = self.rhs_evaluations + s * np.cumsum(n_sub[:done])
         rej = np.full(done, self.rejected_steps, dtype=np.int64)
-        mesh = vals[:done].reshape(done, -1).tolist()
+        mesh = vals[:done].reshape(done, 6 * self.n_mesh).tolist()
         mesh = [tuple(v) for v in mesh]
         grid = GridPoints(targets[:done], theta[1:done + 1], xs[:done], mesh, steps, rhs, rej,
                           inputs)
