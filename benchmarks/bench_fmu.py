@@ -13,6 +13,10 @@ side by side in one run:
 - fmpy, pythonfmu binary: the fmpy path with pythonfmu's prebuilt binary in place of the native
   layer (the FMU's binary before the native layer), for the before/after comparison.
 
+Each case runs twice, with the stepper's numpy path and with its compiled kernel (the FMU's
+stepper option kernel = "auto" follows the environment variable GEARBOX_KERNEL, set here for
+this process and the hosts it starts), and the ratio of the two is printed.
+
 Every path must give the same final outputs before its time counts. Each path first takes
 ``--warmup`` untimed steps (the one-off set-up of the sub-step matrices, caches, imports), then
 ``--repeats`` timed runs of ``--steps`` steps each, continuing the same run; the fastest run
@@ -172,6 +176,8 @@ def bench_c_host(case, n, fmu, work, warmup, repeats):
                md.guid, str(n), repr(STEP), f"s:{vr['case']}={case}",
                f"r:{vr['damping']}={DAMPING!r}", "--", *[str(vr[o]) for o in OUTPUTS]]
     env = {"PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1"}
+    if "GEARBOX_KERNEL" in os.environ:
+        env["GEARBOX_KERNEL"] = os.environ["GEARBOX_KERNEL"]
     done = subprocess.run(command, capture_output=True, text=True, timeout=900, env=env)
     if done.returncode != 0:
         raise RuntimeError(done.stdout[-3000:] + done.stderr[-3000:])
@@ -201,28 +207,44 @@ def main(argv=None) -> int:
         write_build_info(resources)
         old = with_pythonfmu_binary(fmu, work)
         for case in ("I", "IV"):
-            t_step, ref, substeps = bench_stepper(case, n, w, r)
-            t_slave, slave_out = bench_slave(case, n, resources, w, r)
-            t_fmpy, fmpy_out = bench_fmpy(case, n, fmu, work, w, r)
-            t_c, c_out = bench_c_host(case, n, fmu, work, w, r)
-            t_old, old_out = bench_fmpy(case, n, old, work, w, r)
-            # every path runs the same code: identical outputs before any time counts
-            assert np.array_equal(ref, slave_out), "slave differs from the stepper"
-            assert np.array_equal(ref, fmpy_out), "fmpy-hosted FMU differs from the stepper"
-            assert np.array_equal(ref, c_out), "C-hosted FMU differs from the stepper"
-            assert np.array_equal(ref, old_out), "pythonfmu binary differs from the stepper"
-            lines.append(f"case {case}: {substeps:g} internal sub-steps per communication step")
-            for label, wall in (("stepper (baseline)", t_step), ("slave in-process", t_slave),
-                                ("FMU through fmpy", t_fmpy), ("FMU in the C host", t_c),
-                                ("fmpy, pythonfmu binary", t_old)):
-                lines.append(f"  {label:22s} {wall / n * 1e6:8.1f} us/step   real-time factor "
-                             f"{n * STEP / wall:6.2f}   x{wall / t_step:5.2f} of the stepper")
-            lines.append(f"  per-step overhead: slave {(t_slave - t_step) / n * 1e6:6.1f} us, "
-                         f"fmpy host {(t_fmpy - t_step) / n * 1e6:6.1f} us, C host "
-                         f"{(t_c - t_step) / n * 1e6:6.1f} us, fmpy with pythonfmu's binary "
-                         f"{(t_old - t_step) / n * 1e6:6.1f} us")
-            lines.append(f"  native layer / pythonfmu binary through fmpy: x{t_fmpy / t_old:5.2f}")
+            summary = {}
+            for kernel in ("numpy", "c"):
+                # the stepper option kernel = "auto" (the FMU's) follows GEARBOX_KERNEL, in this
+                # process and in the hosts started from it
+                os.environ["GEARBOX_KERNEL"] = kernel
+                t_step, ref, substeps = bench_stepper(case, n, w, r)
+                t_slave, slave_out = bench_slave(case, n, resources, w, r)
+                t_fmpy, fmpy_out = bench_fmpy(case, n, fmu, work, w, r)
+                t_c, c_out = bench_c_host(case, n, fmu, work, w, r)
+                # every path runs the same code: identical outputs before any time counts
+                assert np.array_equal(ref, slave_out), "slave differs from the stepper"
+                assert np.array_equal(ref, fmpy_out), "fmpy-hosted FMU differs from the stepper"
+                assert np.array_equal(ref, c_out), "C-hosted FMU differs from the stepper"
+                rows = [("stepper (baseline)", t_step), ("slave in-process", t_slave),
+                        ("FMU through fmpy", t_fmpy), ("FMU in the C host", t_c)]
+                if kernel == "c":
+                    t_old, old_out = bench_fmpy(case, n, old, work, w, r)
+                    assert np.array_equal(ref, old_out), "pythonfmu binary differs"
+                    rows.append(("fmpy, pythonfmu binary", t_old))
+                summary[kernel] = dict(rows)
+                lines.append(f"case {case}, kernel {kernel}: {substeps:g} internal sub-steps per "
+                             "communication step")
+                for label, wall in rows:
+                    lines.append(f"  {label:22s} {wall / n * 1e6:8.1f} us/step   real-time "
+                                 f"factor {n * STEP / wall:6.2f}   x{wall / t_step:5.2f} of the "
+                                 "stepper")
+                lines.append(f"  per-step overhead: slave {(t_slave - t_step) / n * 1e6:6.1f} us, "
+                             f"fmpy host {(t_fmpy - t_step) / n * 1e6:6.1f} us, C host "
+                             f"{(t_c - t_step) / n * 1e6:6.1f} us")
+                if kernel == "c":
+                    lines.append(f"  native layer / pythonfmu binary through fmpy: "
+                                 f"x{t_fmpy / t_old:5.2f}")
+                print("\n".join(lines[-len(rows) - 3:]), flush=True)
+            lines.append(f"case {case}, numpy / c time per step: " + ", ".join(
+                f"{label} {summary['numpy'][label] / summary['c'][label]:.2f}"
+                for label in summary["numpy"]))
             lines.append("")
+        os.environ.pop("GEARBOX_KERNEL", None)
     text = "\n".join(lines)
     print(text)
     out = ROOT / "benchmarks" / "results" / "fmu.txt"

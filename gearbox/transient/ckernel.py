@@ -34,6 +34,7 @@ import numpy as np
 SOURCE = Path(__file__).with_name("stepper_kernel.c")
 VERSION = 1                      # GBX_VERSION of the source
 ENV_CACHE = "GEARBOX_KERNEL_CACHE"
+ENV_KERNEL = "GEARBOX_KERNEL"    # "c" or "numpy": what the stepper option kernel = "auto" uses
 FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-shared", "-fPIC"]
 
 _loaded: dict = {}               # compiler -> (library or None, reason)
@@ -122,6 +123,8 @@ def load():
         vp, lp = ctypes.c_void_p, ctypes.c_long
         lib.gbx_advance.restype = lp
         lib.gbx_advance.argtypes = [vp, vp, lp] + [vp] * 10
+        lib.gbx_step.restype = lp
+        lib.gbx_step.argtypes = [vp, vp]
         lib.gbx_values.restype = None
         lib.gbx_values.argtypes = [vp, lp, vp, vp]
         lib.gbx_work_size.restype = lp
@@ -216,31 +219,38 @@ class KernelModel:
         m.work = self.work.ctypes.data
         self.ptr = ctypes.addressof(m)
         self.n2, self.n_mesh, self.g = m.n2, n_mesh, m.g
-        # buffers of the one-interval call: x | theta0 a c hn | ste | torque | vals_out
-        self.x = np.zeros(m.n2)
-        self.f = np.zeros(4)
-        self.n_sub = np.zeros(1, dtype=np.int64)
-        self.mode = np.zeros(1, dtype=np.int32)
-        self.ste = np.zeros(max(1, n_mesh))
-        self.torque = np.zeros(max(1, m.g))
-        self.vals = np.zeros(6 * n_mesh)
-        f = self.f.ctypes.data
-        self._args = (self.x.ctypes.data, 1, f, f + 8, f + 16, f + 24, self.n_sub.ctypes.data,
-                      self.ste.ctypes.data, self.torque.ctypes.data, self.mode.ctypes.data, None,
-                      self.vals.ctypes.data)
+        # the one-interval call (gbx_step): [theta0, a, c, hn, n_sub, mode, ste, torque, x, vals]
+        # one buffer seen both as a ctypes array (scalar stores ~10x cheaper than numpy's) and
+        # as a numpy array (the vector stores)
+        size = 6 + n_mesh + m.g + m.n2 + 6 * n_mesh
+        self._cio = (ctypes.c_double * size)()
+        self._io = np.ctypeslib.as_array(self._cio)
+        self._i_x = 6 + n_mesh + m.g
+        self._i_vals = self._i_x + m.n2
+        self._step = lib.gbx_step
+        self._io_ptr = ctypes.addressof(self._cio)
+        self._held = (None, None)      # the (ste, torque) arrays in the buffer
 
-    def advance(self, x, theta0, a, c, hn, n_sub, ste, torque, mode) -> tuple[np.ndarray, bool]:
-        """One interval of ``n_sub`` sub-steps from x; (new x, ok). The mesh functions at the
-        last node are left in :attr:`vals`."""
-        self.x[:] = x
-        f = self.f
-        f[0], f[1], f[2], f[3] = theta0, a, c, hn
-        self.n_sub[0] = n_sub
-        self.mode[0] = mode
-        self.ste[:self.n_mesh] = ste
-        self.torque[:self.g] = torque
-        done = self.lib.gbx_advance(self.ptr, *self._args)
-        return self.x.copy(), done == 1
+    def advance(self, x, theta0, a, c, hn, n_sub, ste, torque, mode) -> tuple:
+        """One interval of ``n_sub`` sub-steps from x; (new x, mesh functions at the last node
+        as a tuple, ok). ``ste`` and ``torque`` are read-only arrays (the stepper's checked
+        inputs, never changed in place): the same objects as last time are not copied again."""
+        io, cio, i, j = self._io, self._cio, self._i_x, self._i_vals
+        cio[0] = theta0
+        cio[1] = a
+        cio[2] = c
+        cio[3] = hn
+        cio[4] = n_sub
+        cio[5] = mode
+        held = self._held
+        if held[0] is not ste or held[1] is not torque or ste.flags.writeable \
+                or torque.flags.writeable:
+            io[6:6 + self.n_mesh] = ste
+            io[6 + self.n_mesh:i] = torque
+            self._held = (ste, torque)
+        io[i:j] = x
+        ok = self._step(self.ptr, self._io_ptr)
+        return io[i:j].copy(), tuple(io[j:].tolist()), ok == 1
 
     def advance_many(self, x, theta0, a, c, hn, n_sub, ste, torque, mode):
         """Many intervals in one call (arrays of length k; ste (k, n_mesh), torque (k, g)).

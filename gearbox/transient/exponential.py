@@ -7,6 +7,7 @@ sequential part runs in numpy or in the compiled kernel of :mod:`gearbox.transie
 from __future__ import annotations
 
 import math
+import os
 import sys
 from collections import OrderedDict
 
@@ -64,8 +65,9 @@ class ExponentialStepper(Stepper):
         Where the sequential part runs: ``"c"`` the compiled kernel
         (:mod:`gearbox.transient.ckernel`, built at first use with the system C compiler),
         ``"numpy"`` the numpy path (the reference), ``"auto"`` the kernel when it builds, else
-        numpy with a one-line notice. The two agree to rounding (~1e-13 relative), not to the
-        bit, so :attr:`options` holds the kernel actually used (``"c"`` or ``"numpy"``): a run
+        numpy with a one-line notice; the environment variable ``GEARBOX_KERNEL`` (``c`` or
+        ``numpy``) picks for ``"auto"`` (e.g. in an FMU's host). The two agree to rounding
+        (~1e-13 relative), not to the bit, so :attr:`options` holds the kernel actually used (``"c"`` or ``"numpy"``): a run
         log records it and a replay runs the same one.
     """
 
@@ -91,7 +93,11 @@ class ExponentialStepper(Stepper):
         if problems:
             raise SpecError(problems)
         lib = None
-        if kernel != "numpy":
+        if kernel == "auto" and os.environ.get(ckernel.ENV_KERNEL) in ("c", "numpy"):
+            kernel_auto = os.environ[ckernel.ENV_KERNEL]      # a host's choice for "auto"
+        else:
+            kernel_auto = kernel
+        if kernel_auto != "numpy":
             lib = ckernel.load()
             if lib is None:
                 reason = ckernel.failure()
@@ -113,6 +119,7 @@ class ExponentialStepper(Stepper):
         self._tau_cache = {}
         # (h, ulp(t_end), SubstepMaps, speed key) of the last lookup
         self._last_maps = (None, None, None, None)
+        self._seen_h = {}           # (h, ulp(t_end), speed key) -> SubstepMaps, see _matrices
         self._phase_cache = {}      # (2 pi speed, n_sub, h) -> CoefficientTable.phase_factors
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
@@ -170,8 +177,15 @@ class ExponentialStepper(Stepper):
 
     def _matrices(self, h: float, t_end: float = 0.0, speed_key=None) -> SubstepMaps:
         last = self._last_maps            # the same h as last step (a fixed communication step)
-        if last[0] == h and last[1] == math.ulp(abs(t_end)) and last[3] == speed_key:
+        ulp = math.ulp(abs(t_end))
+        if last[0] == h and last[1] == ulp and last[3] == speed_key:
             return last[2]
+        # h of a fixed communication step comes in a few last-bit variants (the rounding of
+        # t_end - t): each is looked up once (matrix_key formats a string)
+        seen = self._seen_h.get((h, ulp, speed_key))
+        if seen is not None:
+            self._last_maps = (h, ulp, seen, speed_key)
+            return seen
         hk = self.matrix_key(h, t_end)
         key = hk if speed_key is None else (hk, speed_key)
         maps = self._cache.get(key)
@@ -193,7 +207,10 @@ class ExponentialStepper(Stepper):
                 self._cache.popitem(last=False)
         else:
             self._cache.move_to_end(key)
-        self._last_maps = (h, math.ulp(abs(t_end)), maps, speed_key)
+        self._last_maps = (h, ulp, maps, speed_key)
+        if len(self._seen_h) >= 64:
+            self._seen_h.clear()
+        self._seen_h[(h, ulp, speed_key)] = maps
         return maps
 
     def _node_times(self, n_sub: int, hs: float) -> np.ndarray:
@@ -345,12 +362,13 @@ class ExponentialStepper(Stepper):
         if self._lib is not None:
             # the compiled kernel: every sub-step of the interval in one call; node times as
             # the numpy path forms them (maps.h for one or two sub-steps, else hs)
-            km = maps.kernel
-            x, ok = km.advance(x, theta_mod, a, c, maps.h if n_sub <= self._DIRECT else hs,
-                               n_sub, inputs.ste, inputs.torque, inputs.ste_mode != "add")
+            x, vals, ok = maps.kernel.advance(x, theta_mod, a, c,
+                                              maps.h if n_sub <= self._DIRECT else hs, n_sub,
+                                              inputs.ste, inputs.torque,
+                                              inputs.ste_mode != "add")
             if not ok:                       # a singular stage system: the base class fails
                 x = np.full_like(x, np.nan)
-            return StepReport(x, n_sub, n_sub * s, 0, tuple(km.vals.tolist()), hs)
+            return StepReport(x, n_sub, n_sub * s, 0, vals, hs)
         if n_sub <= self._DIRECT:
             # the common case (one or two sub-steps per communication step): each sub-step
             # applied to the state directly, without forming its 2n x 2n matrix

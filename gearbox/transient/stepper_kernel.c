@@ -366,3 +366,18 @@ void gbx_values(const gbx_model *m, long n, const double *theta, double *out)
     for (k = 0; k < n; k++)
         mesh_values(m, theta[k], out + k * m->n_mesh * 6);
 }
+
+/* One interval with every argument in one buffer (the per-step call of an FMU: one pointer
+ * to convert instead of twelve):
+ *   io = [theta0, a, c, hn, n_sub, mode, ste (n_mesh), torque (g), x (n2), vals (n_mesh 6)]
+ * x is advanced in place, vals receives the mesh functions at the last node. Returns 1, or 0
+ * when the interval failed (x then unchanged). */
+long gbx_step(const gbx_model *m, double *io)
+{
+    long n_sub = (long)io[4];
+    int mode = (int)io[5];
+    double *ste = io + 6, *torque = ste + m->n_mesh, *x = torque + m->g;
+    double *vals = x + m->n2;
+    return gbx_advance(m, x, 1, io, io + 1, io + 2, io + 3, &n_sub, ste, torque, &mode, NULL,
+                       vals);
+}
