@@ -4,7 +4,12 @@ Run: ``/work/venv/bin/python benchmarks/bench_stepper.py [--quick]``. Writes
 ``benchmarks/results/stepper.txt``.
 
 For each system, 1 s of simulated time at 30 Hz pinion speed with a 1e-4 s communication step
-(10,000 calls of ``advance`` plus ``outputs``, as an FMU host makes them), from rest:
+(10,000 calls of ``advance`` plus ``outputs``, as an FMU host makes them), from rest. The
+fast method runs three ways side by side: its numpy path, its compiled kernel called once per
+step, and the kernel over the whole grid (``Stepper.advance_grid``, the outputs from
+``Stepper.outputs_of``); times count from the second step (the first builds the sub-step
+matrices, a one-off of a few milliseconds, printed apart). Then a user model with the
+geometric excitation and the logged run of ``gearbox simulate`` with either kernel:
 
 - the hand-built 12-DOF pair of tests/stepper_cases.py (configuration 1 with a synthetic
   excitation);
@@ -25,6 +30,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,33 +41,66 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from stepper_cases import gear_pair  # noqa: E402
 
-from gearbox.io.description_file import load  # noqa: E402
+from gearbox.io.description_file import embedded_text, load, parse_text  # noqa: E402
+from gearbox.io.runlog import simulate as simulate_logged  # noqa: E402
 from gearbox.model import settings as gm  # noqa: E402
 from gearbox.model.assembly import mesh_base_orders  # noqa: E402
 from gearbox.solve import harmonic_balance as hb  # noqa: E402
-from gearbox.transient.methods import create_stepper
+from gearbox.transient.methods import create_stepper  # noqa: E402
 from gearbox.transient.stepper import StepInputs  # noqa: E402
 
 SPEED, COMM, DURATION = 30.0, 1e-4, 1.0
 
 
-def simulate(system, method, duration, **options):
-    """Wall time of advance+outputs over the run, and the sampled DTE and displacements."""
+def simulate(system, method, duration, grid=False, **options):
+    """Wall time of advance+outputs over the run, and the sampled DTE and displacements.
+
+    ``grid``: one Stepper.advance_grid over the whole run, the outputs of every point from
+    Stepper.outputs_of (bit for bit those of outputs()), as ``gearbox simulate`` takes them."""
     st = create_stepper(system, method, **options)
     n = int(round(duration / COMM))
     inp = StepInputs(SPEED)
     dte = np.empty((n, len(system.meshes)))
     q = np.empty((n, system.n_dof))
+    # the first step apart: it builds the sub-step matrices (a one-off of a few ms)
+    setup = time.perf_counter()
+    st.advance(COMM, inp)
+    o = st.outputs()
+    dte[0], q[0] = o.transmission_error, o.displacement
+    setup = time.perf_counter() - setup
     wall, cpu = time.perf_counter(), time.process_time()
-    for k in range(n):
-        st.advance((k + 1) * COMM, inp)
-        o = st.outputs()
-        dte[k] = o.transmission_error
-        q[k] = o.displacement
+    if grid:
+        g = st.advance_grid(np.arange(2, n + 1) * COMM, inp)
+        dte[1:], _ = st.outputs_of(g.x, g.mesh_values, [g.inputs] * (n - 1))
+        q[1:] = g.x[:, :system.n_dof]
+    else:
+        for k in range(1, n):
+            st.advance((k + 1) * COMM, inp)
+            o = st.outputs()
+            dte[k] = o.transmission_error
+            q[k] = o.displacement
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    print(f"    ({method}: wall {wall:.2f} s, cpu {cpu:.2f} s for {duration} s simulated)",
-          flush=True)
-    return wall, (np.arange(1, n + 1) * COMM, dte, q), st
+    label = f"{method}{'/' + st.options['kernel'] if 'kernel' in st.options else ''}"
+    print(f"    ({label}{' grid' if grid else ''}: first step {1e3 * setup:.1f} ms, then wall "
+          f"{wall:.2f} s, cpu {cpu:.2f} s for {duration} s simulated)", flush=True)
+    # per simulated second, from the steps after the first
+    return wall * n / max(n - 1, 1), (np.arange(1, n + 1) * COMM, dte, q), st
+
+
+#: the fast method's variants timed side by side: numpy path, compiled kernel called once per
+#: step, and the kernel over the whole grid in one call
+FAST_RUNS = (("fast/numpy", {"kernel": "numpy"}, False), ("fast/c", {"kernel": "c"}, False),
+             ("fast/c grid", {"kernel": "c"}, True))
+
+
+def report_ratios(fast, report):
+    w = {label: run[0] for label, run in fast.items()}
+    d_c = fast["fast/c"][1][1]
+    d_n = fast["fast/numpy"][1][1]
+    diff = float(np.abs(d_c - d_n).max() / np.abs(d_n).max())
+    report(f"  numpy / c per step: {w['fast/numpy'] / w['fast/c']:.1f} (one call per step), "
+           f"{w['fast/numpy'] / w['fast/c grid']:.1f} (grid); DTE c vs numpy: largest "
+           f"difference {diff:.1e} of the largest DTE")
 
 
 def rel_rms(a, ref):
@@ -87,29 +126,36 @@ def main(argv=None):
 
     # 1. hand-built pair ------------------------------------------------------------------
     pair = gear_pair()
-    w_fast, (t, dte_f, q_f), st = simulate(pair, "fast", duration)
+    fast = {}
+    for label, opts, grid in FAST_RUNS:
+        fast[label] = simulate(pair, "fast", duration, grid=grid, **opts)
+    w_fast, (t, dte_f, q_f), st = fast["fast/numpy"]
     w_rk, (_, dte_r, q_r), rk = simulate(pair, "rk45", duration, rtol=1e-6)
     w_ref, (_, dte_d, _), _ = simulate(pair, "dop853", min(duration, 0.2), rtol=1e-11)
     m = slice(0, dte_d.shape[0])
-    err_f, err_r = rel_rms(dte_f[m], dte_d), rel_rms(dte_r[m], dte_d)
-    assert err_f <= 1e-3, f"fast disagrees with DOP853 on the pair: {err_f:.2e}"
+    err_r = rel_rms(dte_r[m], dte_d)
     report("hand-built 12-DOF pair (tests/stepper_cases.py), c_d = 1e-5 s")
-    report(f"  fast   (order 6, {st.steps} sub-steps): wall {w_fast:7.2f} s  "
-           f"real-time factor {duration / w_fast:6.3f}  ({1e6 * w_fast * COMM / duration:.1f} us "
-           f"per step)  DTE error vs DOP853 1e-11 (first {min(duration, 0.2)} s) {err_f:.1e}")
+    for label, (w, (_, dte, _), s) in fast.items():
+        err = rel_rms(dte[m], dte_d)
+        assert err <= 1e-3, f"{label} disagrees with DOP853 on the pair: {err:.2e}"
+        report(f"  {label:12s} (order 6, {s.steps} sub-steps): wall {w:7.3f} s  real-time "
+               f"factor {duration / w:7.2f}  ({1e6 * w * COMM / duration:5.1f} us per step)  "
+               f"DTE error vs DOP853 1e-11 (first {min(duration, 0.2)} s) {err:.1e}")
     report(f"  rk45   (rtol 1e-6, {rk.steps} steps, {rk.rhs_evaluations} rhs): wall {w_rk:7.2f} s  "
            f"real-time factor {duration / w_rk:6.3f}  ({1e6 * w_rk * COMM / duration:.1f} us per "
            f"step)  DTE error {err_r:.1e}")
-    report(f"  ratio rk45 / fast wall time: {w_rk / w_fast:.1f}")
+    report_ratios(fast, report)
+    report(f"  ratio rk45 / fast (numpy) wall time: {w_rk / w_fast:.1f}")
     report("")
 
     # 2. configuration 1 ------------------------------------------------------------------
     tx = load(ROOT / "examples" / "config1.toml")
     o = mesh_base_orders(tx)["mesh"]
     n_m, n_s = (3, 4) if args.quick else (5, 8)
-    cases = (("I", hb.HarmonicSet.complete(12 * o["mesh"], o["mesh"]), ("fast",)),
+    fast_names = tuple(label for label, _, _ in FAST_RUNS)
+    cases = (("I", hb.HarmonicSet.complete(12 * o["mesh"], o["mesh"]), fast_names),
              ("IV", hb.HarmonicSet.paper(n_m, n_s, o["mesh"], (o["shaft_i"], o["shaft_j"])),
-              ("fast", "rk45")))
+              fast_names + ("rk45",)))
     for case, harmonics, methods in cases:
         system = gm.build(tx, gm.ModelSettings(case=case))
         wall_hb = time.perf_counter()
@@ -120,11 +166,12 @@ def main(argv=None):
         report(f"  harmonic balance ({len(ss.harmonics)} orders): wall {wall_hb:.1f} s, "
                f"truncation error estimate {ss.error_estimate:.1e}, residual {ss.residual_norm:.1e}")
         runs = {}
+        variants = {label: (opts, grid) for label, opts, grid in FAST_RUNS}
         for name in methods:
-            opts = {"rtol": 1e-6} if name == "rk45" else {}
+            opts, grid = variants.get(name, ({"rtol": 1e-6}, False))
             # rk45 on case IV is slow (thousands of harmonics per evaluation): time 0.1 s of it
             span = 0.1 if (name == "rk45" and case == "IV") else duration
-            w, (t_run, dte, q), s = simulate(system, name, span, **opts)
+            w, (t_run, dte, q), s = simulate(system, name.split("/")[0], span, grid, **opts)
             runs[name] = (w * duration / span, dte, q, s)
             if span == duration:
                 t = t_run
@@ -143,19 +190,52 @@ def main(argv=None):
             e_dte = rel_rms(dte[late, 0], dte_hb)
             e_dyn = rel_rms(dte[late, 0] - dte[late, 0].mean(), dte_hb - dte_hb.mean())
             e_y = rel_rms(q[late, iy], q_hb[iy])
-            if case == "I" and name == "fast" and not args.quick:
+            if case == "I" and name.startswith("fast") and not args.quick:
                 assert e_dte <= 1e-3, f"fast disagrees with the exact harmonic balance: {e_dte}"
-            report(f"  {name:5s}  wall {w:7.2f} s  real-time factor {duration / w:6.3f}  "
-                   f"({1e6 * w * COMM / duration:.1f} us per step, {s.steps} sub-steps)  "
+            report(f"  {name:12s} wall {w:7.3f} s  real-time factor {duration / w:7.2f}  "
+                   f"({1e6 * w * COMM / duration:5.1f} us per step, {s.steps} sub-steps)  "
                    f"vs HB over the last {window} s: DTE {e_dte:.1e}, "
                    f"dynamic DTE {e_dyn:.1e}, pinion.y {e_y:.1e} (rel. r.m.s.)")
+        report_ratios({k: (v[0], (None, v[1])) for k, v in runs.items() if k != "rk45"},
+                      report)
         if "rk45" in runs:
             n_r = runs["rk45"][1].shape[0]
-            d_f, d_r = runs["fast"][1][:n_r, 0], runs["rk45"][1][:, 0]
+            d_f, d_r = runs["fast/numpy"][1][:n_r, 0], runs["rk45"][1][:, 0]
             report(f"  fast vs rk45 over rk45's 0.1 s: DTE {rel_rms(d_f, d_r):.1e}; "
-                   f"ratio rk45 / fast wall time per simulated second: "
-                   f"{runs['rk45'][0] / runs['fast'][0]:.1f}")
+                   f"ratio rk45 / fast (numpy) wall time per simulated second: "
+                   f"{runs['rk45'][0] / runs['fast/numpy'][0]:.1f}")
         report("")
+    # 3. a user model with the geometric excitation ----------------------------------------
+    text = (ROOT / "examples" / "helical_pair.toml").read_text(encoding="utf-8")
+    text = text.replace("max_mesh_order = 8", "max_mesh_order = 10")
+    system = gm.build(parse_text(text, "helical_pair", str(ROOT / "examples")),
+                      gm.ModelSettings())
+    fast = {label: simulate(system, "fast", duration, grid=grid, **opts)
+            for label, opts, grid in FAST_RUNS}
+    report("examples/helical_pair.toml with max_mesh_order = 10 (geometric excitation, "
+           f"{fast['fast/c'][2].table.nu.size} orders in the table)")
+    for label, (w, _, s) in fast.items():
+        report(f"  {label:12s} wall {w:7.3f} s  real-time factor {duration / w:7.2f}  "
+               f"({1e6 * w * COMM / duration:5.1f} us per step, {s.steps} sub-steps)")
+    report_ratios(fast, report)
+    report("")
+
+    # 4. the logged run of `gearbox simulate` -----------------------------------------------
+    report(f"gearbox simulate (gearbox.io.runlog.simulate), configuration 1 case I, "
+           f"{duration} s logged (MCAP, zstd): wall per communication step, log included")
+    walls = {}
+    with tempfile.TemporaryDirectory(prefix="bench_stepper_") as tmp:
+        for kernel in ("numpy", "c"):
+            wall = time.perf_counter()
+            simulate_logged(Path(tmp) / f"{kernel}.mcap", embedded_text("config1"),
+                            speed_hz=SPEED, duration_s=duration, step_s=COMM,
+                            options={"kernel": kernel})
+            walls[kernel] = time.perf_counter() - wall
+            report(f"  kernel {kernel:5s}  wall {walls[kernel]:7.3f} s  real-time factor "
+                   f"{duration / walls[kernel]:7.2f}  "
+                   f"({1e6 * walls[kernel] * COMM / duration:5.1f} us per step)")
+    report(f"  numpy / c: {walls['numpy'] / walls['c']:.1f}")
+    report("")
     out_dir = ROOT / "benchmarks" / "results"
     out_dir.mkdir(parents=True, exist_ok=True)
     if not args.quick:

@@ -71,6 +71,29 @@ def test_an_fmpy_run_logs_the_fmu_guid(fmus, tmp_path):
     assert guid and load_run(log).run_metadata["fmu.guid"] == guid
 
 
+@pytest.mark.parametrize("compiler", ["cc", "missing"])
+def test_an_fmpy_run_uses_the_stepper_kernel_or_falls_back_and_replays(fmus, tmp_path,
+                                                                       monkeypatch, compiler):
+    """The FMU's stepper (kernel = "auto") runs the compiled kernel, built into the cache the
+    host's user has; with no compiler it falls back to numpy. Either way the log names the
+    kernel and replays bit for bit."""
+    from gearbox.io.replay import replay
+    from gearbox.io.run_read import load_run
+    monkeypatch.delenv("GEARBOX_KERNEL", raising=False)
+    monkeypatch.setenv("GEARBOX_KERNEL_CACHE", str(tmp_path / "cache"))
+    if compiler == "missing":
+        monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    log = tmp_path / "kernel.mcap"
+    run_with_fmpy({"gearbox": fmus["gearbox"]}, [], {("gearbox", "speed"): 30.0,
+                                                    ("gearbox", "log_path"): str(log)},
+                  [("gearbox", "theta")], 1e-4, 2e-2)
+    expected = "c" if compiler == "cc" else "numpy"
+    assert load_run(log).solver["options"]["kernel"] == expected
+    assert bool(list((tmp_path / "cache").glob("stepper_kernel-*.so"))) == (compiler == "cc")
+    report = replay(log)
+    assert report.bit_identical and report.points == 201, report
+
+
 RUN_UP = {("drive", "speed_waveform"): 1, ("drive", "speed_offset"): 20.0,
           ("drive", "speed_amplitude"): 20.0, ("drive", "speed_duration"): 0.1,
           ("drive", "torque_waveform"): 3, ("drive", "torque_amplitude"): 0.05,
