@@ -213,6 +213,32 @@ def test_log_written_with_the_kernel_names_it_and_replays_bit_for_bit(tmp_path):
         assert report.bit_identical and report.points == 2001, report
 
 
+def test_simulate_logs_the_grid_as_point_by_point_records(tmp_path):
+    """gearbox simulate with the kernel logs blocks of advance_grid points: every message of
+    /gear/inputs, /gear/outputs, /gear/state and the counters of /solver/stats equal, time and
+    value, those of advance() + record() per point (the wall times differ)."""
+    from gearbox.io.recorder import TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS, TOPIC_STATE
+    from gearbox.io.runlog import TransientLog
+    text = embedded_text("config1")
+    simulate(tmp_path / "grid.mcap", text, speed_hz=30.0, duration_s=0.06, step_s=1e-4,
+             options={"kernel": "c"}, model_settings=gm.ModelSettings(case="IV"))
+    settings = gm.ModelSettings(case="IV")
+    st = create_stepper(gm.build(parse_text(text), settings), "fast", kernel="c")
+    inputs = StepInputs(30.0)
+    with TransientLog(tmp_path / "points.mcap", stepper=st, description_text=text,
+                      model_settings=settings, communication_step_s=1e-4) as log:
+        for k in range(1, 601):
+            st.advance(k * 1e-4, inputs)
+            log.record(inputs, st)
+    grid, points = load_run(tmp_path / "grid.mcap"), load_run(tmp_path / "points.mcap")
+    for topic in (TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_STATE, TOPIC_SOLVER_STATS):
+        a, b = grid.topic(topic), points.topic(topic)
+        assert a.field_names == b.field_names and a.times_ns.tobytes() == b.times_ns.tobytes()
+        cols = slice(0, 4) if topic == TOPIC_SOLVER_STATS else slice(None)
+        assert a.values[:, cols].tobytes() == b.values[:, cols].tobytes(), topic
+    assert len(grid.topic(TOPIC_STATE).values) == 601
+
+
 def test_auto_resolves_to_the_kernel_it_uses():
     system = gear_pair()
     assert create_stepper(system, "fast").options["kernel"] == "c"

@@ -401,39 +401,63 @@ class TransientLog:
 
     def record_grid(self, grid, stepper, wall_time_s: float | None = None) -> None:
         """Log the points of one :meth:`Stepper.advance_grid <gearbox.transient.stepper.Stepper.
-        advance_grid>` (``grid``, the stepper at its last point), as :meth:`record` would
-        log each; the outputs of the block come from :meth:`Stepper.outputs_of` (bit for bit
-        those of ``outputs()``). ``wall_time_s``: of the whole grid, shared evenly."""
+        advance_grid>` (``grid``, the stepper at its last point) as :meth:`record` logs each:
+        the same messages, written as one block per topic without per-point work; the outputs
+        come from :meth:`Stepper.outputs_of` (bit for bit those of ``outputs()``).
+        ``wall_time_s``: of the whole grid (default: since the previous point), shared evenly
+        between its points."""
         k = len(grid.t)
         if not k:
             return
-        now = _perf_counter()
         held = grid.inputs
         if grid.mesh_values is None:
             raise SpecError([Problem("grid.mesh_values", "points of a method that leaves the "
                                      "mesh functions to outputs() are logged with record()",
                                      None)])
         dte, force = stepper.outputs_of(grid.x, grid.mesh_values, [held] * k)
-        speed_out = held.speed_hz if held.speed_hz_end is None else held.speed_hz_end
-        row = self._input_row(held, held)
+        now = _perf_counter()
+        a, b, c, n, nm = self._slices
         with self._lock:
             self._drain()
-            share = (now - self._wall_last if wall_time_s is None else wall_time_s) / k
-            if self._dt_ns is not None:
-                t_ns = self._t0_ns + (self.points + np.arange(k)) * self._dt_ns
-                off = np.abs(grid.t * 1e9 - t_ns) > 0.5 + 1e-12 * t_ns
+            if self._dt_ns is None:
+                times = np.rint(grid.t * 1e9).astype(np.int64)
+            else:
+                times = self._t0_ns + (self.points + np.arange(k, dtype=np.int64)) * self._dt_ns
+                off = np.abs(grid.t * 1e9 - times) > 0.5 + 1e-12 * times
                 if off.any():
-                    self.points += int(np.argmax(off))
-                    self._time_ns(float(grid.t[np.argmax(off)]))    # raises
-            x = grid.x
-            for i in range(k):
-                self._pending.append((float(grid.t[i]), float(grid.theta[i]), row, speed_out,
-                                      x[i].tobytes(), None, (dte[i], force[i]), held,
-                                      int(grid.steps[i]), int(grid.rhs_evaluations[i]),
-                                      int(grid.rejected_steps[i]), now, share))
+                    i = int(np.argmax(off))
+                    self.points += i
+                    self._time_ns(float(grid.t[i]))    # raises
+            t = grid.t
+            end = held.speed_hz_end
+            block = np.empty((k, c + 1))
+            block[:, 0] = t
+            block[:, 1] = held.speed_hz
+            block[:, 2] = math.nan if end is None else end
+            block[:, a:b] = held.torque
+            block[:, b:c] = held.ste
+            block[:, c] = held.ste_mode != "add"
+            self._inputs.write_many(times, block)
+            block = np.empty((k, 3 + n + 2 * nm))
+            block[:, 0], block[:, 1] = t, grid.theta
+            block[:, 2] = held.speed_hz if end is None else end
+            block[:, 3:3 + n] = grid.x[:, :n]
+            block[:, 3 + n::2], block[:, 4 + n::2] = dte, force
+            self._outputs.write_many(times, block)
+            block = np.empty((k, 1 + 2 * n))
+            block[:, 0], block[:, 1:] = t, grid.x
+            self._state.write_many(times, block)
+            block = np.empty((k, len(STATS_FIELDS)))
+            block[:, 0] = t
+            block[:, 1], block[:, 2], block[:, 3] = (grid.steps, grid.rhs_evaluations,
+                                                     grid.rejected_steps)
+            wall = now - self._wall_last if wall_time_s is None else wall_time_s
+            block[:, 4] = wall / k
+            block[:, 5] = (now - self._wall_start) - wall * (k - 1 - np.arange(k)) / k
+            self._stats.write_many(times, block)
+            self._wall_last = now
             self.points += k
-            self.t = float(grid.t[-1])
-            self._drain()
+            self.t = float(t[-1])
             if now >= self._next_flush:
                 self.flush()
 
