@@ -266,19 +266,23 @@ except SpecError as err:
 """
 
 
-def test_missing_compiler_falls_back_to_numpy_with_one_notice(tmp_path):
-    env = dict(os.environ, CC=str(tmp_path / "no-such-cc"),
-               GEARBOX_KERNEL_CACHE=str(tmp_path / "cache"))
+@pytest.mark.parametrize("compiler", ["no-such-cc", "false"])
+def test_missing_compiler_falls_back_to_numpy_with_one_notice(tmp_path, compiler):
+    """CC names no program, or one that fails (``false``): numpy, one line on stderr naming
+    the compiler; kernel = "c" is a SpecError naming the option and the compiler."""
+    cc = str(tmp_path / compiler) if compiler == "no-such-cc" else compiler
+    env = dict(os.environ, CC=cc, GEARBOX_KERNEL_CACHE=str(tmp_path / "cache"))
+    env.pop("GEARBOX_KERNEL", None)
     r = subprocess.run([sys.executable, "-c", FALLBACK.format(tests=str(ROOT / "tests"))],
                        env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stderr
     notice = [line for line in r.stderr.splitlines() if line.strip()]
-    assert len(notice) == 1 and "no-such-cc" in notice[0] and "numpy" in notice[0], r.stderr
+    assert len(notice) == 1 and compiler in notice[0] and "numpy" in notice[0], r.stderr
     out = r.stdout.splitlines()
     assert out[0] == "kernel numpy"
     error = " ".join(out[1:])
-    assert error.startswith("error") and "options.kernel" in error and "no-such-cc" in error
+    assert error.startswith("error") and "options.kernel" in error and compiler in error
     assert not list((tmp_path / "cache").glob("*.so"))
 
 
