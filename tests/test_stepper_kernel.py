@@ -320,3 +320,22 @@ def test_unwritable_cache_falls_back_to_the_temporary_folder(tmp_path, monkeypat
     lib = ckernel.load()
     assert lib is not None, ckernel.failure()
     assert list((tmp_path / "tmp").glob("gearbox-*/stepper_kernel-*.so"))
+
+
+@pytest.mark.parametrize("mode", ["add", "replace"])
+def test_one_mesh_outputs_equal_the_array_formula_bit_for_bit(mode):
+    """outputs() of a one-mesh system takes mesh_outputs' formula on Python floats: the same
+    bits as the array formula (outputs_of, what the logs derive), point after point."""
+    system = config1("I")
+    rng = np.random.default_rng(3)
+    for kernel in ("numpy", "c"):
+        st = create_stepper(system, "fast", kernel=kernel)
+        for k in range(1, 301):
+            inp = StepInputs(30.0, torque=rng.normal(0, 0.01, 2), ste=rng.normal(0, 1e-7, 1),
+                             ste_mode=mode)
+            st.advance(k * 1e-4, inp)
+            o = st.outputs()
+            p = st.point
+            dte, force = st.outputs_of(np.array(p.x)[None, :], [p.mesh_values], [p.inputs])
+            assert o.transmission_error.tobytes() == dte[0].tobytes()
+            assert o.mesh_force.tobytes() == force[0].tobytes()

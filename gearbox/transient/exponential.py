@@ -120,6 +120,7 @@ class ExponentialStepper(Stepper):
         # (h, ulp(t_end), SubstepMaps, speed key) of the last lookup
         self._last_maps = (None, None, None, None)
         self._seen_h = {}           # (h, ulp(t_end), speed key) -> SubstepMaps, see _matrices
+        self._n_sub_of = {}         # (dt, ulp(t_end), speeds) -> sub-steps, see _step_impl
         self._phase_cache = {}      # (2 pi speed, n_sub, h) -> CoefficientTable.phase_factors
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
@@ -347,7 +348,14 @@ class ExponentialStepper(Stepper):
 
     def _step_impl(self, t0, t1, x, theta0, inputs) -> StepReport:
         dt = t1 - t0
-        n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
+        # a fixed communication step repeats a few (dt, ulp(t1)) pairs: substeps() once each
+        key = (dt, math.ulp(t1), inputs.speed_hz, inputs.speed_hz_end)
+        n_sub = self._n_sub_of.get(key)
+        if n_sub is None:
+            n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
+            if len(self._n_sub_of) >= 64:
+                self._n_sub_of.clear()
+            self._n_sub_of[key] = n_sub
         hs = dt / n_sub
         maps = self._matrices(hs, t1, self.speed_key(inputs.speed_hz, inputs.end_speed_hz))
         s = self.nodes.size

@@ -361,6 +361,7 @@ class Stepper:
         if problems:
             raise SpecError(problems)
         self.torque_dofs = np.array(torque_dofs, dtype=np.int64)
+        self._max_deflection = float(d)
         self.n_gears, self.n_mesh = len(self.gear_names), len(self.mesh_names)
         self.table = CoefficientTable(system.meshes)
         self._W, self._cd = mesh_rows(system)
@@ -371,6 +372,7 @@ class Stepper:
         self._W2[:r, :n] = self._W2[r:, n:] = self._W
         self._W2.flags.writeable = False
         self._cd0 = self._cd[0::2].copy()
+        self._cd0_float = float(self._cd0[0]) if self._cd0.size else 0.0
         self._end_array = (None, None)    # (mesh_values tuple, the same as an array)
         self._w_at = (None, None)         # (state x, W2 @ x)
         self._checked = (None, None, None)   # (raw inputs, checked copy, fingerprint): _check
@@ -565,8 +567,10 @@ class Stepper:
             # [W q; W q'] once: the divergence guard here, the outputs at this point later
             w = self._W2 @ x
             self._w_at = (x, w)
-            defl = np.abs(w[0:2 * self.n_mesh:2])
-            if defl.max() > self.options["max_mesh_deflection"]:
+            # the largest |w0 q| with Python floats: a numpy reduction of a few elements costs
+            # more than the rest of the guard (x is finite here, so no NaN)
+            if max(map(abs, w[0:2 * self.n_mesh:2].tolist())) > self._max_deflection:
+                defl = np.abs(w[0:2 * self.n_mesh:2])
                 k = int(np.argmax(defl))
                 self._fail(f"solution diverged: mesh {self.mesh_names[k]!r} deflection "
                            f"|w0 q| = {defl[k]:.3e} m exceeds max_mesh_deflection = "
@@ -638,6 +642,18 @@ class Stepper:
         # mesh functions at t: those the method evaluated at the end of its last interval
         # (part of the state, so outputs after set_state are bit-identical), else evaluated
         vals = p.mesh_values
+        w_at = self._w_at                     # [W q; W q'], formed by advance for this x
+        if vals is not None and self.n_mesh == 1 and w_at[0] is x:
+            # one mesh (the common pair): mesh_outputs' formula on Python floats, the same
+            # operations in the same order, so the same bits, without a dozen numpy calls
+            w0, w1, w0d, w1d = w_at[1].tolist()
+            a0, a1 = vals[0], vals[1]
+            e = p.inputs.ste.item() + (vals[3] if p.inputs.ste_mode == "add" else 0.0)
+            d = w0 - e
+            f = a0 * d + a1 * w1 + self._cd0_float * (a0 * w0d + a1 * w1d)
+            dte, force = np.array((d,)), np.array((f,))
+            dte.flags.writeable = force.flags.writeable = False
+            return StepOutputs(p.t, p.theta, p.inputs.end_speed_hz, x[:n], x[n:], dte, force)
         if vals is None:
             vals = self.table.values(p.theta)
         else:
@@ -645,7 +661,6 @@ class Stepper:
             if held[0] is not vals:
                 held = self._end_array = (vals, np.array(vals, dtype=float).reshape(self.n_mesh, -1))
             vals = held[1]
-        w_at = self._w_at                     # [W q; W q'], formed by advance for this x
         w = w_at[1] if w_at[0] is x else self._W2 @ x
         dte, force = mesh_outputs(w, vals, p.inputs.ste, p.inputs.ste_mode == "add", self._cd0)
         dte.flags.writeable = force.flags.writeable = False
