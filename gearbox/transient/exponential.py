@@ -17,7 +17,7 @@ from ..core.errors import SolverError, SpecError
 from ..core.threads import limited_blas_threads
 from . import ckernel
 from .integrators import CollocationMatrices, ModalModel, SubstepMaps, lobatto_nodes
-from .stepper import GridPoints, StepPoint, Stepper, StepReport
+from .stepper import GridPoints, Stepper, StepPoint, StepReport
 
 
 # ---------------------------------------------------------------------------------------------
@@ -67,8 +67,8 @@ class ExponentialStepper(Stepper):
         ``"numpy"`` the numpy path (the reference), ``"auto"`` the kernel when it builds, else
         numpy with a one-line notice; the environment variable ``GEARBOX_KERNEL`` (``c`` or
         ``numpy``) picks for ``"auto"`` (e.g. in an FMU's host). The two agree to rounding
-        (~1e-13 relative), not to the bit, so :attr:`options` holds the kernel actually used (``"c"`` or ``"numpy"``): a run
-        log records it and a replay runs the same one.
+        (~1e-13 relative), not to the bit, so :attr:`options` holds the kernel actually used
+        (``"c"`` or ``"numpy"``): a run log records it and a replay runs the same one.
     """
 
     default_options = {"order": 6, "max_step": 1e-4, "max_phase_step": 2.5,
