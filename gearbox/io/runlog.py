@@ -399,6 +399,68 @@ class TransientLog:
             if now >= self._next_flush:
                 self.flush()
 
+    def record_grid(self, grid, stepper, wall_time_s: float | None = None) -> None:
+        """Log the points of one :meth:`Stepper.advance_grid <gearbox.transient.stepper.Stepper.
+        advance_grid>` (``grid``, the stepper at its last point) as :meth:`record` logs each:
+        the same messages, written as one block per topic without per-point work; the outputs
+        come from :meth:`Stepper.outputs_of` (bit for bit those of ``outputs()``).
+        ``wall_time_s``: of the whole grid (default: since the previous point), shared evenly
+        between its points."""
+        k = len(grid.t)
+        if not k:
+            return
+        held = grid.inputs
+        if grid.mesh_values is None:
+            raise SpecError([Problem("grid.mesh_values", "points of a method that leaves the "
+                                     "mesh functions to outputs() are logged with record()",
+                                     None)])
+        dte, force = stepper.outputs_of(grid.x, grid.mesh_values, [held] * k)
+        now = _perf_counter()
+        a, b, c, n, nm = self._slices
+        with self._lock:
+            self._drain()
+            if self._dt_ns is None:
+                times = np.rint(grid.t * 1e9).astype(np.int64)
+            else:
+                times = self._t0_ns + (self.points + np.arange(k, dtype=np.int64)) * self._dt_ns
+                off = np.abs(grid.t * 1e9 - times) > 0.5 + 1e-12 * times
+                if off.any():
+                    i = int(np.argmax(off))
+                    self.points += i
+                    self._time_ns(float(grid.t[i]))    # raises
+            t = grid.t
+            end = held.speed_hz_end
+            block = np.empty((k, c + 1))
+            block[:, 0] = t
+            block[:, 1] = held.speed_hz
+            block[:, 2] = math.nan if end is None else end
+            block[:, a:b] = held.torque
+            block[:, b:c] = held.ste
+            block[:, c] = held.ste_mode != "add"
+            self._inputs.write_many(times, block)
+            block = np.empty((k, 3 + n + 2 * nm))
+            block[:, 0], block[:, 1] = t, grid.theta
+            block[:, 2] = held.speed_hz if end is None else end
+            block[:, 3:3 + n] = grid.x[:, :n]
+            block[:, 3 + n::2], block[:, 4 + n::2] = dte, force
+            self._outputs.write_many(times, block)
+            block = np.empty((k, 1 + 2 * n))
+            block[:, 0], block[:, 1:] = t, grid.x
+            self._state.write_many(times, block)
+            block = np.empty((k, len(STATS_FIELDS)))
+            block[:, 0] = t
+            block[:, 1], block[:, 2], block[:, 3] = (grid.steps, grid.rhs_evaluations,
+                                                     grid.rejected_steps)
+            wall = now - self._wall_last if wall_time_s is None else wall_time_s
+            block[:, 4] = wall / k
+            block[:, 5] = (now - self._wall_start) - wall * (k - 1 - np.arange(k)) / k
+            self._stats.write_many(times, block)
+            self._wall_last = now
+            self.points += k
+            self.t = float(t[-1])
+            if now >= self._next_flush:
+                self.flush()
+
     def _input_row(self, inputs, held) -> tuple:
         """The ``/gear/inputs`` values of ``inputs`` but the time: (speed, end speed, torque,
         STE, mode); kept for the next point when it is the same immutable inputs object."""
@@ -581,11 +643,26 @@ def simulate(path, description_text: str, *, speed_hz: float, duration_s: float,
                       model_settings=settings, communication_step_s=step_s,
                       description_label=description_label, base_dir=base_dir,
                       **recorder_options) as log:
-        for k in range(1, n + 1):
-            stepper.advance(k * step_s, inputs)
-            log.record(inputs, stepper)
-            if progress is not None:
-                progress(k, n)
+        if stepper.options.get("kernel") == "c":
+            # the compiled kernel takes a block of points per call; the same states and log
+            # as one advance() and record() per point (tests/test_stepper_kernel.py)
+            for k0 in range(1, n + 1, TransientLog.BLOCK_ROWS):
+                k1 = min(n, k0 + TransientLog.BLOCK_ROWS - 1)
+                times = np.arange(k0, k1 + 1) * step_s
+                try:
+                    grid = stepper.advance_grid(times, inputs)
+                except SolverError as err:
+                    log.record_grid(err.grid, stepper)
+                    raise
+                log.record_grid(grid, stepper)
+                if progress is not None:
+                    progress(k1, n)
+        else:
+            for k in range(1, n + 1):
+                stepper.advance(k * step_s, inputs)
+                log.record(inputs, stepper)
+                if progress is not None:
+                    progress(k, n)
     return SimulationSummary(os.fspath(path), log.points, stepper.t, time.perf_counter() - wall,
                              stepper.outputs())
 

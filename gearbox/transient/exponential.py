@@ -1,18 +1,23 @@
 """The stepper method "fast": exponential Lobatto collocation (see :mod:`gearbox.transient.stepper`).
 
-Listed in :data:`gearbox.transient.methods.METHODS`; numpy only.
+Listed in :data:`gearbox.transient.methods.METHODS`. The matrices are built with numpy; the
+sequential part runs in numpy or in the compiled kernel of :mod:`gearbox.transient.ckernel`
+(option ``kernel``).
 """
 from __future__ import annotations
 
 import math
+import os
+import sys
 from collections import OrderedDict
 
 import numpy as np
 
-from ..core.errors import SpecError
+from ..core.errors import SolverError, SpecError
 from ..core.threads import limited_blas_threads
+from . import ckernel
 from .integrators import CollocationMatrices, ModalModel, SubstepMaps, lobatto_nodes
-from .stepper import Stepper, StepReport
+from .stepper import GridPoints, Stepper, StepPoint, StepReport
 
 
 # ---------------------------------------------------------------------------------------------
@@ -56,10 +61,20 @@ class ExponentialStepper(Stepper):
         current speed. The error is governed by how fast u varies (mesh harmonics times the
         response), not by the natural frequencies, which are integrated exactly.
     max_mesh_deflection : float [m], divergence guard.
+    kernel : {"auto", "c", "numpy"}, default "auto"
+        Where the sequential part runs: ``"c"`` the compiled kernel
+        (:mod:`gearbox.transient.ckernel`, built at first use with the system C compiler),
+        ``"numpy"`` the numpy path (the reference), ``"auto"`` the kernel when it builds, else
+        numpy with a one-line notice; the environment variable ``GEARBOX_KERNEL`` (``c`` or
+        ``numpy``) picks for ``"auto"`` (e.g. in an FMU's host). The two agree to rounding
+        (~1e-13 relative), not to the bit, so :attr:`options` holds the kernel actually used
+        (``"c"`` or ``"numpy"``): a run log records it and a replay runs the same one.
     """
 
     default_options = {"order": 6, "max_step": 1e-4, "max_phase_step": 2.5,
-                       "max_mesh_deflection": 1e-2}
+                       "max_mesh_deflection": 1e-2, "kernel": "auto"}
+    #: reasons already reported by the "auto" fallback (one notice per reason and process)
+    _noticed: set = set()
     _CACHE_SIZE = 16
     _CHUNK = 256
     _DIRECT = 2          # up to this many sub-steps per interval: SubstepMaps.step each
@@ -72,8 +87,28 @@ class ExponentialStepper(Stepper):
             h = options[key]
             if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
                 problems.append((f"options.{key}", "must be a positive finite number", h))
+        kernel = options.get("kernel")
+        if kernel not in ("auto", "c", "numpy"):
+            problems.append(("options.kernel", "must be 'auto', 'c' or 'numpy'", kernel))
         if problems:
             raise SpecError(problems)
+        lib = None
+        if kernel == "auto" and os.environ.get(ckernel.ENV_KERNEL) in ("c", "numpy"):
+            kernel_auto = os.environ[ckernel.ENV_KERNEL]      # a host's choice for "auto"
+        else:
+            kernel_auto = kernel
+        if kernel_auto != "numpy":
+            lib = ckernel.load()
+            if lib is None:
+                reason = ckernel.failure()
+                if kernel == "c":
+                    raise SpecError([("options.kernel", "'c' needs the compiled stepper kernel, "
+                                      f"which is not available: {reason}", kernel)])
+                if reason not in self._noticed:
+                    self._noticed.add(reason)
+                    print(f"gearbox: stepper kernel 'c' not available ({reason}); using numpy",
+                          file=sys.stderr)
+        options["kernel"] = "numpy" if lib is None else "c"
         super().__init__(system, method, t0, theta0, q0, qdot0, options)
         self.nodes = lobatto_nodes(options["order"])
         with limited_blas_threads():
@@ -84,9 +119,14 @@ class ExponentialStepper(Stepper):
         self._tau_cache = {}
         # (h, ulp(t_end), SubstepMaps, speed key) of the last lookup
         self._last_maps = (None, None, None, None)
+        self._seen_h = {}           # (h, ulp(t_end), speed key) -> SubstepMaps, see _matrices
+        self._n_sub_of = {}         # (dt, ulp(t_end), speeds) -> sub-steps, see _step_impl
         self._phase_cache = {}      # (2 pi speed, n_sub, h) -> CoefficientTable.phase_factors
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
+        self._lib = lib if self.n_mesh else None        # no mesh: E x + b, numpy is enough
+        self._source = (ckernel.harmonic_source(self.table, system.meshes)
+                        if self._lib is not None else None)
 
     def substeps(self, dt: float, speed_hz: float, speed_hz_end: float | None = None,
                  t_end: float = 0.0) -> int:
@@ -138,8 +178,15 @@ class ExponentialStepper(Stepper):
 
     def _matrices(self, h: float, t_end: float = 0.0, speed_key=None) -> SubstepMaps:
         last = self._last_maps            # the same h as last step (a fixed communication step)
-        if last[0] == h and last[1] == math.ulp(abs(t_end)) and last[3] == speed_key:
+        ulp = math.ulp(abs(t_end))
+        if last[0] == h and last[1] == ulp and last[3] == speed_key:
             return last[2]
+        # h of a fixed communication step comes in a few last-bit variants (the rounding of
+        # t_end - t): each is looked up once (matrix_key formats a string)
+        seen = self._seen_h.get((h, ulp, speed_key))
+        if seen is not None:
+            self._last_maps = (h, ulp, seen, speed_key)
+            return seen
         hk = self.matrix_key(h, t_end)
         key = hk if speed_key is None else (hk, speed_key)
         maps = self._cache.get(key)
@@ -152,12 +199,19 @@ class ExponentialStepper(Stepper):
                 mats = CollocationMatrices(model, hk, self.nodes)
                 maps = (SubstepMaps(mats, model.Cz, self.n_mesh, self.table.means)
                         if self.n_mesh else mats)
+                if self._lib is not None:
+                    maps.kernel = ckernel.KernelModel(self._lib, mats, model.Cz, self.n_mesh,
+                                                      self.table.means, self.nodes, self._source,
+                                                      self.table.period_rad)
             self._cache[key] = maps
             if len(self._cache) > self._CACHE_SIZE:
                 self._cache.popitem(last=False)
         else:
             self._cache.move_to_end(key)
-        self._last_maps = (h, math.ulp(abs(t_end)), maps, speed_key)
+        self._last_maps = (h, ulp, maps, speed_key)
+        if len(self._seen_h) >= 64:
+            self._seen_h.clear()
+        self._seen_h[(h, ulp, speed_key)] = maps
         return maps
 
     def _node_times(self, n_sub: int, hs: float) -> np.ndarray:
@@ -199,9 +253,109 @@ class ExponentialStepper(Stepper):
                 Phi = T[k] @ Phi
         return Phi
 
+    def advance_grid(self, t_targets, inputs) -> GridPoints:
+        """:meth:`Stepper.advance_grid`; with the compiled kernel the whole grid is one pass:
+        the per-interval quantities of :meth:`_step_impl` (sub-steps, node spacing, angles)
+        are formed for all intervals at once with the same floating-point operations, and the
+        kernel advances over every interval that shares a set of matrices in one call. The
+        states are those of one :meth:`advance` per target, bit for bit (tested)."""
+        targets = np.asarray(t_targets, dtype=float).reshape(-1)
+        if (self._lib is None or self._status != "ready" or targets.size == 0
+                or not np.all(np.isfinite(targets))):
+            return super().advance_grid(targets, inputs)
+        p0 = self.point
+        T = np.concatenate([[p0.t], targets])
+        dt = np.diff(T)
+        if not np.all(dt > 0):
+            return super().advance_grid(targets, inputs)     # the base class reports it
+        inputs = self._check(targets[0], inputs)
+        s0, s1 = inputs.speed_hz, inputs.end_speed_hz
+        # substeps(), vectorized: the same operations on each interval
+        f = max(abs(s0), abs(s1))
+        h = self.options["max_step"]
+        if f * self._rate > 0:
+            h = min(h, self.options["max_phase_step"] / (2.0 * math.pi * f * self._rate))
+        ulp = np.spacing(np.abs(targets))
+        slack = 1e-12 * dt + 4.0 * ulp
+        n_sub = np.maximum(1, np.ceil((dt - slack) / h)).astype(np.int64)
+        hs = dt / n_sub
+        # theta at each interval start: advance's theta + pi dt (s0 + s1), accumulated in order
+        theta = np.add.accumulate(np.concatenate([[p0.theta], math.pi * dt * (s0 + s1)]))
+        theta_mod = np.remainder(theta[:-1], self.table.period_rad)
+        a = 2.0 * math.pi * s0
+        c = math.pi * (s1 - s0) / dt
+        key = self.speed_key(s0, inputs.end_speed_hz)
+        maps_of, seg = {}, []
+        for k, (hk, uk) in enumerate(zip(hs.tolist(), ulp.tolist())):
+            m = maps_of.get((hk, uk))
+            if m is None:
+                self._last_maps = (None, None, None, None)
+                m = maps_of[(hk, uk)] = self._matrices(hk, targets[k], key)
+            if not seg or seg[-1][0] is not m:
+                seg.append((m, k))
+        hn = hs.copy()
+        k_all = targets.size
+        xs = np.empty((k_all, 2 * self._n_dof))
+        vals = np.empty((k_all, self.n_mesh, 6))
+        ste = np.broadcast_to(inputs.ste, (k_all, self.n_mesh))
+        torque = np.broadcast_to(inputs.torque, (k_all, self.n_gears))
+        mode = np.full(k_all, int(inputs.ste_mode != "add"), dtype=np.int32)
+        x, done = p0.x, 0
+        for i, (m, k0) in enumerate(seg):
+            k1 = seg[i + 1][1] if i + 1 < len(seg) else k_all
+            few = n_sub[k0:k1] <= self._DIRECT
+            hn[k0:k1][few] = m.h
+            sl = slice(k0, k1)
+            xs[sl], vals[sl], got = m.kernel.advance_many(
+                x, theta_mod[sl], np.full(k1 - k0, a), c[sl], hn[sl], n_sub[sl], ste[sl],
+                torque[sl], mode[sl])
+            done = k0 + got
+            if got < k1 - k0:
+                break
+            x = xs[k1 - 1]
+        # the divergence guard of advance() on every point reached
+        if done:
+            defl = np.abs(xs[:done] @ self._W2[0:2 * self.n_mesh:2].T)
+            bad = np.nonzero(~np.isfinite(xs[:done]).all(axis=1)
+                             | (defl.max(axis=1) > self.options["max_mesh_deflection"]))[0]
+            if bad.size:
+                done = int(bad[0])
+        steps = self.steps + np.cumsum(n_sub[:done])
+        s = self.nodes.size
+        rhs = self.rhs_evaluations + s * np.cumsum(n_sub[:done])
+        rej = np.full(done, self.rejected_steps, dtype=np.int64)
+        mesh = vals[:done].reshape(done, 6 * self.n_mesh).tolist()
+        mesh = [tuple(v) for v in mesh]
+        grid = GridPoints(targets[:done], theta[1:done + 1], xs[:done], mesh, steps, rhs, rej,
+                          inputs)
+        if done:
+            xe = xs[done - 1].copy()
+            xe.flags.writeable = False
+            self.point = StepPoint(float(targets[done - 1]), float(theta[done]), xe, inputs,
+                                   mesh[-1])
+            self.steps, self.rhs_evaluations = int(steps[-1]), int(rhs[-1])
+            self.last_step = float(hs[done - 1])
+        if done < k_all:
+            # the failing interval again, one step: advance() reports it as it would
+            try:
+                self.advance(float(targets[done]), inputs)
+            except SolverError as err:
+                err.grid = grid
+                raise
+            raise SolverError(f"{self.method}: the kernel failed at t = {targets[done]!r} s "
+                              "where a single step did not")     # pragma: no cover
+        return grid
+
     def _step_impl(self, t0, t1, x, theta0, inputs) -> StepReport:
         dt = t1 - t0
-        n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
+        # a fixed communication step repeats a few (dt, ulp(t1)) pairs: substeps() once each
+        key = (dt, math.ulp(t1), inputs.speed_hz, inputs.speed_hz_end)
+        n_sub = self._n_sub_of.get(key)
+        if n_sub is None:
+            n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
+            if len(self._n_sub_of) >= 64:
+                self._n_sub_of.clear()
+            self._n_sub_of[key] = n_sub
         hs = dt / n_sub
         maps = self._matrices(hs, t1, self.speed_key(inputs.speed_hz, inputs.end_speed_hz))
         s = self.nodes.size
@@ -213,6 +367,16 @@ class ExponentialStepper(Stepper):
         theta_mod = theta0 % self.table.period_rad
         a = 2.0 * math.pi * inputs.speed_hz
         c = math.pi * (inputs.end_speed_hz - inputs.speed_hz) / dt
+        if self._lib is not None:
+            # the compiled kernel: every sub-step of the interval in one call; node times as
+            # the numpy path forms them (maps.h for one or two sub-steps, else hs)
+            x, vals, ok = maps.kernel.advance(x, theta_mod, a, c,
+                                              maps.h if n_sub <= self._DIRECT else hs, n_sub,
+                                              inputs.ste, inputs.torque,
+                                              inputs.ste_mode != "add")
+            if not ok:                       # a singular stage system: the base class fails
+                x = np.full_like(x, np.nan)
+            return StepReport(x, n_sub, n_sub * s, 0, vals, hs)
         if n_sub <= self._DIRECT:
             # the common case (one or two sub-steps per communication step): each sub-step
             # applied to the state directly, without forming its 2n x 2n matrix
