@@ -438,8 +438,9 @@ EIG_CONDITION_LIMIT = 1e6
 def _phi(z: np.ndarray, count: int) -> np.ndarray:
     """phi_1 ... phi_count of z elementwise, shape (count,) + z.shape: phi_0 = e^z,
     phi_j(z) = (phi_{j-1}(z) - 1/(j-1)!) / z, by that recurrence for |z| >= 1 (it loses at most
-    a factor ~e / phi_count(1) of rounding there) and by the Taylor series sum_i z^i / (i+j)!
-    below (30 terms: the remainder is under 1e-32)."""
+    a factor ~e / phi_count(1) of rounding there) and below by the Taylor series
+    sum_i z^i / (i+count)! of phi_count (30 terms: the remainder is under 1e-32) and the
+    downward recurrence phi_(j-1) = z phi_j + 1/(j-1)! (no cancellation for |z| < 1)."""
     out = np.empty((count,) + z.shape, dtype=complex)
     small = np.abs(z) < 1.0
     big = ~small
@@ -449,11 +450,13 @@ def _phi(z: np.ndarray, count: int) -> np.ndarray:
         p = (p - 1.0 / math.factorial(j - 1)) / zb
         out[j - 1][big] = p
     zs = z[small]
-    for j in range(1, count + 1):
-        acc = np.zeros(zs.shape, dtype=complex)
-        for i in range(29, -1, -1):                 # Horner in z of sum z^i / (i+j)!
-            acc = acc * zs + 1.0 / math.factorial(i + j)
-        out[j - 1][small] = acc
+    acc = np.zeros(zs.shape, dtype=complex)
+    for i in range(29, -1, -1):                     # Horner in z of sum z^i / (i+count)!
+        acc = acc * zs + 1.0 / math.factorial(i + count)
+    out[count - 1][small] = acc
+    for j in range(count, 1, -1):
+        acc = acc * zs + 1.0 / math.factorial(j - 1)
+        out[j - 2][small] = acc
     return out
 
 

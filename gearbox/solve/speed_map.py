@@ -126,11 +126,12 @@ class SpeedMapResult:
 
     def as_dict(self) -> dict:
         def clean(a):
-            return [None if not np.isfinite(v) else float(v) for v in np.ravel(a)]
+            a = np.ravel(a)
+            return [v if ok else None for v, ok in zip(a.tolist(), np.isfinite(a).tolist())]
         return {"model": self.model, "dofs": list(self.dofs),
                 "speeds_hz": self.speeds_hz.tolist(),
                 "rms": {d: self.rms_of(d).tolist() for d in self.dofs},
-                "stable": [None if not np.isfinite(v) else bool(v) for v in self.stable],
+                "stable": [None if v is None else bool(v) for v in clean(self.stable)],
                 "max_multiplier": clean(self.max_multiplier),
                 "harmonic_sets": [list(s) for s in self.harmonic_sets],
                 "set_index": self.set_index.astype(int).tolist(), "stability": self.stability,
