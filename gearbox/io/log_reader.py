@@ -4,9 +4,9 @@
 summary and message indexes, decompressed once each, and the fixed-size float64 payloads of a
 topic are decoded with one ``np.frombuffer`` view per run of consecutive messages (6-20x faster
 than ``mcap``'s ``iter_messages``). The record layer (opening, footer, summary, data-section
-scan, chunk walk, verification) is :mod:`gearbox.io.log_scan`, shared with
-:mod:`gearbox.io.log_salvage`, which summarises a log finished or not (``log_info``,
-``format_info``) and salvages a killed run (``recover``).
+scan, chunk walk) is :mod:`gearbox.io.log_scan` and the check of a whole finished log
+:mod:`gearbox.io.log_verify`, both shared with :mod:`gearbox.io.log_salvage`, which summarises a
+log finished or not (``log_info``, ``format_info``) and salvages a killed run (``recover``).
 
 Every problem a user can meet (not a regular file, not an MCAP file, a foreign MCAP, a
 truncated run, any record that fails a check, a description that does not match its recorded
@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import LogError
-from .log_scan import RECOVER_HINT, check_gearbox, open_log, verify_log
+from .log_scan import RECOVER_HINT, check_gearbox, open_log
+from .log_verify import verify_log
 from .recorder import DESCRIPTION_ATTACHMENT, FIELDS_KEY, RUN_END_METADATA, RUN_METADATA, sha256_hex
 
 

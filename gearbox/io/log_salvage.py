@@ -17,7 +17,8 @@ from mcap.opcode import Opcode
 
 from ..core.errors import LogError
 from .log_scan import (check_gearbox, decompress_chunk, float_width, open_log, read_footer,
-                       scan_data_section, verify_log, walk_chunk)
+                       scan_data_section, walk_chunk)
+from .log_verify import verify_log
 from .mcap_records import McapFile
 from .recorder import (FIELDS_KEY, RUN_END_METADATA, RUN_METADATA, TOPIC_SPEED_MAP_ORDER_TRACKS,
                        TOPIC_SPEED_MAP_POINTS)
