@@ -40,7 +40,7 @@ CHILD = textwrap.dedent("""
     from gearbox.model.settings import ModelSettings, build
     from gearbox.io.runlog import TransientLog
     from gearbox.transient.methods import create_stepper
-    from gearbox.transient.stepper import StepInputs
+    from gearbox.transient.step_io import StepInputs
     path, stamps, thread, seed = sys.argv[1], sys.argv[2], sys.argv[3] == "1", int(sys.argv[4])
     rng = random.Random(seed)
     text = embedded_text("config1")

@@ -50,7 +50,7 @@ from gearbox.fmi.variables import output_names  # noqa: E402
 from gearbox.io import description_file as description_io  # noqa: E402
 from gearbox.model import settings as model  # noqa: E402
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs  # noqa: E402
+from gearbox.transient.step_io import StepInputs  # noqa: E402
 
 SPEED, STEP, DAMPING = 30.0, 1e-4, 1e-4
 OUTPUTS = output_names(("pinion", "gear"), ("mesh",))

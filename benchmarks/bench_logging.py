@@ -30,7 +30,7 @@ from gearbox.io.recorder import Recorder
 from gearbox.io.runlog import TransientLog
 from gearbox.model.settings import ModelSettings, build
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 N_STEPS = 20_000
 DT = 1e-4

@@ -39,7 +39,7 @@ from gearbox.model.settings import ModelSettings, build
 from gearbox.model.validation import transmission_from_dict
 from gearbox.solve.speed_map import speed_map
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "spur_pair_shafts.toml"

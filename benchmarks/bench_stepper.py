@@ -48,7 +48,7 @@ from gearbox.model import settings as gm  # noqa: E402
 from gearbox.model.assembly import mesh_base_orders  # noqa: E402
 from gearbox.solve import harmonic_balance as hb  # noqa: E402
 from gearbox.transient.methods import create_stepper  # noqa: E402
-from gearbox.transient.stepper import StepInputs  # noqa: E402
+from gearbox.transient.step_io import StepInputs  # noqa: E402
 
 SPEED, COMM, DURATION = 30.0, 1e-4, 1.0
 

@@ -38,7 +38,8 @@ from .solve.shooting import periodic_solution
 from .solve.speed_map import (SpeedMapResult, speed_grid, speed_map, speed_map_of_system,
                               steady_state)
 from .transient.methods import METHODS, create_stepper
-from .transient.stepper import StepInputs, StepOutputs, Stepper
+from .transient.step_io import StepInputs, StepOutputs
+from .transient.stepper import Stepper
 
 __all__ = [
     # errors

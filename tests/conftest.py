@@ -6,7 +6,7 @@ import pytest
 
 from gearbox.core.threads import limited_blas_threads
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 
 @pytest.fixture(autouse=True, scope="session")

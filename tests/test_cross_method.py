@@ -13,7 +13,7 @@ from gearbox.solve.harmonic_sets import paper_harmonic_set
 from gearbox.solve.shooting import minimal_period
 from gearbox.solve.stability import FloquetScanner
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 DOF = "pinion.y"
 

@@ -20,7 +20,7 @@ from gearbox.solve import harmonic_balance as hb
 from gearbox.solve.outputs import steady_outputs
 from gearbox.solve.shooting import minimal_period, periodic_solution
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 RIGID = 1e21            # Young's and shear modulus of a shaft that does not bend [Pa]
 M_GEAR, J_GEAR = 2.0, 4e-3

@@ -13,7 +13,7 @@ from gearbox.solve.harmonic_sets import paper_harmonic_set
 from gearbox.solve.modes import modal_analysis
 from gearbox.solve.speed_map import steady_state
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 EXAMPLES = sorted((Path(__file__).parents[1] / "examples").glob("*.toml"))
 DATA = Path(__file__).parents[1] / "gearbox" / "data"

@@ -20,7 +20,7 @@ from gearbox.solve.shooting import floquet_multipliers, minimal_period, periodic
 from gearbox.solve.speed_map import speed_map_of_system
 from gearbox.solve.stability import FloquetScanner
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 M_, JD, JP, KT, KR, CR = 3.0, 2e-3, 4e-3, 1e8, 2e3, 0.05
 

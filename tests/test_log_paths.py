@@ -134,7 +134,7 @@ def test_points_kept_by_a_transient_log_reach_the_file_while_the_run_stalls(tmp_
     from gearbox.io.runlog import TransientLog
     from gearbox.model.settings import ModelSettings, build
     from gearbox.transient.methods import create_stepper
-    from gearbox.transient.stepper import StepInputs
+    from gearbox.transient.step_io import StepInputs
 
     text = embedded_text("config1")
     stepper = create_stepper(build(parse_text(text), ModelSettings()), "fast")

@@ -50,7 +50,7 @@ def test_outputs_of_a_response_in_json(tmp_path):
 
 def _run(system, f, q0, v0, n=1000, dt=1e-5):
     from gearbox.transient.methods import create_stepper
-    from gearbox.transient.stepper import StepInputs
+    from gearbox.transient.step_io import StepInputs
     stp = create_stepper(system, "fast", q0=q0, qdot0=v0)
     ts = np.arange(1, n + 1) * dt
     x = []

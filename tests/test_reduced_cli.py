@@ -23,7 +23,7 @@ from gearbox.solve import harmonic_balance as hb
 from gearbox.solve.harmonic_sets import paper_harmonic_set
 from gearbox.solve.outputs import steady_outputs
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 EXAMPLE = Path(__file__).parents[1] / "examples" / "spur_pair_shafts.toml"
 OUTS = "pinion.y,mesh.force,input.bearing0.force_y"

@@ -32,7 +32,7 @@ from gearbox.solve import harmonic_balance as hb
 from gearbox.solve.outputs import (define_outputs, derivatives_needed, evaluate_outputs,
                                    output_names, state_derivatives, steady_outputs)
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 EXAMPLE = Path(__file__).parents[1] / "examples" / "spur_pair_shafts.toml"
 MESH, MESH2 = 918, 1836           # base orders of mesh orders 1 and 2 (period: 34 pinion revs)
@@ -399,7 +399,7 @@ def test_transient_part_needs_no_scipy(tmp_path):
             "from gearbox.io.description_file import load\n"
             "from gearbox.model.settings import build\n"
             "from gearbox.transient.methods import create_stepper\n"
-            "from gearbox.transient.stepper import StepInputs\n"
+            "from gearbox.transient.step_io import StepInputs\n"
             f"s = build(load({str(EXAMPLE)!r}))\n"
             "st = create_stepper(s, 'fast')\n"
             "st.advance(1e-3, StepInputs(30.0))\n"

@@ -81,7 +81,7 @@ def test_stepper_follows_the_steady_state_on_the_reduced_system(tx):
     system stays on it (two methods on the same reduced equations)."""
     from gearbox.solve.harmonic_balance import solve
     from gearbox.transient.methods import create_stepper
-    from gearbox.transient.stepper import StepInputs
+    from gearbox.transient.step_io import StepInputs
     mf, H = _mesh_functions(tx)
     system = build_reduced_system(tx, mf)
     speed = 40.0

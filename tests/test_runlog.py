@@ -24,7 +24,7 @@ from gearbox.model.settings import ModelSettings, build
 from gearbox.solve import harmonic_balance as hb
 from gearbox.solve.speed_map import speed_map_of_system
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 TEXT = embedded_text("config1")
 SETTINGS = ModelSettings(case="I", damping=2e-5)

@@ -20,7 +20,7 @@ from gearbox.core.fourier import FourierSeries
 from gearbox.model.modal import modal_split
 from gearbox.transient.integrators import CoefficientTable, expm
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 ALL = ["fast", "rk45"]
 TIGHT = {"fast": {}, "rk45": {"rtol": 1e-10}, "dop853": {"rtol": 1e-12}}

@@ -7,7 +7,7 @@ from stepper_cases import gear_pair
 
 from gearbox.core.errors import SpecError
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 
 @pytest.mark.parametrize("method", ["fast", "rk45"])

@@ -23,7 +23,7 @@ from gearbox.model import settings as gm
 from gearbox.model.modal import modal_split
 from gearbox.transient import ckernel
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
@@ -254,7 +254,7 @@ sys.path.insert(0, {tests!r})
 from stepper_cases import gear_pair
 from gearbox.core.errors import SpecError
 from gearbox.transient.methods import create_stepper
-from gearbox.transient.stepper import StepInputs
+from gearbox.transient.step_io import StepInputs
 st = create_stepper(gear_pair(), "fast")
 st.advance(1e-4, StepInputs(30.0))
 create_stepper(gear_pair(), "fast")          # the notice once per process

@@ -324,7 +324,7 @@ def _verify(system, st, tx, names, args):
                                  state_derivatives)
     from ..solve.shooting import minimal_period
     from ..transient.methods import create_stepper
-    from ..transient.stepper import StepInputs
+    from ..transient.step_io import StepInputs
     from .progress import Progress
     _, q0 = st.time_history(np.array([0.0]))
     _, v0 = st.time_history(np.array([0.0]), derivative=1)

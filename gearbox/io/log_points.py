@@ -5,13 +5,13 @@
 
     dte = w0 q - e,     force = a0 dte + a1 w1 q + c_d (a0 w0 q' + a1 w1 q')
 
-(:class:`~gearbox.transient.stepper.StepOutputs`; e = STE input + model STE in ``"add"`` mode, the STE
+(:class:`~gearbox.transient.step_io.StepOutputs`; e = STE input + model STE in ``"add"`` mode, the STE
 input alone in ``"replace"`` mode; a0, a1, e the mesh functions at theta). Calling
 ``outputs()`` once per point costs about a quarter of a fast step, almost all of it numpy
 overhead on arrays of a few elements. A log does not need the values at once, so it keeps the
 point's raw ingredients instead: the state q, q' (copied as bytes), the mesh-function values
 the exponential method evaluated at the end of its interval and the held inputs — together
-the stepper's immutable :class:`~gearbox.transient.stepper.StepPoint` — and derives dte and
+the stepper's immutable :class:`~gearbox.transient.step_io.StepPoint` — and derives dte and
 force for a whole block with :meth:`Stepper.outputs_of
 <gearbox.transient.stepper.Stepper.outputs_of>`, the same numpy operations in the same order
 as ``outputs()``.

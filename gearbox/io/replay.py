@@ -201,7 +201,7 @@ def _check_names(run: Run, key: str, actual) -> None:
 
 def _replay_transient(run: Run, system, progress=None):
     from ..transient.methods import create_stepper
-    from ..transient.stepper import StepInputs
+    from ..transient.step_io import StepInputs
 
     solver = check_solver(run)
     if solver.get("mode", "transient") != "transient":

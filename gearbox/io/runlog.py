@@ -24,7 +24,7 @@ attachments
     (0 add, 1 replace): the inputs held over the interval that ends at ``t``.
 ``/gear/outputs``
     ``t``, ``theta`` [rad], ``speed_hz``, displacements ``<dof>``, ``<mesh>.dte`` [m],
-    ``<mesh>.force`` [N] (:class:`~gearbox.transient.stepper.StepOutputs` at ``t``).
+    ``<mesh>.force`` [N] (:class:`~gearbox.transient.step_io.StepOutputs` at ``t``).
 ``/gear/state``
     ``t``, q ``<dof>`` and q' ``<dof>_dot``.
 ``/solver/stats``
@@ -619,7 +619,7 @@ def simulate(path, description_text: str, *, speed_hz: float, duration_s: float,
     """
     from ..model.settings import build
     from ..transient.methods import create_stepper
-    from ..transient.stepper import StepInputs
+    from ..transient.step_io import StepInputs
     from .description_file import parse_text
 
     settings = model_settings or ModelSettings()

@@ -73,7 +73,7 @@ def run(out_dir, show: bool = False, quick: bool = False, fmu=None) -> dict:
 def _force_rms(steady, system) -> float:
     """r.m.s. of the dynamic mesh force of a steady state (sampled over one mesh period set),
     with the stepper's own formula for the mesh force."""
-    from gearbox.transient.stepper import mesh_outputs
+    from gearbox.transient.step_io import mesh_outputs
     t, q = steady.time_history(points_per_period=4096)
     _, v = steady.time_history(t, derivative=1)
     mesh, theta = system.meshes[0], 2 * np.pi * steady.speed_hz * t

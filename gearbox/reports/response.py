@@ -33,7 +33,7 @@ def response_at_30hz(out: Path, text: str, quick: bool) -> dict:
     from ..io.runlog import log_steady_state
     from ..plot.results import plot_response
     from ..transient.methods import create_stepper
-    from ..transient.stepper import StepInputs
+    from ..transient.step_io import StepInputs
 
     tx = parse_text(text)
     settings = ModelSettings(case="II", damping=1e-4)

@@ -17,7 +17,8 @@ from ..core.errors import SolverError, SpecError
 from ..core.threads import limited_blas_threads
 from . import ckernel
 from .integrators import CollocationMatrices, ModalModel, SubstepMaps, lobatto_nodes
-from .stepper import GridPoints, Stepper, StepPoint, StepReport
+from .step_io import GridPoints, StepPoint, StepReport
+from .stepper import Stepper
 
 
 # ---------------------------------------------------------------------------------------------

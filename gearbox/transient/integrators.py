@@ -187,7 +187,7 @@ def ltv_rhs(W, cd, K_support, M_inv, table, torque_dofs, t0, t1, theta0, inputs,
 
     Written straight from the system matrices (no modal basis, no exponentials) so that the
     scipy methods are an independent check of the exponential method. x = [q; q'];
-    theta(t) follows :func:`theta_profile`; inputs are a :class:`gearbox.transient.stepper.StepInputs`.
+    theta(t) follows :func:`theta_profile`; inputs are a :class:`gearbox.transient.step_io.StepInputs`.
     ``C_support``: the constant support damping (None: none); ``G1``: the gyroscopic matrix
     per unit reference speed (None: none), applied at the speed of the moment (the ramp of
     :func:`theta_profile`).

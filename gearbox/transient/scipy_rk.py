@@ -11,7 +11,8 @@ import numpy as np
 from ..core.errors import SolverError, SpecError
 from ..core.threads import limited_blas_threads
 from .integrators import ltv_rhs
-from .stepper import Stepper, StepReport
+from .step_io import StepReport
+from .stepper import Stepper
 
 
 # ---------------------------------------------------------------------------------------------

@@ -27,6 +27,12 @@ returns a :class:`StepReport`. The state at the current time is one immutable
 :class:`StepPoint` (:attr:`Stepper.point`), which run logs read as it is, and
 :meth:`Stepper.outputs_of` gives the outputs of many logged points at once.
 
+The data passed in and out (:class:`~gearbox.transient.step_io.StepInputs` and their checks,
+:class:`~gearbox.transient.step_io.StepOutputs` and their formula, the report, point and grid
+types) is in :mod:`gearbox.transient.step_io`; the saved state
+(:class:`~gearbox.transient.stepper_state.StepperState`, its exact bytes) in
+:mod:`gearbox.transient.stepper_state`.
+
 Methods (:mod:`gearbox.transient.methods`)
 -------------------------------------------
 ``"fast"``  :class:`~gearbox.transient.exponential.ExponentialStepper`, exponential Lobatto
@@ -39,271 +45,23 @@ This module imports numpy only; scipy is imported when a scipy method is created
 from __future__ import annotations
 
 import itertools
-import json
 import math
-import struct
-from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
 from ..core.errors import SolverError, SpecError
 from .integrators import CoefficientTable, mesh_rows
+from .step_io import (GridPoints, StepInputs, StepOutputs, StepPoint, StepReport, checked_inputs,
+                      frozen, input_fingerprint, mesh_outputs)
+from .stepper_state import StepperState
 
-
-# ---------------------------------------------------------------------------------------------
-# data passed in and out
-# ---------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class StepInputs:
-    """Host inputs, held over one :meth:`Stepper.advance` interval.
-
-    Attributes
-    ----------
-    speed_hz : float
-        Reference-gear speed at the start of the interval [rev/s].
-    torque : ndarray (n_gears,), optional
-        Torque pulsation on each gear about its shaft axis z, the generalized force on the gear's
-        ``theta_z`` DOF [N m]; gear order of ``system.gear_names``. Default zeros.
-    ste : ndarray (n_mesh,), optional
-        Input STE along each mesh's line of action [m]; positive compresses. Default zeros.
-    ste_mode : {"add", "replace"}
-        ``"add"``: e = e_model(theta) + ste; ``"replace"``: e = ste.
-    speed_hz_end : float, optional
-        Speed at the end of the interval [rev/s]; the speed is then a linear ramp.
-    """
-
-    speed_hz: float
-    torque: np.ndarray | None = None
-    ste: np.ndarray | None = None
-    ste_mode: str = "add"
-    speed_hz_end: float | None = None
-
-    @property
-    def end_speed_hz(self) -> float:
-        return self.speed_hz if self.speed_hz_end is None else self.speed_hz_end
-
-
-@dataclass(frozen=True)
-class StepOutputs:
-    """Response at the stepper's current time.
-
-    Attributes
-    ----------
-    t : float  [s];  theta : float  [rad];  speed_hz : float  [rev/s]
-    displacement, velocity : ndarray (n_dof,)
-        q and q' in ``dof_names`` order [m, rad, m/s, rad/s].
-    transmission_error : ndarray (n_mesh,)
-        Dynamic transmission error w0 q - e at the contact-line centre [m].
-    mesh_force : ndarray (n_mesh,)
-        Dynamic mesh force a0 (w0 q - e) + a1 w1 q + c_d (a0 w0 q' + a1 w1 q') [N].
-    """
-
-    t: float
-    theta: float
-    speed_hz: float
-    displacement: np.ndarray
-    velocity: np.ndarray
-    transmission_error: np.ndarray
-    mesh_force: np.ndarray
-
-
-class StepReport(NamedTuple):
-    """What a method's :meth:`Stepper._step_impl` returns for one communication interval
-    (a named tuple: made once per step on the FMU's hot path).
-
-    Attributes
-    ----------
-    x : ndarray (2 n_dof,)
-        [q; q'] at the end of the interval [m, rad, m/s, rad/s].
-    steps, rhs_evaluations, rejected_steps : int
-        Internal steps, evaluations of the mesh functions, rejected trial steps.
-    mesh_values : tuple of float, optional
-        The mesh functions a0, a1, a2, e (and the method's extra columns) of every mesh at the
-        end of the interval, as the method evaluated them, flattened mesh by mesh; None when
-        the method did not evaluate them there. :meth:`Stepper.outputs` then uses these values,
-        so that outputs after a state restore are bit-identical.
-    last_step : float, optional
-        The internal step size used [s].
-    next_step : float, optional
-        The step size the method proposes for the next interval [s] (adaptive methods).
-    """
-
-    x: np.ndarray
-    steps: int
-    rhs_evaluations: int
-    rejected_steps: int = 0
-    mesh_values: tuple | None = None
-    last_step: float | None = None
-    next_step: float | None = None
-
-
-class GridPoints(NamedTuple):
-    """The communication points of :meth:`Stepper.advance_grid`, one row per target time.
-
-    Attributes
-    ----------
-    t, theta : ndarray (k,)  [s], [rad]
-    x : ndarray (k, 2 n_dof)
-        [q, q'] at each point [m, rad, m/s, rad/s].
-    mesh_values : list of k tuples or None
-        :attr:`StepPoint.mesh_values` of each point (None when the method leaves them to
-        :meth:`Stepper.outputs`).
-    steps, rhs_evaluations, rejected_steps : ndarray (k,) of int
-        The stepper's counters at each point.
-    inputs : StepInputs
-        The checked inputs held over every interval.
-    """
-
-    t: np.ndarray
-    theta: np.ndarray
-    x: np.ndarray
-    mesh_values: list | None
-    steps: np.ndarray
-    rhs_evaluations: np.ndarray
-    rejected_steps: np.ndarray
-    inputs: "StepInputs"
-
-
-class StepPoint(NamedTuple):
-    """The stepper at its current time: immutable, replaced (never changed) by each step.
-
-    Attributes
-    ----------
-    t : float  [s];  theta : float  [rad]
-    x : ndarray (2 n_dof,)
-        [q; q'], read-only [m, rad, m/s, rad/s].
-    inputs : StepInputs
-        Inputs held over the interval that ended at t (checked, read-only arrays).
-    mesh_values : tuple of float or None
-        The mesh functions at theta as the method evaluated them (see :class:`StepReport`);
-        None when :meth:`Stepper.outputs` evaluates them itself.
-    """
-
-    t: float
-    theta: float
-    x: np.ndarray
-    inputs: "StepInputs"
-    mesh_values: tuple | None
-
+# StepInputs and mesh_outputs (of gearbox.transient.step_io) stay importable from here: the
+# FMU's source and scripts import them from this module
+__all__ = ["Stepper", "StepInputs", "mesh_outputs"]
 
 _new_tuple = tuple.__new__
 
 
-def _fingerprint(inputs) -> tuple:
-    """The bytes of the host's input arrays (None stays None; anything else than an array is
-    never equal, so it is checked again). The inputs object is frozen, so its arrays keep their
-    dtype and shape: their bytes alone tell whether the values changed."""
-    t, e = inputs.torque, inputs.ste
-    return (None if t is None else t.tobytes() if isinstance(t, np.ndarray) else object(),
-            None if e is None else e.tobytes() if isinstance(e, np.ndarray) else object())
-
-
-def _frozen(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.flags.writeable = False
-    return a
-
-
-@dataclass(frozen=True)
-class StepperState:
-    """Deep, immutable copy of everything a stepper's future depends on (FMI state handling).
-
-    ``internal`` holds method-specific scalars (e.g. the step size proposed for the next step).
-    """
-
-    method: str
-    t: float
-    theta: float
-    q: np.ndarray
-    qdot: np.ndarray
-    status: str
-    steps: int
-    rhs_evaluations: int
-    rejected_steps: int
-    inputs: StepInputs
-    internal: tuple = ()
-    message: str = ""
-
-    _MAGIC = b"GEARBOX-STEPPER\x00"
-    _VERSION = 1
-
-    def to_bytes(self) -> bytes:
-        """Self-describing binary form: magic, JSON header, raw float64 arrays (exact)."""
-        inp = self.inputs
-        header = {"version": self._VERSION, "method": self.method, "t": self.t,
-                  "theta": self.theta, "status": self.status, "steps": self.steps,
-                  "rhs_evaluations": self.rhs_evaluations, "rejected_steps": self.rejected_steps,
-                  "internal": [list(kv) for kv in self.internal], "message": self.message,
-                  "speed_hz": inp.speed_hz, "speed_hz_end": inp.speed_hz_end,
-                  "ste_mode": inp.ste_mode, "n_dof": int(self.q.size),
-                  "n_torque": int(inp.torque.size), "n_ste": int(inp.ste.size)}
-        text = json.dumps(header).encode("utf-8")
-        arrays = np.concatenate([self.q, self.qdot, inp.torque, inp.ste]).astype("<f8")
-        return self._MAGIC + struct.pack("<I", len(text)) + text + arrays.tobytes()
-
-    @classmethod
-    def from_bytes(cls, data: bytes) -> "StepperState":
-        data = bytes(data)
-        m = len(cls._MAGIC)
-        if data[:m] != cls._MAGIC or len(data) < m + 4:
-            raise SpecError([("state", "must be bytes made by Stepper.serialize()",
-                             data[:m])])
-        (length,) = struct.unpack("<I", data[m:m + 4])
-        try:
-            h = json.loads(data[m + 4:m + 4 + length].decode("utf-8"))
-            arr = np.frombuffer(data[m + 4 + length:], dtype="<f8").astype(float)
-            n, g, k = h["n_dof"], h["n_torque"], h["n_ste"]
-            if h["version"] != cls._VERSION or arr.size != 2 * n + g + k:
-                raise ValueError
-        except (ValueError, KeyError, UnicodeDecodeError):
-            raise SpecError([("state", "corrupt or incompatible serialized stepper state",
-                             f"{len(data)} bytes")]) from None
-        inputs = StepInputs(h["speed_hz"], _frozen(arr[2 * n:2 * n + g]),
-                            _frozen(arr[2 * n + g:]), h["ste_mode"], h["speed_hz_end"])
-        return cls(h["method"], h["t"], h["theta"], _frozen(arr[:n]), _frozen(arr[n:2 * n]),
-                   h["status"], h["steps"], h["rhs_evaluations"], h["rejected_steps"], inputs,
-                   tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in h["internal"]),
-                   h["message"])
-
-
-def mesh_outputs(w, vals, ste, add, cd):
-    """Dynamic transmission error and mesh force from the mesh deflections (the one formula).
-
-        dte = w0 q - e,     force = a0 dte + a1 w1 q + c_d (a0 w0 q' + a1 w1 q')
-
-    Element-wise only, so a stack of points gives the same bits as one point at a time (the
-    run log derives its blocks with it, :mod:`gearbox.io.log_points`).
-
-    Parameters
-    ----------
-    w : ndarray (..., 4 n_mesh)
-        [W q; W q'] with W's rows w0, w1 interleaved per mesh [m, m/s].
-    vals : ndarray (..., n_mesh, >= 4)
-        Mesh functions a0, a1, a2, e at the point [N/m, N, N m, m].
-    ste : ndarray (..., n_mesh)
-        Input STE [m].
-    add : bool or ndarray (..., 1) of bool
-        True: e = input + model STE ("add"); False: the input alone ("replace").
-    cd : ndarray (n_mesh,)
-        c_d of each mesh [s].
-    """
-    r = 2 * vals.shape[-2]
-    if add is True:
-        e = ste + vals[..., 3]
-    elif add is False:
-        e = ste + 0.0
-    else:
-        e = np.where(add, ste + vals[..., 3], ste + 0.0)
-    a0, a1 = vals[..., 0], vals[..., 1]
-    dte = w[..., 0:r:2] - e
-    force = a0 * dte + a1 * w[..., 1:r:2] + cd * (a0 * w[..., r::2] + a1 * w[..., r + 1::2])
-    return dte, force
-
-
-# ---------------------------------------------------------------------------------------------
-# the contract
-# ---------------------------------------------------------------------------------------------
 class Stepper:
     """Base of every time integrator: state, inputs, checks, counters, state handling.
 
@@ -376,10 +134,10 @@ class Stepper:
         self._end_array = (None, None)    # (mesh_values tuple, the same as an array)
         self._w_at = (None, None)         # (state x, W2 @ x)
         self._checked = (None, None, None)   # (raw inputs, checked copy, fingerprint): _check
-        zero_inputs = StepInputs(0.0, _frozen(np.zeros(self.n_gears)),
-                                 _frozen(np.zeros(self.n_mesh)))
-        self._initial = StepperState(method, float(t0), float(theta0), _frozen(x0[0]),
-                                     _frozen(x0[1]), "ready", 0, 0, 0, zero_inputs)
+        zero_inputs = StepInputs(0.0, frozen(np.zeros(self.n_gears)),
+                                 frozen(np.zeros(self.n_mesh)))
+        self._initial = StepperState(method, float(t0), float(theta0), frozen(x0[0]),
+                                     frozen(x0[1]), "ready", 0, 0, 0, zero_inputs)
         self.set_state(self._initial)
 
     # public state ---------------------------------------------------------------------------
@@ -414,7 +172,7 @@ class Stepper:
         if p.mesh_values is not None:
             internal.update(end_values=p.mesh_values, end_theta=p.theta)
         internal = {k: v for k, v in internal.items() if v is not None}
-        return StepperState(self.method, p.t, p.theta, _frozen(p.x[:n]), _frozen(p.x[n:]),
+        return StepperState(self.method, p.t, p.theta, frozen(p.x[:n]), frozen(p.x[n:]),
                             self._status, self.steps, self.rhs_evaluations,
                             self.rejected_steps, p.inputs, tuple(sorted(internal.items())),
                             self._message)
@@ -447,7 +205,8 @@ class Stepper:
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 problems.append((f"state.internal.{key}", "must be a positive finite number [s]",
                                  v))
-        inputs = self._normalized(state.inputs, problems, "state.inputs")
+        inputs = checked_inputs(state.inputs, self.gear_names, self.mesh_names, problems,
+                                "state.inputs")
         if problems:
             raise SpecError(problems)
         x = np.concatenate([state.q, state.qdot]).astype(float)
@@ -497,45 +256,14 @@ class Stepper:
             # equal values are finite and of the right length, as checked. Bytes, not
             # np.array_equal: ten times cheaper on the FMU's per-step path.
             _, checked, fingerprint = self._checked
-            if _fingerprint(inputs) == fingerprint:
+            if input_fingerprint(inputs) == fingerprint:
                 return checked
         raw = inputs
-        inputs = self._normalized(inputs, problems, "inputs")
+        inputs = checked_inputs(inputs, self.gear_names, self.mesh_names, problems, "inputs")
         if problems:
             raise SpecError(problems)
-        self._checked = (raw, inputs, _fingerprint(raw))
+        self._checked = (raw, inputs, input_fingerprint(raw))
         return inputs
-
-    def _normalized(self, inputs, problems: list, path: str) -> StepInputs | None:
-        """Checked copy of ``inputs`` with read-only float arrays of the right lengths;
-        appends (path, rule, value) findings to ``problems``."""
-        if not isinstance(inputs, StepInputs):
-            problems.append((path, "must be a StepInputs", type(inputs).__name__))
-            return None
-        for key in ("speed_hz", "speed_hz_end"):
-            v = getattr(inputs, key)
-            if v is None and key == "speed_hz_end":
-                continue
-            if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v)):
-                problems.append((f"{path}.{key}", "must be a finite number [rev/s]", v))
-        arrays = {}
-        for key, n in (("torque", self.n_gears), ("ste", self.n_mesh)):
-            v = getattr(inputs, key)
-            a = np.zeros(n) if v is None else np.array(v, dtype=float).reshape(-1)
-            if a.shape != (n,):
-                names = self.gear_names if key == "torque" else self.mesh_names
-                problems.append((f"{path}.{key}", f"must have length {n} "
-                                 f"({'gears' if key == 'torque' else 'meshes'}: "
-                                 f"{', '.join(names)})", v))
-            elif not np.isfinite(a).all():
-                problems.append((f"{path}.{key}", "must be finite", v))
-            a.flags.writeable = False
-            arrays[key] = a
-        if inputs.ste_mode not in ("add", "replace"):
-            problems.append((f"{path}.ste_mode", "must be 'add' or 'replace'", inputs.ste_mode))
-        return StepInputs(float(inputs.speed_hz), arrays["torque"], arrays["ste"],
-                          inputs.ste_mode,
-                          None if inputs.speed_hz_end is None else float(inputs.speed_hz_end))
 
     def advance(self, t_target: float, inputs: StepInputs) -> None:
         """Integrate from t to ``t_target`` [s] with ``inputs`` held over the interval.
