@@ -1,6 +1,6 @@
 """Derived outputs of logged communication points, computed per block, bit for bit as the stepper.
 
-:class:`~gearbox.io.runlog.TransientLog` logs, at every communication point, the outputs of
+:class:`~gearbox.io.transient_log.TransientLog` logs, at every communication point, the outputs of
 :meth:`Stepper.outputs`: q, q', the dynamic transmission error and the mesh force
 
     dte = w0 q - e,     force = a0 dte + a1 w1 q + c_d (a0 w0 q' + a1 w1 q')

@@ -15,8 +15,8 @@ validated and the work they ask for bounded before any work starts, excitation t
 taken only from its own attachments, and every topic must have the layout and, for a finished
 run, the number of points its run_end record states.
 
-Pure library code: reads the log with :mod:`gearbox.io.runlog`, writes nothing but temporary
-copies of attached excitation tables.
+Pure library code: reads the log with :mod:`gearbox.io.run_read` (the layout of
+:mod:`gearbox.io.runlog`), writes nothing but temporary copies of attached excitation tables.
 """
 from __future__ import annotations
 
@@ -30,14 +30,14 @@ import numpy as np
 
 from ..core.errors import LogError, SpecError
 from .description_file import parse_text, text_hash
+from .log_layout import (STATE_ATTACHMENT, STATS_FIELDS, STE_MODES, input_fields, output_fields,
+                         state_fields)
 from .recorder import (DESCRIPTION_ATTACHMENT, TOPIC_INPUTS, TOPIC_OUTPUTS, TOPIC_SOLVER_STATS,
                        TOPIC_SPEED_MAP_ORDER_TRACKS, TOPIC_SPEED_MAP_POINTS, TOPIC_STATE,
                        TOPIC_STEADY_STATE_HARMONICS)
 from .replay_checks import (check_description_files, check_fast_work, check_harmonics, check_inputs,
                             check_solver, check_speeds)
-from .run_read import Run, load_run, logged_tracked_orders
-from .runlog import (STATE_ATTACHMENT, STATS_FIELDS, STE_MODES, input_fields, order_track_fields,
-                     output_fields, state_fields)
+from .run_read import Run, load_run, logged_tracked_orders, order_track_fields
 
 __all__ = ["replay", "replay_run", "ReplayReport", "TopicComparison", "compare_arrays"]
 

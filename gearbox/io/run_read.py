@@ -3,7 +3,7 @@
 :func:`load_run` reads a finished log (:func:`gearbox.io.log_reader.read_log`), checks that this
 gearbox can interpret it (kind, model and solver settings, attached description) and returns
 a :class:`Run`; the layout of each kind of log is described in :mod:`gearbox.io.runlog`, which
-writes them (and re-exports :class:`Run` and :func:`load_run`).
+writes them (:class:`Run` and :func:`load_run` are re-exported by :mod:`gearbox`).
 """
 from __future__ import annotations
 
