@@ -215,3 +215,21 @@ def test_a_logged_map_of_outputs_replays_bit_for_bit(tmp_path):
     assert r.returncode == 0, r.stderr
     r = gearbox("replay", log)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_unloading_of_orders_with_a_common_divisor_samples_one_repetition():
+    """Orders that share a divisor g (mesh orders in base orders) repeat g times over the
+    period: the minimum over n_t / g points of one repetition equals the minimum over the n_t
+    points of the whole period (the same sample phases), computed here without the shortcut."""
+    rng = np.random.default_rng(3)
+    for g, n_orders in ((918, 6), (27, 40), (1, 9)):
+        orders = np.arange(n_orders + 1) * g
+        Y = np.zeros((3, orders.size), dtype=complex)
+        Y[:, 0] = [100.0, -100.0, 5.0]
+        Y[:, 1:] = (rng.normal(size=(3, n_orders)) + 1j * rng.normal(size=(3, n_orders))) * 20
+        W = 100.0
+        n_t = max(256, 16 * int(orders.max()))
+        spec = np.zeros((3, n_t // 2 + 1), dtype=complex)
+        spec[:, orders] = Y
+        y = np.fft.irfft(spec, n=n_t, axis=1) * n_t
+        assert np.allclose(unloading(Y, orders, W), -np.min(y, axis=1), rtol=1e-12)

@@ -443,8 +443,16 @@ def unloading(Y: np.ndarray, orders: np.ndarray, static_load: float) -> np.ndarr
         # the time history on a fine grid by one inverse FFT per output (orders are integers)
         kmax = int(orders[dyn].max())
         n_t = max(256, 16 * kmax)
+        # orders sharing a divisor g repeat g times over the period: one repetition on n_t / g
+        # points holds the same samples (the mesh orders alone: 918 times fewer points)
+        g = int(np.gcd.reduce(orders[dyn].astype(np.int64)))
+        if g > 1 and n_t % g == 0:
+            n_t //= g
+        else:
+            g = 1
+        keep = np.flatnonzero(orders >= 0)
         spec = np.zeros((look.size, n_t // 2 + 1), dtype=complex)
-        spec[:, orders[orders >= 0]] = Y[np.ix_(look, np.flatnonzero(orders >= 0))]
+        spec[:, orders[keep] // g] = Y[np.ix_(look, keep)]
         y = np.fft.irfft(spec, n=n_t, axis=1) * n_t      # c_0 + 2 Re sum c_k e^{i k phi}
         out[look] = -np.min(sgn * y, axis=1)
     return out
