@@ -20,6 +20,8 @@ from .integrators import CollocationMatrices, ModalModel, SubstepMaps, lobatto_n
 from .step_io import GridPoints, StepPoint, StepReport
 from .stepper import Stepper
 
+_new_tuple = tuple.__new__
+
 
 # ---------------------------------------------------------------------------------------------
 # "fast": exponential Lobatto collocation on the low-rank variation
@@ -123,6 +125,8 @@ class ExponentialStepper(Stepper):
         self._seen_h = {}           # (h, ulp(t_end), speed key) -> SubstepMaps, see _matrices
         self._n_sub_of = {}         # (dt, ulp(t_end), speeds) -> sub-steps, see _step_impl
         self._phase_cache = {}      # (2 pi speed, n_sub, h) -> CoefficientTable.phase_factors
+        # (dt, ulp(t1), speeds) -> (kernel, ...) of intervals on the kernel's path, see _step_impl
+        self._hot = {}
         # highest harmonic of the mesh functions [rad of phase per rad of theta]
         self._rate = self.table.max_rate()
         self._lib = lib if self.n_mesh else None        # no mesh: E x + b, numpy is enough
@@ -351,6 +355,17 @@ class ExponentialStepper(Stepper):
         dt = t1 - t0
         # a fixed communication step repeats a few (dt, ulp(t1)) pairs: substeps() once each
         key = (dt, math.ulp(t1), inputs.speed_hz, inputs.speed_hz_end)
+        hot = self._hot.get(key)
+        if hot is not None:
+            # a step, speeds and last bits of t1 seen before (a host stepping at a fixed step and
+            # speed: dt = t1 - t0 comes in a few last-bit variants): the sub-steps, matrices and
+            # node parameters the lines below derived from this key then, in one lookup
+            kernel, theta_period, a, c, hn, n_sub, ns, hs = hot
+            x, vals, ok = kernel.advance(x, theta0 % theta_period, a, c, hn, n_sub, inputs.ste,
+                                         inputs.torque, inputs.ste_mode != "add")
+            if not ok:                       # a singular stage system: the base class fails
+                x = np.full_like(x, np.nan)
+            return _new_tuple(StepReport, (x, n_sub, ns, 0, vals, hs, None))
         n_sub = self._n_sub_of.get(key)
         if n_sub is None:
             n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
@@ -371,10 +386,12 @@ class ExponentialStepper(Stepper):
         if self._lib is not None:
             # the compiled kernel: every sub-step of the interval in one call; node times as
             # the numpy path forms them (maps.h for one or two sub-steps, else hs)
-            x, vals, ok = maps.kernel.advance(x, theta_mod, a, c,
-                                              maps.h if n_sub <= self._DIRECT else hs, n_sub,
-                                              inputs.ste, inputs.torque,
-                                              inputs.ste_mode != "add")
+            hn = maps.h if n_sub <= self._DIRECT else hs
+            if len(self._hot) >= 64:
+                self._hot.clear()
+            self._hot[key] = (maps.kernel, self.table.period_rad, a, c, hn, n_sub, n_sub * s, hs)
+            x, vals, ok = maps.kernel.advance(x, theta_mod, a, c, hn, n_sub, inputs.ste,
+                                              inputs.torque, inputs.ste_mode != "add")
             if not ok:                       # a singular stage system: the base class fails
                 x = np.full_like(x, np.nan)
             return StepReport(x, n_sub, n_sub * s, 0, vals, hs)

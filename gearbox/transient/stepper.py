@@ -60,6 +60,8 @@ from .stepper_state import StepperState
 __all__ = ["Stepper", "StepInputs", "mesh_outputs"]
 
 _new_tuple = tuple.__new__
+_new_object = object.__new__
+_INF = math.inf
 
 
 class Stepper:
@@ -132,7 +134,7 @@ class Stepper:
         self._cd0 = self._cd[0::2].copy()
         self._cd0_float = float(self._cd0[0]) if self._cd0.size else 0.0
         self._end_array = (None, None)    # (mesh_values tuple, the same as an array)
-        self._w_at = (None, None)         # (state x, W2 @ x)
+        self._w_at = (None, None, None)   # (state x, W2 @ x, the same as a list)
         self._checked = (None, None, None)   # (raw inputs, checked copy, fingerprint): _check
         zero_inputs = StepInputs(0.0, frozen(np.zeros(self.n_gears)),
                                  frozen(np.zeros(self.n_mesh)))
@@ -280,24 +282,36 @@ class Stepper:
         if self._status != "ready":
             raise SolverError(f"stepper is in state {self._status!r} ({self._message}); call "
                               f"reset() or set_state() before advancing")
-        inputs = self._check(t_target, inputs)
-        t_target = float(t_target)
         p = self.point
+        held = self._checked
+        # the common case on an FMU's per-step path, checked without a call: a float target
+        # after t (finite, as t is) and the same inputs object with the values checked last time
+        # (see _check); anything else takes the full check
+        if not (type(t_target) is float and p.t < t_target < _INF and inputs is held[0]
+                and input_fingerprint(inputs) == held[2]):
+            inputs = self._check(t_target, inputs)
+            t_target = float(t_target)
+        else:
+            inputs = held[1]
         dt = t_target - p.t
         try:
             report = self._step_impl(p.t, t_target, p.x, p.theta, inputs)
         except SolverError as err:
             self._fail(str(err))
         x = report.x
-        if not math.isfinite(x.sum()):
+        # x . x is finite for a finite x below ~1e154 (one BLAS call, a third of x.sum()); an
+        # overflow of a finite x takes the exact test, and the guard below catches such a state
+        if not math.isfinite(x.dot(x)) and not np.isfinite(x).all():
             self._fail(f"state became non-finite between t = {p.t!r} s and {t_target!r} s")
         if self.n_mesh:
-            # [W q; W q'] once: the divergence guard here, the outputs at this point later
+            # [W q; W q'] once: the divergence guard here, the outputs at this point later (as
+            # a list too: outputs() of one mesh reads Python floats)
             w = self._W2 @ x
-            self._w_at = (x, w)
+            wl = w.tolist()
+            self._w_at = (x, w, wl)
             # the largest |w0 q| with Python floats: a numpy reduction of a few elements costs
             # more than the rest of the guard (x is finite here, so no NaN)
-            if max(map(abs, w[0:2 * self.n_mesh:2].tolist())) > self._max_deflection:
+            if max(map(abs, wl[0:2 * self.n_mesh:2])) > self._max_deflection:
                 defl = np.abs(w[0:2 * self.n_mesh:2])
                 k = int(np.argmax(defl))
                 self._fail(f"solution diverged: mesh {self.mesh_names[k]!r} deflection "
@@ -306,7 +320,9 @@ class Stepper:
                            f"(parametric instability or an excitation beyond the linear model)")
         x.flags.writeable = False
         # theta: exact integral of the linear speed ramp (trapezoid rule is exact for it)
-        theta = p.theta + math.pi * dt * (inputs.speed_hz + inputs.end_speed_hz)
+        end = inputs.speed_hz_end
+        theta = p.theta + math.pi * dt * (inputs.speed_hz
+                                          + (inputs.speed_hz if end is None else end))
         # tuple.__new__ directly: the named tuple's own __new__ is a Python call (FMU hot path)
         self.point = _new_tuple(StepPoint, (t_target, theta, x, inputs, report.mesh_values))
         self.steps += report.steps
@@ -374,14 +390,20 @@ class Stepper:
         if vals is not None and self.n_mesh == 1 and w_at[0] is x:
             # one mesh (the common pair): mesh_outputs' formula on Python floats, the same
             # operations in the same order, so the same bits, without a dozen numpy calls
-            w0, w1, w0d, w1d = w_at[1].tolist()
+            w0, w1, w0d, w1d = w_at[2]
             a0, a1 = vals[0], vals[1]
             e = p.inputs.ste.item() + (vals[3] if p.inputs.ste_mode == "add" else 0.0)
             d = w0 - e
             f = a0 * d + a1 * w1 + self._cd0_float * (a0 * w0d + a1 * w1d)
             dte, force = np.array((d,)), np.array((f,))
             dte.flags.writeable = force.flags.writeable = False
-            return StepOutputs(p.t, p.theta, p.inputs.end_speed_hz, x[:n], x[n:], dte, force)
+            # the frozen dataclass filled without its __init__ (seven object.__setattr__ calls):
+            # the same fields, the same object
+            out = _new_object(StepOutputs)
+            out.__dict__.update(t=p.t, theta=p.theta, speed_hz=p.inputs.end_speed_hz,
+                                displacement=x[:n], velocity=x[n:], transmission_error=dte,
+                                mesh_force=force)
+            return out
         if vals is None:
             vals = self.table.values(p.theta)
         else:
