@@ -92,9 +92,11 @@ class Gearbox(Fmi2Slave):
         self._refused = []          # parameters set after initialisation, reported by do_step
         self._steady_cache = {}
         self._inputs_key = self._inputs_held = None
+        self._sub_key = (None, 0)   # ((step, speed, transient), sub-steps) of the last doStep
+        from gearbox.core.errors import SolverError
+        self._solver_error = SolverError
         self._recorder = None
         self._failures = 0
-        self._out_buffer = None     # float64 array the outputs are written into, then listed
         self._output_index, self._input_index = {}, {}   # value reference -> position
         self._units = {}                                   # variable name -> SI unit
         inputs = iter(range(len(self._torque) + len(self._ste) + 1))
@@ -147,7 +149,9 @@ class Gearbox(Fmi2Slave):
         index = self._input_index
         for vr, value in zip(vrs, values):
             i = index.get(vr)
-            if i is None:
+            if i == 0:                       # the speed, the input a host sets every step
+                self._speed = float(value)
+            elif i is None:
                 super().set_real([vr], [value])
             else:
                 self._set_input(i, value)
@@ -313,6 +317,7 @@ class Gearbox(Fmi2Slave):
                 harmonics=self._harmonic_set() if p["start"] == "steady" else None)
         self._stepper = create_stepper(self._system, p["method"], t0=self._start_time, **options)
         self._harmonic_rate = self._stepper.table.max_rate()
+        self._sub_key = (None, 0)           # sub-steps of the new stepper's options
         self._speed_max = self._speed_limit()
         if abs(self._speed) > self._speed_limit():
             raise SpecError([("speed", f"must be at most {self._speed_limit():.6g} Hz in "
@@ -370,7 +375,7 @@ class Gearbox(Fmi2Slave):
         return False
 
     def _do_step(self, current_time, step_size):
-        from gearbox.core.errors import SolverError
+        SolverError = self._solver_error
         if self._config_error:
             return self._discard(f"the instance is not configured: {self._config_error}")
         if not self._initialized or self._stepper is None:
@@ -390,7 +395,13 @@ class Gearbox(Fmi2Slave):
                                                         + sum(self._ste)) else "")
         if bad:
             return self._discard(f"non-finite inputs at t = {current_time!r} s: {bad}")
-        n_sub = self._substeps(step_size, self._speed) if p_transient(self._params) else 1
+        transient = self._params["mode"] == "transient"
+        sub_key = (step_size, self._speed, transient)
+        if sub_key == self._sub_key[0]:      # the same step and speed as last time (usual)
+            n_sub = self._sub_key[1]
+        else:
+            n_sub = self._substeps(step_size, self._speed) if transient else 1
+            self._sub_key = (sub_key, n_sub)
         if n_sub > MAX_SUBSTEPS:
             return self._discard(f"a step of {step_size!r} s at speed {self._speed!r} Hz needs "
                                  f"{n_sub:.3g} sub-steps, more than the budget of {MAX_SUBSTEPS}; "
@@ -398,7 +409,7 @@ class Gearbox(Fmi2Slave):
         t1 = current_time + step_size
         wall = time.perf_counter()
         try:
-            if self._params["mode"] == "transient":
+            if transient:
                 st.advance(t1, self._inputs())
             else:
                 # theta: the exact integral of the held speed, as the stepper would compute it
@@ -464,18 +475,21 @@ class Gearbox(Fmi2Slave):
     def _update_outputs(self):
         # order of fmu_variables.output_names: theta, q, q', then (dte, force) of each mesh;
         # q and q' of the gears only: a Craig-Bampton system's shaft modal coordinates follow
-        # the gear DOFs (checked in _configure) and stay internal state
+        # the gear DOFs (checked in _configure) and stay internal state. Built as a list from
+        # the arrays' own floats (tolist: the same values as the arrays hold)
         o = self._stepper.outputs()
-        buf, n = self._out_buffer, 6 * len(self._gears)
-        if buf is None or buf.size != 1 + 2 * n + 2 * o.mesh_force.size:
-            import numpy as np
-            buf = self._out_buffer = np.empty(1 + 2 * n + 2 * o.mesh_force.size)
-        buf[0] = o.theta
-        buf[1:n + 1] = o.displacement[:n]
-        buf[n + 1:2 * n + 1] = o.velocity[:n]
-        buf[2 * n + 1::2] = o.transmission_error
-        buf[2 * n + 2::2] = o.mesh_force
-        self._out = buf.tolist()
+        n = 6 * len(self._gears)
+        out = [o.theta]
+        out += o.displacement[:n].tolist()
+        out += o.velocity[:n].tolist()
+        dte, force = o.transmission_error, o.mesh_force
+        if dte.size == 1:
+            out.append(dte.item())
+            out.append(force.item())
+        else:
+            for pair in zip(dte.tolist(), force.tolist()):
+                out += pair
+        self._out = out
 
     # -- state --------------------------------------------------------------------------------
     def _get_fmu_state(self):
@@ -578,7 +592,8 @@ class Gearbox(Fmi2Slave):
             pass
 
     def _log_step(self, wall):
-        self._recorder.record(self._stepper.inputs, self._stepper, wall_time_s=wall)
+        st = self._stepper
+        self._recorder.record(st.point.inputs, st, None, wall)
 
     def _close_log(self):
         recorder, self._recorder = self._recorder, None
