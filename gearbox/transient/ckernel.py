@@ -38,6 +38,7 @@ ENV_KERNEL = "GEARBOX_KERNEL"    # "c" or "numpy": what the stepper option kerne
 FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-shared", "-fPIC"]
 
 _loaded: dict = {}               # compiler -> (library or None, reason)
+_frombuffer = np.frombuffer      # bound once: the one-interval call is on the FMU hot path
 
 
 def cache_folders() -> list[Path]:
@@ -250,7 +251,8 @@ class KernelModel:
             self._held = (ste, torque)
         io[i:j] = x
         ok = self._step(self.ptr, self._io_ptr)
-        return io[i:j].copy(), tuple(io[j:].tolist()), ok == 1
+        # the new x read-only from its bytes (cheaper than a copy made read-only afterwards)
+        return _frombuffer(io[i:j].tobytes()), tuple(io[j:].tolist()), ok == 1
 
     def advance_many(self, x, theta0, a, c, hn, n_sub, ste, torque, mode):
         """Many intervals in one call (arrays of length k; ste (k, n_mesh), torque (k, g)).

@@ -306,7 +306,9 @@ class Stepper:
         if self.n_mesh:
             # [W q; W q'] once: the divergence guard here, the outputs at this point later (as
             # a list too: outputs() of one mesh reads Python floats)
-            w = self._W2 @ x
+            # ndarray.dot: the same gemv as the @ operator (the same bits as outputs_of's
+            # stacked product, tests/test_stepper_kernel.py), at half its dispatch cost
+            w = self._W2.dot(x)
             wl = w.tolist()
             self._w_at = (x, w, wl)
             # the largest |w0 q| with Python floats: a numpy reduction of a few elements costs
@@ -318,7 +320,8 @@ class Stepper:
                            f"|w0 q| = {defl[k]:.3e} m exceeds max_mesh_deflection = "
                            f"{self.options['max_mesh_deflection']:.3e} m at t = {t_target!r} s "
                            f"(parametric instability or an excitation beyond the linear model)")
-        x.flags.writeable = False
+        if x.flags.writeable:                # the kernel's x is read-only already
+            x.flags.writeable = False
         # theta: exact integral of the linear speed ramp (trapezoid rule is exact for it)
         end = inputs.speed_hz_end
         theta = p.theta + math.pi * dt * (inputs.speed_hz
@@ -411,7 +414,7 @@ class Stepper:
             if held[0] is not vals:
                 held = self._end_array = (vals, np.array(vals, dtype=float).reshape(self.n_mesh, -1))
             vals = held[1]
-        w = w_at[1] if w_at[0] is x else self._W2 @ x
+        w = w_at[1] if w_at[0] is x else self._W2.dot(x)
         dte, force = mesh_outputs(w, vals, p.inputs.ste, p.inputs.ste_mode == "add", self._cd0)
         dte.flags.writeable = force.flags.writeable = False
         # x is read-only and never changed in place, so its views are safe to hand out
@@ -439,7 +442,7 @@ class Stepper:
         # the same floats; fromiter reads the tuples ~1.3 x faster than np.array
         vals = np.fromiter(itertools.chain.from_iterable(mesh_values), float).reshape(
             k, self.n_mesh, -1)
-        # one gemv per point, as W2 @ x in outputs(): a matrix-matrix product rounds otherwise
+        # one gemv per point, as W2.dot(x) in advance(): a matrix-matrix product rounds otherwise
         w = np.matmul(self._W2, x[:, :, None])[:, :, 0]
         first = held[0]
         if all(h is first for h in held):
