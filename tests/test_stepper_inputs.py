@@ -48,7 +48,7 @@ def test_per_call_shortcuts_give_the_full_paths_bits(kernel):
     """A host's usual call (a float target, the same inputs object, a fixed step and speed)
     skips the input check and the interval set-up it did before; a stepper made to take the
     full path every step (a fresh inputs object, a numpy target, its per-interval memo
-    emptied) must give the same states and outputs, bit for bit, over steps whose dt comes in
+    emptied, the kernel's buffer written afresh) must give the same states and outputs, bit for bit, over steps whose dt comes in
     several last-bit variants, a speed change and a step-size change."""
     system = gear_pair(damping=1e-4)
     a = create_stepper(system, "fast", kernel=kernel)
@@ -63,6 +63,9 @@ def test_per_call_shortcuts_give_the_full_paths_bits(kernel):
         t_next = t + dt
         a.advance(t_next, held[speed])
         b._hot.clear()                              # no memo of earlier intervals
+        for maps in b._cache.values():              # the kernel's buffer written afresh
+            if getattr(maps, "kernel", None) is not None:
+                maps.kernel._last_x = None
         b.advance(np.float64(t_next), StepInputs(speed, torque=np.array([0.5, -0.5]),
                                                  ste=np.array([1e-7])))
         oa, ob = a.outputs(), b.outputs()

@@ -231,6 +231,7 @@ class KernelModel:
         self._step = lib.gbx_step
         self._io_ptr = ctypes.addressof(self._cio)
         self._held = (None, None)      # the (ste, torque) arrays in the buffer
+        self._last_x = None            # the state the last call left in the buffer
 
     def advance(self, x, theta0, a, c, hn, n_sub, ste, torque, mode) -> tuple:
         """One interval of ``n_sub`` sub-steps from x; (new x, mesh functions at the last node
@@ -249,10 +250,14 @@ class KernelModel:
             io[6:6 + self.n_mesh] = ste
             io[6 + self.n_mesh:i] = torque
             self._held = (ste, torque)
-        io[i:j] = x
+        if x is not self._last_x:
+            io[i:j] = x
         ok = self._step(self.ptr, self._io_ptr)
-        # the new x read-only from its bytes (cheaper than a copy made read-only afterwards)
-        return _frombuffer(io[i:j].tobytes()), tuple(io[j:].tolist()), ok == 1
+        # the new x read-only from its bytes (cheaper than a copy made read-only afterwards),
+        # and immutable: bytes cannot be written, so while the next call starts from it, the
+        # buffer (written by this call only) holds it already
+        x = self._last_x = _frombuffer(io[i:j].tobytes())
+        return x, tuple(io[j:].tolist()), ok == 1
 
     def advance_many(self, x, theta0, a, c, hn, n_sub, ste, torque, mode):
         """Many intervals in one call (arrays of length k; ste (k, n_mesh), torque (k, g)).

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import struct
 
 import numpy as np
 
@@ -61,6 +62,8 @@ __all__ = ["Stepper", "StepInputs", "mesh_outputs"]
 
 _new_tuple = tuple.__new__
 _new_object = object.__new__
+_frombuffer = np.frombuffer
+_pack_double = struct.Struct("d").pack   # native float64, as numpy stores it
 _INF = math.inf
 
 
@@ -398,8 +401,9 @@ class Stepper:
             e = p.inputs.ste.item() + (vals[3] if p.inputs.ste_mode == "add" else 0.0)
             d = w0 - e
             f = a0 * d + a1 * w1 + self._cd0_float * (a0 * w0d + a1 * w1d)
-            dte, force = np.array((d,)), np.array((f,))
-            dte.flags.writeable = force.flags.writeable = False
+            # read-only arrays of one float from their bytes (a third of the cost of an array
+            # made read-only afterwards; bytes cannot be written)
+            dte, force = _frombuffer(_pack_double(d)), _frombuffer(_pack_double(f))
             # the frozen dataclass filled without its __init__ (seven object.__setattr__ calls):
             # the same fields, the same object
             out = _new_object(StepOutputs)
