@@ -387,9 +387,10 @@ class Gearbox(Fmi2Slave):
         if not (math.isfinite(step_size) and step_size > 0):
             return self._discard(f"step size must be a finite number > 0 [s], got {step_size!r}")
         st = self._stepper
-        if not math.isfinite(current_time) or abs(current_time - st.t) > 1e-9 * max(1.0, abs(st.t)):
+        t = st.point.t
+        if not math.isfinite(current_time) or abs(current_time - t) > 1e-9 * max(1.0, abs(t)):
             return self._discard(f"communication time t = {current_time!r} s differs from the "
-                                 f"FMU's time {st.t!r} s (restore a state to step from elsewhere)")
+                                 f"FMU's time {t!r} s (restore a state to step from elsewhere)")
         # one sum is finite for finite inputs (or overflows to inf: then the detailed check)
         bad = (self._bad_inputs() if not math.isfinite(self._speed + sum(self._torque)
                                                         + sum(self._ste)) else "")
@@ -407,7 +408,9 @@ class Gearbox(Fmi2Slave):
                                  f"{n_sub:.3g} sub-steps, more than the budget of {MAX_SUBSTEPS}; "
                                  f"step at most {step_size * MAX_SUBSTEPS / n_sub:.3g} s")
         t1 = current_time + step_size
-        wall = time.perf_counter()
+        recorder = self._recorder
+        if recorder is not None:
+            wall = time.perf_counter()
         try:
             if transient:
                 st.advance(t1, self._inputs())
@@ -418,7 +421,7 @@ class Gearbox(Fmi2Slave):
         except SolverError as exc:
             return self._discard(f"solver failed at t = {current_time!r} s: {exc}")
         self._update_outputs()
-        if self._recorder is not None:
+        if recorder is not None:
             self._log_step(time.perf_counter() - wall)
         return True
 

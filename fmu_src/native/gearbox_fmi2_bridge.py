@@ -204,7 +204,8 @@ class Instance:
                     self._log(DISCARD, f"{call}: the step from {t!r} s was not completed")
                 return self._done(DISCARD)
             self.time = t + h
-            return self._done(OK)
+            # _done(OK) inlined (the per-step path): the slave exists here
+            return PENDING if self.queue or self.slave.log_queue else OK
         except BaseException as exc:  # noqa: BLE001
             return self._fail(call, exc)
 
@@ -280,7 +281,8 @@ class Instance:
             if len(values) != len(vrs):
                 return [self._refuse(call, f"the slave returned {len(values)} values for "
                                            f"{len(vrs)} value references")]
-            return [self._done(OK), *values]
+            # _done(OK) inlined (the per-step path): the slave exists here
+            return [PENDING if self.queue or self.slave.log_queue else OK, *values]
         except BaseException as exc:  # noqa: BLE001
             return [self._fail(call, exc)]
 
@@ -354,7 +356,8 @@ class Instance:
             if bad:
                 return self._refuse(call, "; ".join(bad) + "; nothing was set")
             method(vrs, values)
-            return self._done(OK)
+            # _done(OK) inlined (the per-step path): the slave exists here
+            return PENDING if self.queue or self.slave.log_queue else OK
         except BaseException as exc:  # noqa: BLE001
             return self._fail(call, exc)
 
