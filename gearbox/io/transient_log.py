@@ -370,11 +370,16 @@ class TransientLog:
         block[:, 3:3 + n] = x[:, :n]
         if nm:
             dte, force = block[:, 3 + n::2], block[:, 4 + n::2]
-            derived = [i for i, m in enumerate(cols[5]) if m is not None]
+            mesh = cols[5]
+            if None not in mesh:             # every point derived (the usual block)
+                derived = range(k)
+                dte[:], force[:] = self._points.mesh_outputs(x, mesh, cols[7])
+            else:
+                derived = [i for i, m in enumerate(mesh) if m is not None]
+                if derived:
+                    dte[derived], force[derived] = self._points.mesh_outputs(
+                        x[derived], [mesh[i] for i in derived], [cols[7][i] for i in derived])
             if derived:
-                rows = derived if len(derived) < k else slice(None)
-                dte[rows], force[rows] = self._points.mesh_outputs(
-                    x[rows], [cols[5][i] for i in derived], [cols[7][i] for i in derived])
                 self.derived_points += len(derived)
                 if stepper is not None and cols[5][-1] is not None:
                     self._check_last(stepper, dte[-1], force[-1])
@@ -394,9 +399,13 @@ class TransientLog:
         interval = block[:, 4]
         interval[0] = now[0] - self._wall_last
         np.subtract(now[1:], now[:-1], out=interval[1:])
-        for i, given in enumerate(cols[12]):
-            if given is not None:
-                interval[i] = given
+        given = cols[12]
+        if None not in given:                # every wall time given (the FMU's points)
+            interval[:] = given
+        else:
+            for i, g in enumerate(given):
+                if g is not None:
+                    interval[i] = g
         np.subtract(now, self._wall_start, out=block[:, 5])
         self._wall_last = cols[11][-1]
         self._stats.write_many(times, block)
