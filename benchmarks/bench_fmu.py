@@ -6,6 +6,7 @@ side by side in one run:
 
 - stepper: ``Stepper.advance`` + ``outputs()`` in a Python loop (the baseline);
 - slave: the FMU's slave class in-process, ``do_step`` + ``get_real`` of every output;
+- slave, logged: the same with ``log_path`` set (every step recorded to an MCAP file);
 - fmpy: the built FMU through fmpy's ``FMU2Slave`` in a child process, ``setReal(speed)`` +
   ``doStep`` + ``getReal`` of every output (what a Python co-simulation host pays);
 - C host: the same calls from tests/c_host/fmi2_host.c (compiled here), a process without
@@ -103,13 +104,15 @@ def bench_stepper(case, n, warmup, repeats):
             stepper.steps / k)
 
 
-def bench_slave(case, n, resources, warmup, repeats):
+def bench_slave(case, n, resources, warmup, repeats, log_path=None):
     spec = importlib.util.spec_from_file_location("gearbox_fmu_slave", GEARBOX_FMU_SCRIPT)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     slave = module.Gearbox(instance_name="bench", resources=str(resources))
     vr = {v.name: v.value_reference for v in slave.vars.values()}
     slave.set_string([vr["case"]], [case])
+    if log_path is not None:
+        slave.set_string([vr["log_path"]], [str(log_path)])
     slave.set_real([vr["damping"], vr["speed"]], [DAMPING, SPEED])
     slave.setup_experiment(0.0)
     slave.enter_initialization_mode()
@@ -125,6 +128,7 @@ def bench_slave(case, n, resources, warmup, repeats):
             values = slave.get_real(out_vrs)
             k += 1
         walls.append(time.perf_counter() - wall)
+    slave.terminate()                        # finishes the log, if any
     return min(walls[1:]), np.array(values)
 
 
@@ -214,6 +218,9 @@ def main(argv=None) -> int:
                 os.environ["GEARBOX_KERNEL"] = kernel
                 t_step, ref, substeps = bench_stepper(case, n, w, r)
                 t_slave, slave_out = bench_slave(case, n, resources, w, r)
+                t_logged, logged_out = bench_slave(case, n, resources, w, r,
+                                                   Path(work) / f"run_{case}_{kernel}.mcap")
+                assert np.array_equal(ref, logged_out), "logged slave differs from the stepper"
                 t_fmpy, fmpy_out = bench_fmpy(case, n, fmu, work, w, r)
                 t_c, c_out = bench_c_host(case, n, fmu, work, w, r)
                 # every path runs the same code: identical outputs before any time counts
@@ -221,6 +228,7 @@ def main(argv=None) -> int:
                 assert np.array_equal(ref, fmpy_out), "fmpy-hosted FMU differs from the stepper"
                 assert np.array_equal(ref, c_out), "C-hosted FMU differs from the stepper"
                 rows = [("stepper (baseline)", t_step), ("slave in-process", t_slave),
+                        ("slave, logged to MCAP", t_logged),
                         ("FMU through fmpy", t_fmpy), ("FMU in the C host", t_c)]
                 if kernel == "c":
                     t_old, old_out = bench_fmpy(case, n, old, work, w, r)
@@ -234,6 +242,7 @@ def main(argv=None) -> int:
                                  f"factor {n * STEP / wall:6.2f}   x{wall / t_step:5.2f} of the "
                                  "stepper")
                 lines.append(f"  per-step overhead: slave {(t_slave - t_step) / n * 1e6:6.1f} us, "
+                             f"its MCAP log {(t_logged - t_slave) / n * 1e6:6.1f} us, "
                              f"fmpy host {(t_fmpy - t_step) / n * 1e6:6.1f} us, C host "
                              f"{(t_c - t_step) / n * 1e6:6.1f} us")
                 if kernel == "c":
