@@ -48,8 +48,9 @@ def test_per_call_shortcuts_give_the_full_paths_bits(kernel):
     """A host's usual call (a float target, the same inputs object, a fixed step and speed)
     skips the input check and the interval set-up it did before; a stepper made to take the
     full path every step (a fresh inputs object, a numpy target, its per-interval memo
-    emptied, the kernel's buffer written afresh) must give the same states and outputs, bit for bit, over steps whose dt comes in
-    several last-bit variants, a speed change and a step-size change."""
+    emptied, the kernel's buffer written afresh) must give the same states and outputs, bit
+    for bit, over steps whose dt comes in several last-bit variants, a speed change and a
+    step-size change."""
     system = gear_pair(damping=1e-4)
     a = create_stepper(system, "fast", kernel=kernel)
     b = create_stepper(system, "fast", kernel=kernel)
