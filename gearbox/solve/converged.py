@@ -147,8 +147,13 @@ def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep
     pending = np.arange(n_s)
     sets = family.sets
     hs_prev = sets[0].two_sided()
+    # each set's GMRES starts from the previous set's mesh deflections at the same speeds (the
+    # sets are nested and their responses differ by about the tolerance, so a few decades of
+    # the residual are there from the start); the result is the same to the solver tolerance
+    reduced: dict = {}
     q_prev = hb.response_coefficients(prep, system.period_revs, speeds, sets[0], dof_indices,
-                                      tolerance=tolerance_solver, statistics=statistics)
+                                      tolerance=tolerance_solver, statistics=statistics,
+                                      reduced=reduced)
     for j in range(1, len(sets)):
         if pending.size == 0:
             break
@@ -158,7 +163,7 @@ def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep
         else:
             q = hb.response_coefficients(prep, system.period_revs, speeds[pending], sets[j],
                                          dof_indices, tolerance=tolerance_solver,
-                                         statistics=statistics)
+                                         statistics=statistics, reduced=reduced)
         diff, r = _difference(q_prev, hs_prev, q, hs)
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = np.where(r > 0, diff / np.where(r > 0, r, 1.0), np.where(diff > 0, np.inf, 0.0))
@@ -170,6 +175,8 @@ def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep
             coefficients.update(zip(pending.tolist(), q))
         ok = e <= family.tolerance
         pending, q_prev, hs_prev = pending[~ok], q[~ok], hs
+        if reduced.get("z") is not None:
+            reduced["z"] = reduced["z"][~ok]
         if progress is not None:
             progress(int(ok.sum()) if pending.size and j < len(sets) - 1 else int(ok.size))
     return rms, set_index, estimate, estimate <= family.tolerance

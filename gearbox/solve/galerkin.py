@@ -300,7 +300,7 @@ def sparse_toeplitz(prep: Prepared, ks: np.ndarray):
 
 def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndarray,
                   F_hs: np.ndarray, tolerance: float | None = None,
-                  statistics: dict | None = None) -> np.ndarray:
+                  statistics: dict | None = None, reduced: dict | None = None) -> np.ndarray:
     """Elastic response C_out eta_k for every two-sided order, shape (S, o, n_hs).
 
     F_hs (n_dof, n_hs) are the force coefficients; w0 (S,) base angular frequencies [rad/s].
@@ -311,6 +311,13 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     :func:`preconditioner_gcd` are solved by GMRES preconditioned with those sub-classes' exact
     blocks, to a relative residual ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds
     that do not get there are solved by LU. ``statistics`` (a dict) receives the counts.
+
+    ``reduced`` (a dict), when given, receives the mesh deflections z of this solve as
+    ``orders`` (sorted two-sided orders of the coupled classes solved, conjugate classes left
+    out) and ``z`` (S, n_orders, r) (r: the mesh rows :func:`forced_part` keeps).
+    When it already holds such a solve for the same speeds (a smaller harmonic set, see
+    :func:`gearbox.solve.converged.converged_rms`), GMRES starts from it (orders it lacks start
+    at 0): the same solution to the tolerance, reached in fewer steps. LU ignores it.
     """
     w0 = np.asarray(w0, dtype=float)
     S, o = w0.size, C_out.shape[0]
@@ -318,6 +325,9 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     f_eta_all = (prep.elastic.T @ F_hs).T                             # (n_hs, n_e)
     prep = forced_part(prep, f_eta_all)
     r = prep.rank
+    start = reduced if reduced and reduced.get("z") is not None and \
+        reduced["z"].shape[0] == S and reduced["z"].shape[2] == r else None
+    solved_orders, solved_z = [], []
     index = {int(k): i for i, k in enumerate(hs)}
     groups: dict = {}
     for idx in classes(prep, hs):
@@ -347,11 +357,15 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
         chunk = max(1, _MEMORY_ELEMENTS // max(1, per_speed))
         if not iterative and not prep.speed_dependent:
             chunk = max(1, min(chunk, _CACHE_ELEMENTS // max(1, idx.size * prep.n_elastic * 2)))
+        z_all = np.zeros((S, idx.size, r), dtype=complex) if reduced is not None and coupled \
+            else None
+        guess = _guess(start, ks) if iterative and coupled else None
         for s0 in range(0, S, chunk):
             w = w0[s0:s0 + chunk]
             R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out, w, ks)
             if coupled and iterative:
-                z = _iterative(prep, ks, A0, R, P, w, float(tolerance), statistics)
+                z = _iterative(prep, ks, A0, R, P, w, float(tolerance), statistics,
+                               None if guess is None else guess[s0:s0 + chunk])
                 g = _apply_sparse(prep, ks, A0, w, z)
                 vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             elif coupled:
@@ -373,10 +387,36 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
                 vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             else:
                 vals = Yf
+            if z_all is not None:
+                z_all[s0:s0 + chunk] = z.reshape(w.size, idx.size, r)
             block = vals.transpose(0, 3, 1, 2).reshape(w.size, o, -1)    # (s, o, n c)
             out[s0:s0 + chunk, :, flat] = block
             out[s0:s0 + chunk, :, conj_flat] = np.conj(block)
+        if z_all is not None:
+            solved_orders.append(ks.ravel())
+            solved_z.append(z_all)
+    if reduced is not None:
+        orders = np.concatenate(solved_orders) if solved_orders else np.zeros(0, dtype=np.int64)
+        z = np.concatenate(solved_z, axis=1) if solved_z else np.zeros((S, 0, r), dtype=complex)
+        order = np.argsort(orders)
+        reduced.update(orders=orders[order], z=z[:, order])
     return out
+
+
+def _guess(start, ks):
+    """Initial z (S, n_cls, c, r) for the classes ks (n_cls, c) from a solve of a smaller set
+    (``reduced`` of :func:`solve_reduced`); None without one."""
+    if start is None or start["orders"].size == 0:
+        return None
+    known = start["orders"]
+    pos = np.minimum(np.searchsorted(known, ks), known.size - 1)
+    have = known[pos] == ks                                          # (n_cls, c)
+    if not have.any():
+        return None
+    S, r = start["z"].shape[0], start["z"].shape[2]
+    g = np.zeros((S,) + ks.shape + (r,), dtype=complex)
+    g[:, have] = start["z"][:, pos[have]]
+    return g
 
 
 def _splits(prep: Prepared, ks: np.ndarray, N: int) -> bool:
@@ -396,12 +436,13 @@ def _apply_sparse(prep, ks, A0, w, z):
     return y
 
 
-def _iterative(prep, ks, A0, R, P, w, tolerance, statistics):
+def _iterative(prep, ks, A0, R, P, w, tolerance, statistics, guess=None):
     """GMRES on G z = P, G = I + R dS (I + i w l D), one class at a time, speeds batched.
 
     dS is the sparse Toeplitz matrix A0 of :func:`sparse_toeplitz`. Preconditioner: the exact G
     restricted to couplings k - l = 0 mod g_p (block diagonal after sorting the class by
-    k mod g_p; each block inverted per speed, blocks of equal size batched). Returns
+    k mod g_p; each block inverted per speed, blocks of equal size batched). ``guess``
+    (s, n, c, r), optional: GMRES's initial z. Returns
     z (s, n, c, r).
     """
     s_, n, c, r = P.shape
@@ -456,7 +497,8 @@ def _iterative(prep, ks, A0, R, P, w, tolerance, statistics):
 
         b = P[:, m].reshape(s_, N)
         with np.errstate(all="ignore"):
-            x, rel, its = gmres_batched(operator, preconditioner, b, tolerance=tolerance)
+            x, rel, its = gmres_batched(operator, preconditioner, b, tolerance=tolerance,
+                                        x0=None if guess is None else guess[:, m].reshape(s_, N))
         bad = np.nonzero(~(rel <= tolerance))[0]                     # NaN included
         for j in bad:                                                 # LU where GMRES failed
             Ad = A.toarray() * (1.0 + 1j * w[j] * lD)[None, :]

@@ -322,7 +322,8 @@ def _tolerance(tolerance):
 
 def response_coefficients(prep: Prepared, period_revs: int, speeds_hz: np.ndarray,
                           harmonics, dof_indices, *, tolerance: float | None = SPEED_MAP_TOLERANCE,
-                          statistics: dict | None = None) -> np.ndarray:
+                          statistics: dict | None = None, reduced: dict | None = None
+                          ) -> np.ndarray:
     """Two-sided coefficients q_k of some DOFs at many speeds, one harmonic set (eq. 31).
 
     Parameters
@@ -336,6 +337,9 @@ def response_coefficients(prep: Prepared, period_revs: int, speeds_hz: np.ndarra
     dof_indices : sequence of int
     tolerance : float or None
         As in :func:`response_rms`.
+    reduced : dict, optional
+        Receives the mesh deflections of the solve, and starts GMRES from those it holds
+        (:func:`gearbox.solve.galerkin.solve_reduced`).
 
     Returns
     -------
@@ -348,7 +352,8 @@ def response_coefficients(prep: Prepared, period_revs: int, speeds_hz: np.ndarra
     idx = np.asarray(list(dof_indices), dtype=np.int64)
     F_hs = force_matrix(prep, hs)
     w0 = 2.0 * np.pi * np.asarray(speeds_hz, dtype=float) / period_revs
-    q = solve_reduced(prep, hs, w0, prep.elastic[idx], F_hs, _tolerance(tolerance), statistics)
+    q = solve_reduced(prep, hs, w0, prep.elastic[idx], F_hs, _tolerance(tolerance), statistics,
+                      reduced)
     return q + np.einsum("dr,srk->sdk", prep.rigid[idx], rigid_coordinates(prep, hs, w0, F_hs))
 
 

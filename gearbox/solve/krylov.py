@@ -15,7 +15,8 @@ import numpy as np
 
 
 def gmres_batched(apply_operator: Callable, apply_preconditioner: Callable, b: np.ndarray, *,
-                  tolerance: float, max_iterations: int = 60, restarts: int = 3):
+                  tolerance: float, max_iterations: int = 60, restarts: int = 3,
+                  x0: np.ndarray | None = None):
     """Solve A_s x_s = b_s for every s with GMRES(max_iterations), preconditioner M_s ~ A_s.
 
     Parameters
@@ -30,6 +31,10 @@ def gmres_batched(apply_operator: Callable, apply_preconditioner: Callable, b: n
         Krylov dimension per cycle.
     restarts : int
         Further cycles started from the current residual for systems not yet converged.
+    x0 : ndarray (S, N), optional
+        Initial guesses (default 0). The tolerance stays relative to ||b||, so a guess close to
+        the solution needs fewer steps (none when it already meets the tolerance); the result
+        is the same to the tolerance.
 
     Returns
     -------
@@ -37,7 +42,7 @@ def gmres_batched(apply_operator: Callable, apply_preconditioner: Callable, b: n
     relative_residual : ndarray (S,)
         ||b - A x|| / ||b||, recomputed from x (0 where b = 0; NaN after a breakdown).
     iterations : ndarray of int (S,)
-        Operator applications used per system.
+        Krylov steps (preconditioned operator applications) used per system.
     """
     S, N = b.shape
     x = np.zeros_like(b)
@@ -46,6 +51,12 @@ def gmres_batched(apply_operator: Callable, apply_preconditioner: Callable, b: n
     rel = np.zeros(S)
     active = np.nonzero(bnorm > 0)[0]
     r = b[active]
+    if x0 is not None and active.size:
+        x[active] = x0[active]
+        r = b[active] - apply_operator(x[active], active)
+        rel[active] = np.linalg.norm(r, axis=1) / bnorm[active]
+        keep = ~(rel[active] <= tolerance)
+        active, r = active[keep], r[keep]
     for _ in range(1 + int(restarts)):
         if active.size == 0:
             break

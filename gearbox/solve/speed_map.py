@@ -327,18 +327,20 @@ def _converged_map(system, speeds, family, dofs, *, model, stability, progress, 
                                                  coefficients=part)
         coefficients.update((float(speeds[js[p]]), q[0]) for p, q in part.items())
     chosen = {float(f): family.sets[int(k)] for f, k in zip(speeds, index)}
-    # one DOF solved alone by direct solves: the map's solve of that output would repeat the
-    # very same operations (bit for bit), so its accepted coefficients are taken instead; with
-    # iterative solves the map solves again (its solver statistics count them)
-    known = (idx[0], coefficients) if len(idx) == 1 and not stats.get("iterative_solves") \
-        else None
+    # one DOF solved alone: the map's solve of that output would repeat the solve of its
+    # accepted set (bit for bit with direct solves; with GMRES the same to its tolerance), so
+    # the accepted coefficients are taken instead
+    known = (idx[0], coefficients) if len(idx) == 1 else None
     result = speed_map_of_system(system, speeds, lambda f: chosen[float(f)], dofs, model=model,
                                  stability=stability, progress=tick, chunk=chunk, tx=tx,
                                  tracked=tracked, prepared=prep, known=known)
     accuracy = {"tolerance": family.tolerance, "estimate_factor": ESTIMATE_FACTOR,
                 "unconverged": int(np.sum(~(est <= family.tolerance))),
                 "max_estimate": float(np.max(est)), "labels": list(family.labels)}
-    return replace(result, error_estimate=est, accuracy=accuracy)
+    # the solver statistics count every solve behind the map: choosing the sets and mapping
+    solver = dict(result.solver)
+    _merge_statistics(solver, stats)
+    return replace(result, error_estimate=est, accuracy=accuracy, solver=solver)
 
 
 def _merge_statistics(total: dict, stats: dict) -> None:
