@@ -458,7 +458,9 @@ def _iterative(prep, ks, A0, R, P, w, tolerance, statistics, guess=None):
         for kk in np.unique(key):
             pos = np.nonzero(key == kk)[0]
             by_size.setdefault(pos.size, []).append(pos)
-        blocks = []                                                   # (positions, inverses)
+        # unknowns reordered block by block (blocks of a size together), so that each block is
+        # a contiguous slice: the preconditioner then reshapes instead of gathering/scattering
+        blocks, order, off = [], [], 0                                # (start, n_b, q, inverses)
         for size, group in by_size.items():
             pos = np.array(group)                                     # (n_b, size)
             sub = (pos[..., None] * r + np.arange(r)).reshape(pos.shape[0], size * r)
@@ -476,29 +478,46 @@ def _iterative(prep, ks, A0, R, P, w, tolerance, statistics, guess=None):
                     inv = np.linalg.inv(Gb)
                 except np.linalg.LinAlgError:         # a singular block: LU for every speed
                     inv = np.full_like(Gb, np.nan)
-            blocks.append((sub, inv))
+            blocks.append((off, pos.shape[0], q, inv))
+            order.append(pos.ravel())
+            off += sub.size
+        order = np.concatenate(order)                                 # class positions
+        perm = (order[:, None] * r + np.arange(r)).ravel()            # unknowns, r innermost
+        Ap = A[perm][:, perm]
+        Ep = (1.0 + 1j * w[:, None] * lD[perm])                       # (s, N) diag(I + i w l D)
+        Rp = Rm[:, order].reshape(s_, N) if r == 1 else Rm[:, order]  # one row: a scalar per k
+        chosen = {}                   # per-speed factors of the active speeds, by active set
 
-        def operator(x, act):
-            y = (A @ (x * (1.0 + 1j * w[act, None] * lD)).T).T
-            return x + (Rm[act] @ y.reshape(-1, c, r, 1)).reshape(-1, N)
-
-        chosen = {}                   # the block inverses of the active speeds, by active set
-
-        def preconditioner(x, act):
+        def gathered(act):
             key = act.tobytes()
             if key not in chosen:     # a GMRES cycle keeps its active set: gathered once
                 chosen.clear()
                 full = act.size == s_
-                chosen[key] = [(sub, inv if full else inv[act]) for sub, inv in blocks]
+                chosen[key] = (Ep if full else Ep[act], Rp if full else Rp[act],
+                               [(o, nb, q, inv if full else inv[act]) for o, nb, q, inv in blocks])
+            return chosen[key]
+
+        def operator(x, act):
+            E, Rs, _ = gathered(act)
+            y = (Ap @ (x * E).T).T
+            if r == 1:
+                return x + Rs * y
+            return x + (Rs @ y.reshape(-1, c, r, 1)).reshape(-1, N)
+
+        def preconditioner(x, act):
             y = np.empty_like(x)
-            for sub, inv in chosen[key]:
-                y[:, sub] = (inv @ x[:, sub][..., None])[..., 0]
+            for o, nb, q, inv in gathered(act)[2]:
+                seg = x[:, o:o + nb * q].reshape(-1, nb, q, 1)
+                y[:, o:o + nb * q] = (inv @ seg).reshape(-1, nb * q)
             return y
 
         b = P[:, m].reshape(s_, N)
         with np.errstate(all="ignore"):
-            x, rel, its = gmres_batched(operator, preconditioner, b, tolerance=tolerance,
-                                        x0=None if guess is None else guess[:, m].reshape(s_, N))
+            xp, rel, its = gmres_batched(operator, preconditioner, b[:, perm],
+                                         tolerance=tolerance, x0=None if guess is None else
+                                         guess[:, m].reshape(s_, N)[:, perm])
+        x = np.empty_like(xp)
+        x[:, perm] = xp
         bad = np.nonzero(~(rel <= tolerance))[0]                     # NaN included
         for j in bad:                                                 # LU where GMRES failed
             Ad = A.toarray() * (1.0 + 1j * w[j] * lD)[None, :]
