@@ -72,7 +72,11 @@ def gmres_batched(apply_operator: Callable, apply_preconditioner: Callable, b: n
 
 
 def _cycle(apply_operator, apply_preconditioner, r0, active, target, m):
-    """One GMRES(m) cycle from residual r0 (n, N); returns (correction, steps used)."""
+    """One GMRES(m) cycle from residual r0 (n, N); returns (correction, steps used).
+
+    Systems that meet their target leave the batch (their correction is formed from their own
+    Arnoldi basis then, the same as at the end of the cycle), once they make up a fifth of it:
+    the operator is then applied only to the systems still iterating."""
     n, N = r0.shape
     beta = np.linalg.norm(r0, axis=1)
     V = np.zeros((n, m + 1, N), dtype=complex)
@@ -83,10 +87,12 @@ def _cycle(apply_operator, apply_preconditioner, r0, active, target, m):
     g[:, 0] = beta
     steps = np.full(n, m)
     done = np.zeros(n, dtype=bool)
+    live = np.arange(n)                 # the systems in the working arrays, by their row
+    dx = np.zeros((n, N), dtype=complex)
     tiny = np.finfo(float).tiny
     for j in range(m):
-        w = apply_operator(apply_preconditioner(V[:, j], active), active)
-        h = np.zeros((n, j + 2), dtype=complex)
+        w = apply_operator(apply_preconditioner(V[:, j], active[live]), active[live])
+        h = np.zeros((live.size, j + 2), dtype=complex)
         for _ in range(2):              # classical Gram-Schmidt, twice (orthogonal to rounding)
             c = np.conj(V[:, :j + 1] @ np.conj(w)[..., None])[..., 0]
             w = w - (c[:, None, :] @ V[:, :j + 1])[:, 0]
@@ -109,15 +115,28 @@ def _cycle(apply_operator, apply_preconditioner, r0, active, target, m):
         g[:, j + 1] = -np.conj(sn[:, j]) * g[:, j]
         g[:, j] = cs[:, j] * g[:, j]
         Hs[:, :j + 2, j] = h
-        newly = ~done & ((np.abs(g[:, j + 1]) <= target) | (hn <= tiny))
-        steps[newly] = j + 1
+        newly = ~done & ((np.abs(g[:, j + 1]) <= target[live]) | (hn <= tiny))
+        steps[live[newly]] = j + 1
         done |= newly
         if done.all():
             break
-    dx = np.zeros((n, N), dtype=complex)
-    for k in np.unique(steps):
-        sel = np.nonzero(steps == k)[0]
-        R = Hs[sel, :k, :k]
-        y = np.linalg.solve(R, g[sel, :k, None])[..., 0]         # upper triangular, k small
-        dx[sel] = (y[:, None, :] @ V[sel, :k])[:, 0]
+        if j + 1 < m and done.sum() * 5 >= live.size:       # the finished leave the batch
+            _corrections(dx, live[done], steps, Hs[done], g[done], V[done])
+            keep = ~done
+            live = live[keep]
+            Vn = np.empty((live.size, m + 1, N), dtype=complex)
+            Vn[:, :j + 2] = V[keep, :j + 2]
+            V, Hs, cs, sn, g = Vn, Hs[keep], cs[keep], sn[keep], g[keep]
+            done = done[keep]
+    _corrections(dx, live, steps, Hs, g, V)
     return apply_preconditioner(dx, active), steps
+
+
+def _corrections(dx, rows, steps, Hs, g, V):
+    """dx[rows] = V_k y_k with R_k y_k = g_k (k = each system's steps), upper triangular."""
+    k_of = steps[rows]
+    for k in np.unique(k_of):
+        sel = np.nonzero(k_of == k)[0]
+        R = Hs[sel, :k, :k]
+        y = np.linalg.solve(R, g[sel, :k, None])[..., 0]         # k small
+        dx[rows[sel]] = (y[:, None, :] @ V[sel, :k])[:, 0]
