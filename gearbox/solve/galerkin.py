@@ -279,13 +279,21 @@ def sparse_toeplitz(prep: Prepared, ks: np.ndarray):
     signed = np.concatenate([orders, -orders])
     blocks = np.concatenate([np.array([prep.S[int(k)] for k in orders]),
                              np.conj(np.array([prep.S[int(k)] for k in orders]))])
-    order = np.argsort(ks)
-    sk = ks[order]
-    lval = ks[:, None] - signed[None, :]                          # l = k - j
-    pos = np.clip(np.searchsorted(sk, lval), 0, c - 1)
-    ok = sk[pos] == lval
-    ki, si = np.nonzero(ok)
-    li = order[pos[ki, si]]
+    # position of each order in ks by a table over the orders' range (a few times c entries)
+    lo = int(ks.min())
+    table = np.full(int(ks.max()) - lo + 1, -1, dtype=np.int64)
+    table[ks - lo] = np.arange(c)
+    lval = ks[:, None] - signed[None, :] - lo                     # l = k - j, shifted
+    inside = (lval >= 0) & (lval < table.size)
+    pos = np.where(inside, table[np.where(inside, lval, 0)], -1)
+    ki, si = np.nonzero(pos >= 0)
+    li = pos[ki, si]
+    if r == 1:             # one row: CSR at once (ki is sorted: np.nonzero is row-major)
+        v = blocks[si, 0, 0]
+        nz = v != 0
+        ki, li, v = ki[nz], li[nz], v[nz]
+        indptr = np.searchsorted(ki, np.arange(c + 1))
+        return sparse.csr_matrix((v, li, indptr), shape=(c, c))
     rows, cols, vals = [], [], []
     for a in range(r):
         for b in range(r):
