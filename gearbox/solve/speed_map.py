@@ -46,6 +46,11 @@ class SpeedMapResult:
         grid: each edge bisected on the exact max |mu| to ``stability["resolution"]``
         (relative speed), each end on the stable side of its edge; a range that reaches the
         first or last map speed ends there. Includes tongues between map speeds.
+    solver : dict
+        The linear solves: ``tolerance`` (GMRES relative residual), ``iterative_solves`` (class
+        solves at one speed by GMRES, those of every harmonic set an accuracy-driven map tried
+        included), ``direct_fallbacks`` (of them, by LU after all), ``max_iterations``,
+        ``max_relative_residual``.
     """
 
     speeds_hz: np.ndarray
