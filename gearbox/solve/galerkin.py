@@ -279,13 +279,21 @@ def sparse_toeplitz(prep: Prepared, ks: np.ndarray):
     signed = np.concatenate([orders, -orders])
     blocks = np.concatenate([np.array([prep.S[int(k)] for k in orders]),
                              np.conj(np.array([prep.S[int(k)] for k in orders]))])
-    order = np.argsort(ks)
-    sk = ks[order]
-    lval = ks[:, None] - signed[None, :]                          # l = k - j
-    pos = np.clip(np.searchsorted(sk, lval), 0, c - 1)
-    ok = sk[pos] == lval
-    ki, si = np.nonzero(ok)
-    li = order[pos[ki, si]]
+    # position of each order in ks by a table over the orders' range (a few times c entries)
+    lo = int(ks.min())
+    table = np.full(int(ks.max()) - lo + 1, -1, dtype=np.int64)
+    table[ks - lo] = np.arange(c)
+    lval = ks[:, None] - signed[None, :] - lo                     # l = k - j, shifted
+    inside = (lval >= 0) & (lval < table.size)
+    pos = np.where(inside, table[np.where(inside, lval, 0)], -1)
+    ki, si = np.nonzero(pos >= 0)
+    li = pos[ki, si]
+    if r == 1:             # one row: CSR at once (ki is sorted: np.nonzero is row-major)
+        v = blocks[si, 0, 0]
+        nz = v != 0
+        ki, li, v = ki[nz], li[nz], v[nz]
+        indptr = np.searchsorted(ki, np.arange(c + 1))
+        return sparse.csr_matrix((v, li, indptr), shape=(c, c))
     rows, cols, vals = [], [], []
     for a in range(r):
         for b in range(r):
@@ -300,7 +308,7 @@ def sparse_toeplitz(prep: Prepared, ks: np.ndarray):
 
 def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndarray,
                   F_hs: np.ndarray, tolerance: float | None = None,
-                  statistics: dict | None = None) -> np.ndarray:
+                  statistics: dict | None = None, reduced: dict | None = None) -> np.ndarray:
     """Elastic response C_out eta_k for every two-sided order, shape (S, o, n_hs).
 
     F_hs (n_dof, n_hs) are the force coefficients; w0 (S,) base angular frequencies [rad/s].
@@ -311,6 +319,13 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     :func:`preconditioner_gcd` are solved by GMRES preconditioned with those sub-classes' exact
     blocks, to a relative residual ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds
     that do not get there are solved by LU. ``statistics`` (a dict) receives the counts.
+
+    ``reduced`` (a dict), when given, receives the mesh deflections z of this solve as
+    ``orders`` (sorted two-sided orders of the coupled classes solved, conjugate classes left
+    out) and ``z`` (S, n_orders, r) (r: the mesh rows :func:`forced_part` keeps).
+    When it already holds such a solve for the same speeds (a smaller harmonic set, see
+    :func:`gearbox.solve.converged.converged_rms`), GMRES starts from it (orders it lacks start
+    at 0): the same solution to the tolerance, reached in fewer steps. LU ignores it.
     """
     w0 = np.asarray(w0, dtype=float)
     S, o = w0.size, C_out.shape[0]
@@ -318,6 +333,9 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     f_eta_all = (prep.elastic.T @ F_hs).T                             # (n_hs, n_e)
     prep = forced_part(prep, f_eta_all)
     r = prep.rank
+    start = reduced if reduced and reduced.get("z") is not None and \
+        reduced["z"].shape[0] == S and reduced["z"].shape[2] == r else None
+    solved_orders, solved_z = [], []
     index = {int(k): i for i, k in enumerate(hs)}
     groups: dict = {}
     for idx in classes(prep, hs):
@@ -347,11 +365,15 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
         chunk = max(1, _MEMORY_ELEMENTS // max(1, per_speed))
         if not iterative and not prep.speed_dependent:
             chunk = max(1, min(chunk, _CACHE_ELEMENTS // max(1, idx.size * prep.n_elastic * 2)))
+        z_all = np.zeros((S, idx.size, r), dtype=complex) if reduced is not None and coupled \
+            else None
+        guess = _guess(start, ks) if iterative and coupled else None
         for s0 in range(0, S, chunk):
             w = w0[s0:s0 + chunk]
             R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out, w, ks)
             if coupled and iterative:
-                z = _iterative(prep, ks, A0, R, P, w, float(tolerance), statistics)
+                z = _iterative(prep, ks, A0, R, P, w, float(tolerance), statistics,
+                               None if guess is None else guess[s0:s0 + chunk])
                 g = _apply_sparse(prep, ks, A0, w, z)
                 vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             elif coupled:
@@ -373,10 +395,36 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
                 vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             else:
                 vals = Yf
+            if z_all is not None:
+                z_all[s0:s0 + chunk] = z.reshape(w.size, idx.size, r)
             block = vals.transpose(0, 3, 1, 2).reshape(w.size, o, -1)    # (s, o, n c)
             out[s0:s0 + chunk, :, flat] = block
             out[s0:s0 + chunk, :, conj_flat] = np.conj(block)
+        if z_all is not None:
+            solved_orders.append(ks.ravel())
+            solved_z.append(z_all)
+    if reduced is not None:
+        orders = np.concatenate(solved_orders) if solved_orders else np.zeros(0, dtype=np.int64)
+        z = np.concatenate(solved_z, axis=1) if solved_z else np.zeros((S, 0, r), dtype=complex)
+        order = np.argsort(orders)
+        reduced.update(orders=orders[order], z=z[:, order])
     return out
+
+
+def _guess(start, ks):
+    """Initial z (S, n_cls, c, r) for the classes ks (n_cls, c) from a solve of a smaller set
+    (``reduced`` of :func:`solve_reduced`); None without one."""
+    if start is None or start["orders"].size == 0:
+        return None
+    known = start["orders"]
+    pos = np.minimum(np.searchsorted(known, ks), known.size - 1)
+    have = known[pos] == ks                                          # (n_cls, c)
+    if not have.any():
+        return None
+    S, r = start["z"].shape[0], start["z"].shape[2]
+    g = np.zeros((S,) + ks.shape + (r,), dtype=complex)
+    g[:, have] = start["z"][:, pos[have]]
+    return g
 
 
 def _splits(prep: Prepared, ks: np.ndarray, N: int) -> bool:
@@ -396,12 +444,13 @@ def _apply_sparse(prep, ks, A0, w, z):
     return y
 
 
-def _iterative(prep, ks, A0, R, P, w, tolerance, statistics):
+def _iterative(prep, ks, A0, R, P, w, tolerance, statistics, guess=None):
     """GMRES on G z = P, G = I + R dS (I + i w l D), one class at a time, speeds batched.
 
     dS is the sparse Toeplitz matrix A0 of :func:`sparse_toeplitz`. Preconditioner: the exact G
     restricted to couplings k - l = 0 mod g_p (block diagonal after sorting the class by
-    k mod g_p; each block inverted per speed, blocks of equal size batched). Returns
+    k mod g_p; each block inverted per speed, blocks of equal size batched). ``guess``
+    (s, n, c, r), optional: GMRES's initial z. Returns
     z (s, n, c, r).
     """
     s_, n, c, r = P.shape
@@ -417,7 +466,9 @@ def _iterative(prep, ks, A0, R, P, w, tolerance, statistics):
         for kk in np.unique(key):
             pos = np.nonzero(key == kk)[0]
             by_size.setdefault(pos.size, []).append(pos)
-        blocks = []                                                   # (positions, inverses)
+        # unknowns reordered block by block (blocks of a size together), so that each block is
+        # a contiguous slice: the preconditioner then reshapes instead of gathering/scattering
+        blocks, order, off = [], [], 0                                # (start, n_b, q, inverses)
         for size, group in by_size.items():
             pos = np.array(group)                                     # (n_b, size)
             sub = (pos[..., None] * r + np.arange(r)).reshape(pos.shape[0], size * r)
@@ -435,28 +486,46 @@ def _iterative(prep, ks, A0, R, P, w, tolerance, statistics):
                     inv = np.linalg.inv(Gb)
                 except np.linalg.LinAlgError:         # a singular block: LU for every speed
                     inv = np.full_like(Gb, np.nan)
-            blocks.append((sub, inv))
+            blocks.append((off, pos.shape[0], q, inv))
+            order.append(pos.ravel())
+            off += sub.size
+        order = np.concatenate(order)                                 # class positions
+        perm = (order[:, None] * r + np.arange(r)).ravel()            # unknowns, r innermost
+        Ap = A[perm][:, perm]
+        Ep = (1.0 + 1j * w[:, None] * lD[perm])                       # (s, N) diag(I + i w l D)
+        Rp = Rm[:, order].reshape(s_, N) if r == 1 else Rm[:, order]  # one row: a scalar per k
+        chosen = {}                   # per-speed factors of the active speeds, by active set
 
-        def operator(x, act):
-            y = (A @ (x * (1.0 + 1j * w[act, None] * lD)).T).T
-            return x + (Rm[act] @ y.reshape(-1, c, r, 1)).reshape(-1, N)
-
-        chosen = {}                   # the block inverses of the active speeds, by active set
-
-        def preconditioner(x, act):
+        def gathered(act):
             key = act.tobytes()
             if key not in chosen:     # a GMRES cycle keeps its active set: gathered once
                 chosen.clear()
                 full = act.size == s_
-                chosen[key] = [(sub, inv if full else inv[act]) for sub, inv in blocks]
+                chosen[key] = (Ep if full else Ep[act], Rp if full else Rp[act],
+                               [(o, nb, q, inv if full else inv[act]) for o, nb, q, inv in blocks])
+            return chosen[key]
+
+        def operator(x, act):
+            E, Rs, _ = gathered(act)
+            y = (Ap @ (x * E).T).T
+            if r == 1:
+                return x + Rs * y
+            return x + (Rs @ y.reshape(-1, c, r, 1)).reshape(-1, N)
+
+        def preconditioner(x, act):
             y = np.empty_like(x)
-            for sub, inv in chosen[key]:
-                y[:, sub] = (inv @ x[:, sub][..., None])[..., 0]
+            for o, nb, q, inv in gathered(act)[2]:
+                seg = x[:, o:o + nb * q].reshape(-1, nb, q, 1)
+                y[:, o:o + nb * q] = (inv @ seg).reshape(-1, nb * q)
             return y
 
         b = P[:, m].reshape(s_, N)
         with np.errstate(all="ignore"):
-            x, rel, its = gmres_batched(operator, preconditioner, b, tolerance=tolerance)
+            xp, rel, its = gmres_batched(operator, preconditioner, b[:, perm],
+                                         tolerance=tolerance, x0=None if guess is None else
+                                         guess[:, m].reshape(s_, N)[:, perm])
+        x = np.empty_like(xp)
+        x[:, perm] = xp
         bad = np.nonzero(~(rel <= tolerance))[0]                     # NaN included
         for j in bad:                                                 # LU where GMRES failed
             Ad = A.toarray() * (1.0 + 1j * w[j] * lD)[None, :]
