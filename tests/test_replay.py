@@ -240,3 +240,37 @@ def test_killed_simulate_run_recovers_and_replays_on_the_surviving_prefix(tmp_pa
     report = replay(tmp_path / "saved.mcap")
     assert report.status == "recovered" and report.points >= 1500
     assert report.bit_identical, report.format()
+
+
+def test_accuracy_driven_map_of_shaft_order_stiffness_replays_bit_identically(tmp_path):
+    """Case III: GMRES solves, each harmonic set started from the previous set's solution and
+    the map taking the accepted set's coefficients. The log names the family the sets were
+    chosen from, and the replay chooses again from it by the same solves: bit for bit, chosen
+    sets included. Without the family (an older log) it solves each logged set from zero:
+    agreement to the solver's tolerance."""
+    import json
+
+    from gearbox.io.description_file import load
+    from gearbox.io.run_read import load_run
+    from gearbox.model.settings import ModelSettings
+    from gearbox.solve.speed_map import speed_map
+    tx, settings = load("config1"), ModelSettings(case="III")
+    res = speed_map(tx, settings, [8.14, 30.0, 121.0], ["pinion.y"], stability=False)
+    assert res.solver["iterative_solves"] > 0 and len(res.family) >= 2
+    path = tmp_path / "map3.mcap"
+    log_speed_map(path, res, description_text=embedded_text("config1"),
+                  model_settings=settings)
+    solver = load_run(path).solver
+    assert [list(h) for h in res.family] == solver["converged_sets"]["sets"]
+    report = replay(path)
+    assert report.kind == "speed_map" and report.points == 3 and report.bit_identical, \
+        report.format()
+    # the same map written without the family (as logs before it were): each logged set is
+    # solved from zero, the same values to the solver's tolerance but not to the bit
+    old = tmp_path / "map3_old.mcap"
+    log_speed_map(old, dataclasses.replace(res, family=()),
+                  description_text=embedded_text("config1"), model_settings=settings)
+    assert "converged_sets" not in load_run(old).solver
+    report = replay(old)
+    assert report.within(1e-10) and not report.bit_identical, report.format()
+    assert json.dumps(solver)                         # the settings stay plain JSON

@@ -397,6 +397,11 @@ def _replay_speed_map(run: Run, system, progress=None):
         if lookup.setdefault(s_, sets[int(i)]) != sets[int(i)]:
             raise LogError(f"{run.path}: speed {s_!r} Hz is logged with two harmonic sets")
     harmonics = sets[0] if len(sets) == 1 else (lambda s: lookup[float(s)])
+    converged = solver.get("converged_sets")
+    if converged is not None:
+        # an accuracy-driven map: choose again from its family (the chosen sets are compared
+        # through the harmonic_set column)
+        harmonics = _converged_family(run, converged)
     tracked = logged_tracked_orders(run)
     has_tracks = TOPIC_SPEED_MAP_ORDER_TRACKS in run.topics
     if has_tracks and not tracked:
@@ -440,6 +445,27 @@ def _replay_speed_map(run: Run, system, progress=None):
         comparisons.append(compare_arrays(TOPIC_SPEED_MAP_ORDER_TRACKS, logged.field_names,
                                           logged.values, replayed[:m]))
     return len(speeds), comparisons
+
+
+def _converged_family(run: Run, converged):
+    """The :class:`~gearbox.solve.converged.ConvergedSets` a speed-map log names."""
+    from ..solve.converged import ConvergedSets
+    from ..solve.harmonic_sets import HarmonicSet
+    if not isinstance(converged, dict) or not isinstance(converged.get("sets"), list):
+        raise LogError(f"{run.path}: solver_settings.converged_sets must be an object with "
+                       "a list of sets")
+    sets = [tuple(check_harmonics(run, h, f"solver_settings.converged_sets.sets[{i}]"))
+            for i, h in enumerate(converged["sets"])]
+    labels = converged.get("labels", [])
+    if not isinstance(labels, list) or not all(isinstance(x, str) for x in labels):
+        raise LogError(f"{run.path}: solver_settings.converged_sets.labels must be a list of "
+                       "strings")
+    try:
+        return ConvergedSets(tuple(HarmonicSet.from_orders(h) for h in sets),
+                             converged.get("tolerance"), tuple(labels))
+    except SpecError as err:
+        raise LogError(f"{run.path}: solver_settings.converged_sets is not accepted: "
+                       + "; ".join(map(str, err.problems))) from None
 
 
 def replay_run(run: Run, progress=None) -> ReplayReport:

@@ -229,6 +229,12 @@ def log_speed_map(path, result: SpeedMapResult, *, description_text: str,
               "tracked_orders": [[str(lab), int(k)] for lab, k in tracked],
               "period_revs": int(r.period_revs),
               "units": dict(zip(r.dofs, r.units)) if r.units else {}}
+    if r.accuracy is not None and r.family:
+        # the family the sets were chosen from: a replay chooses again, by the same solves
+        # (with GMRES each set starts from the previous set's solution)
+        solver["converged_sets"] = {"tolerance": float(r.accuracy["tolerance"]),
+                                    "labels": [str(x) for x in r.accuracy.get("labels", [])],
+                                    "sets": [list(h) for h in r.family]}
     meta = run_metadata("speed_map", description_label, model_settings, solver, {},
                             metadata)
     fields = (["point", "speed_hz"] + [f"{d}.rms" for d in r.dofs]

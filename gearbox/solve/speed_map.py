@@ -75,6 +75,9 @@ class SpeedMapResult:
     error_estimate: np.ndarray | None = None
     accuracy: dict | None = None
     unstable_intervals: tuple = ()
+    # the nested family an accuracy-driven map chose from (orders of each set), for its log:
+    # a replay chooses again from it, by the same operations (not in the JSON)
+    family: tuple = ()
 
     def rms_of(self, dof: str) -> np.ndarray:
         """r.m.s. column of one output (DOF or any name of :mod:`gearbox.solve.outputs`)."""
@@ -345,7 +348,8 @@ def _converged_map(system, speeds, family, dofs, *, model, stability, progress, 
     # the solver statistics count every solve behind the map: choosing the sets and mapping
     solver = dict(result.solver)
     _merge_statistics(solver, stats)
-    return replace(result, error_estimate=est, accuracy=accuracy, solver=solver)
+    return replace(result, error_estimate=est, accuracy=accuracy, solver=solver,
+                   family=tuple(tuple(int(k) for k in h.orders) for h in family.sets))
 
 
 def _merge_statistics(total: dict, stats: dict) -> None:
