@@ -87,6 +87,21 @@ def _message_dtype(width: int) -> np.dtype:
                      ("cdr", "<u4"), ("values", "<f8", (width,))])
 
 
+_MESSAGE_OPCODE = int(Opcode.MESSAGE)   # a plain int: numpy converts an enum member slowly
+_COUNTER = np.arange(1024, dtype=np.uint64)
+_COUNTER.flags.writeable = False
+
+
+def _counter(n: int) -> np.ndarray:
+    """0, 1, ..., n-1 as uint64 (read-only; a view of one array grown as needed)."""
+    global _COUNTER
+    if n > len(_COUNTER):
+        grown = np.arange(max(n, 2 * len(_COUNTER)), dtype=np.uint64)
+        grown.flags.writeable = False
+        _COUNTER = grown
+    return _COUNTER[:n]
+
+
 def open_output(path, *, overwrite: bool = True, follow_symlinks: bool = True):
     """An unbuffered binary file for writing a log at ``path``.
 
@@ -267,12 +282,20 @@ class McapFile:
         """Append ``len(times)`` fixed-size CDR float64 messages to the open chunk."""
         n, width = values.shape
         dtype = _message_dtype(width)
-        offsets = self._chunk_bytes + dtype.itemsize * np.arange(n, dtype=np.uint64)
+        # counters 0..n-1 from one cached array (an arange per call and topic costs more than
+        # the copy of the values on blocks of a few hundred messages)
+        counter = _counter(n)
+        offsets = counter * dtype.itemsize
+        offsets += self._chunk_bytes
         records = self._take(n * dtype.itemsize).view(dtype)
-        records["opcode"] = Opcode.MESSAGE
+        records["opcode"] = _MESSAGE_OPCODE
         records["length"] = dtype.itemsize - 9
         records["channel"] = channel_id
-        records["sequence"] = (sequence0 + np.arange(n, dtype=np.uint64)) & 0xFFFFFFFF
+        first = sequence0 & 0xFFFFFFFF
+        if first + n <= 0x100000000:     # no wrap of the 32-bit sequence inside the block
+            records["sequence"] = counter + first
+        else:
+            records["sequence"] = (counter + first) & 0xFFFFFFFF
         records["log_time"] = times
         records["publish_time"] = times
         records["cdr"] = 0x100  # bytes 00 01 00 00

@@ -184,6 +184,34 @@ class TransientLog:
         """
         self._in_record += 1
         try:
+            # The usual point (outputs derived per block, the same held inputs as the previous
+            # point, time moving on, on the fixed grid) inlined here: what _record does for it,
+            # with no further call and no branch of the other cases.
+            points = self._points
+            if (outputs is None and not self._drain_wanted and points is not None
+                    and points.ready):
+                now = _perf_counter()
+                t, theta, x, held, mesh = stepper.point
+                last = self._last_inputs
+                k = self.points
+                dt_ns = self._dt_ns
+                if (mesh is not None and (inputs if inputs is not None else held) is last[0]
+                        and k and t > self.t):
+                    t_ns = 0 if dt_ns is None else self._t0_ns + k * dt_ns
+                    if dt_ns is None or abs(t * 1e9 - t_ns) <= 0.5 + 1e-12 * t_ns:
+                        end = held.speed_hz_end
+                        pending = self._pending
+                        pending.append((t, theta, last[1], held.speed_hz if end is None else end,
+                                        x.tobytes(), mesh, None, held, stepper.steps,
+                                        stepper.rhs_evaluations, stepper.rejected_steps, now,
+                                        wall_time_s))
+                        self.points = k + 1
+                        self.t = t
+                        if len(pending) == self.BLOCK_ROWS or now >= self._next_flush:
+                            self._drain(stepper)
+                            if now >= self._next_flush:
+                                self.flush()
+                        return
             if self._drain_wanted:
                 with self._lock:
                     self._record(inputs, stepper, outputs, wall_time_s)
@@ -344,7 +372,11 @@ class TransientLog:
         cols = list(zip(*self._pending))
         self._pending = []
         k = len(cols[0])
-        t = np.array(cols[0])
+        # the per-point numbers in one conversion: t, theta, speed, the three counters (exact
+        # in float64, as the stats block stores them) and the perf_counter readings
+        scalars = np.array((cols[0], cols[1], cols[3], cols[8], cols[9], cols[10], cols[11]),
+                           dtype=float)
+        t = scalars[0]
         if self._dt_ns is None:
             times = np.rint(t * 1e9).astype(np.int64)   # round(t * 1e9), half to even
         else:                                # t0_ns + k dt_ns of the point counter k
@@ -366,7 +398,7 @@ class TransientLog:
         self._inputs.write_many(times, block)
         x = np.frombuffer(b"".join(cols[4]), np.float64).reshape(k, 2 * n)
         block = np.empty((k, 3 + n + 2 * nm))
-        block[:, 0], block[:, 1], block[:, 2] = t, cols[1], cols[3]
+        block[:, 0:3] = scalars[0:3].T
         block[:, 3:3 + n] = x[:, :n]
         if nm:
             dte, force = block[:, 3 + n::2], block[:, 4 + n::2]
@@ -392,10 +424,9 @@ class TransientLog:
         block[:, 0], block[:, 1:] = t, x
         self._state.write_many(times, block)
         block = np.empty((k, len(STATS_FIELDS)))
-        block[:, 0] = t
-        block[:, 1:4] = np.array(cols[8:11]).T
+        block[:, 0:4] = scalars[(0, 3, 4, 5), :].T
         # wall times from the perf_counter readings: the same float subtractions per point
-        now = np.array(cols[11])
+        now = scalars[6]
         interval = block[:, 4]
         interval[0] = now[0] - self._wall_last
         np.subtract(now[1:], now[:-1], out=interval[1:])
