@@ -14,7 +14,7 @@ timing counts.
 (2) A 1e6-message log (/gear/state, 24 fields): time to write it, to read it back with
 ``read_log`` (columnar), and, for reference, ``mcap``'s ``iter_messages`` on the same file.
 
-Run: /work/venv/bin/python benchmarks/bench_logging.py   (writes benchmarks/results/logging.txt)
+Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_logging.py   (writes benchmarks/results/logging.txt)
 """
 import os
 import sys
