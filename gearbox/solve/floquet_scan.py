@@ -387,6 +387,10 @@ class MeshCycle:
             D = D[:, :, live][:, :, :, live]
         self.D, self.Bin, self.Cz = D, model.B[:, live], model.Cz[live]
         self.L = lagrange_monomials(nodes)
+        # without a gyroscopic term one mean generator serves every speed: its eigen-analysis
+        # is made once, not at each call (a scan calls for every round of its bisection)
+        self._parts = (None if system.has_gyroscopic else
+                       _eigen_parts(model.A, self.Bin, model.T_out, model.T_in))
 
     def __call__(self, speeds_hz) -> np.ndarray:
         f = np.asarray(speeds_hz, dtype=float)
@@ -400,7 +404,8 @@ class MeshCycle:
         To, Ti = model.T_out, model.T_in
         # per node c_i, i >= 1: x(c h) maps in physical coordinates, Ec (B, n2, n2) from the
         # state and Wc (B, s, n2, r) from the node values of the input
-        Ec, Wc = _node_maps_eig(A, self.Bin, To, Ti, h, nodes, L)
+        Ec, Wc = (_node_maps_eig(A, self.Bin, To, Ti, h, nodes, L) if self._parts is None
+                  else _node_maps_of(self._parts, h, nodes, L))
         bad = np.flatnonzero(~np.isfinite(Ec[0]).all(axis=(1, 2)))
         if bad.size:
             # (nearly) defective mean systems: the exponential of the augmented generator
@@ -471,15 +476,25 @@ def _node_maps_eig(A, Bin, To, Ti, h, nodes, L):
     generator. Returns lists over the nodes i >= 1 of Ec (B, n2, n2) and Wc (B, s, n2, r);
     speeds whose eigenvectors are worse conditioned than :data:`EIG_CONDITION_LIMIT` are NaN.
     """
-    s = nodes.size
-    Bn = h.size
+    return _node_maps_of(_eigen_parts(A, Bin, To, Ti), h, nodes, L)
+
+
+def _eigen_parts(A, Bin, To, Ti):
+    """What :func:`_node_maps_eig` takes from the mean generator alone: its eigenvalues, the
+    eigenvectors mapped to physical coordinates (To V, V^-1 Ti, V^-1 B) and their 1-norm
+    condition number (made once for a speed-independent A)."""
     lam, V = np.linalg.eig(A)
     Vinv = np.linalg.inv(V)
     cond = np.abs(V).sum(axis=-2).max(axis=-1) * np.abs(Vinv).sum(axis=-2).max(axis=-1)
+    return lam, To @ V, Vinv @ Ti, Vinv @ Bin, cond
+
+
+def _node_maps_of(parts, h, nodes, L):
+    """:func:`_node_maps_eig` from the :func:`_eigen_parts` of the mean generator."""
+    lam, TV, VT, VB, cond = parts              # TV, VT (.., n2, n2); VB (.., n2, r)
+    s = nodes.size
+    Bn = h.size
     lam = np.broadcast_to(lam, (Bn, lam.shape[-1]))
-    TV = To @ V                                            # (.., n2, n2)
-    VT = Vinv @ Ti
-    VB = Vinv @ Bin                                        # (.., n2, r)
     fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
     Ec, Wc = [], []
     for c in nodes[1:]:

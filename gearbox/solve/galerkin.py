@@ -86,9 +86,9 @@ def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np
     """
     B = prep.B
     if prep.G_modal is not None:
-        Cw = prep.C_modal + w[:, None, None, None, None] * prep.G_modal
         per_order = _order_modes(prep, ks)
         if per_order is None:     # a (nearly) defective order: LU at every speed and order
+            Cw = prep.C_modal + w[:, None, None, None, None] * prep.G_modal
             return _direct_receptances(prep, omega, f_eta, C_out, Cw)
         lam, Vt, Vb = per_order                 # (n, c, 2n_e), (n, c, n_e, 2n_e), (n, c, 2n_e, n_e)
         # order 0 (lambda = 1 on the first half): H = Omega^-2 at every speed
@@ -357,7 +357,7 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
             T1 = T0 * (ks[:, None, :, None, None] * prep.D)
             coupled = bool(np.any(T0))
             per_speed = idx.shape[0] * c * c * r * r * 3
-        if prep.speed_dependent:                                      # direct receptances
+        if prep.speed_dependent:     # room for the LU fallback of _receptances (Z per speed)
             per_speed += idx.shape[0] * c * prep.n_elastic * (prep.n_elastic + r + 1)
         # where each class's orders and their conjugates go in the output, all classes at once
         flat = idx.ravel()
