@@ -143,12 +143,19 @@ class ExponentialStepper(Stepper):
         can come out longer by that much; this slack adds no sub-step (without it, a host
         stepping 1e-4 s at t > ~0.5 s got two sub-steps on about half of its steps).
         """
-        f = max(abs(speed_hz), abs(speed_hz if speed_hz_end is None else speed_hz_end))
+        h = self.largest_substep(speed_hz, speed_hz if speed_hz_end is None else speed_hz_end)
+        slack = 1e-12 * dt + 4.0 * math.ulp(abs(t_end))
+        return max(1, math.ceil((dt - slack) / h))
+
+    def largest_substep(self, speed_hz: float, speed_hz_end: float) -> float:
+        """The largest sub-step [s] over an interval from ``speed_hz`` to ``speed_hz_end``
+        [rev/s]: max_step, or less where the highest mesh-function harmonic would advance more
+        than max_phase_step in it (:meth:`substeps`, and :meth:`advance_grid` per interval)."""
+        f = max(abs(speed_hz), abs(speed_hz_end))
         h = self.options["max_step"]
         if f * self._rate > 0:
             h = min(h, self.options["max_phase_step"] / (2.0 * math.pi * f * self._rate))
-        slack = 1e-12 * dt + 4.0 * math.ulp(abs(t_end))
-        return max(1, math.ceil((dt - slack) / h))
+        return h
 
     @staticmethod
     def matrix_key(h: float, t_end: float = 0.0) -> float:
@@ -276,10 +283,7 @@ class ExponentialStepper(Stepper):
         inputs = self._check(targets[0], inputs)
         s0, s1 = inputs.speed_hz, inputs.end_speed_hz
         # substeps(), vectorized: the same operations on each interval
-        f = max(abs(s0), abs(s1))
-        h = self.options["max_step"]
-        if f * self._rate > 0:
-            h = min(h, self.options["max_phase_step"] / (2.0 * math.pi * f * self._rate))
+        h = self.largest_substep(s0, s1)
         ulp = np.spacing(np.abs(targets))
         slack = 1e-12 * dt + 4.0 * ulp
         n_sub = np.maximum(1, np.ceil((dt - slack) / h)).astype(np.int64)
