@@ -11,6 +11,8 @@ side by side in one run:
   ``doStep`` + ``getReal`` of every output (what a Python co-simulation host pays);
 - C host: the same calls from tests/c_host/fmi2_host.c (compiled here), a process without
   Python, through the FMU's native layer (what a C/C++ co-simulation host pays);
+- fmpy / C host, Python per step: the same with ``GEARBOX_FMU_NATIVE_STEP=0``: every FMI call
+  through the slave in Python (the FMU's native step off), for the before/after comparison;
 - fmpy, pythonfmu binary: the fmpy path with pythonfmu's prebuilt binary in place of the native
   layer (the FMU's binary before the native layer), for the before/after comparison.
 
@@ -54,6 +56,7 @@ from gearbox.transient.methods import create_stepper
 from gearbox.transient.step_io import StepInputs  # noqa: E402
 
 SPEED, STEP, DAMPING = 30.0, 1e-4, 1e-4
+NATIVE_ENV = "GEARBOX_FMU_NATIVE_STEP"   # "0": every FMI call through Python (gearbox.fmi.native_step)
 OUTPUTS = output_names(("pinion", "gear"), ("mesh",))
 
 CHILD = textwrap.dedent('''
@@ -132,12 +135,13 @@ def bench_slave(case, n, resources, warmup, repeats, log_path=None):
     return min(walls[1:]), np.array(values)
 
 
-def bench_fmpy(case, n, fmu, work, warmup, repeats):
+def bench_fmpy(case, n, fmu, work, warmup, repeats, native=True):
     script = Path(work) / "child.py"
     script.write_text(CHILD)
+    env = {**os.environ, NATIVE_ENV: "1" if native else "0"}
     done = subprocess.run([sys.executable, "-I", str(script), str(fmu), case, str(n), str(STEP),
                            json.dumps(OUTPUTS), str(warmup), str(repeats)],
-                          capture_output=True, text=True, timeout=900)
+                          capture_output=True, text=True, timeout=900, env=env)
     if done.returncode != 0:
         raise RuntimeError(done.stdout + done.stderr)
     line = next(x for x in done.stdout.splitlines() if x.startswith("RESULT "))
@@ -161,7 +165,7 @@ def with_pythonfmu_binary(fmu, dest):
     return out
 
 
-def bench_c_host(case, n, fmu, work, warmup, repeats):
+def bench_c_host(case, n, fmu, work, warmup, repeats, native=True):
     import re
     import zipfile
     work = Path(work)
@@ -179,7 +183,8 @@ def bench_c_host(case, n, fmu, work, warmup, repeats):
                "--repeats", str(repeats), str(folder), md.coSimulation.modelIdentifier,
                md.guid, str(n), repr(STEP), f"s:{vr['case']}={case}",
                f"r:{vr['damping']}={DAMPING!r}", "--", *[str(vr[o]) for o in OUTPUTS]]
-    env = {"PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1"}
+    env = {"PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1",
+           NATIVE_ENV: "1" if native else "0"}
     if "GEARBOX_KERNEL" in os.environ:
         env["GEARBOX_KERNEL"] = os.environ["GEARBOX_KERNEL"]
     done = subprocess.run(command, capture_output=True, text=True, timeout=900, env=env)
@@ -231,14 +236,21 @@ def main(argv=None) -> int:
                         ("slave, logged to MCAP", t_logged),
                         ("FMU through fmpy", t_fmpy), ("FMU in the C host", t_c)]
                 if kernel == "c":
+                    # the native step off: every call through Python, as before it existed
+                    t_fmpy_py, fmpy_py_out = bench_fmpy(case, n, fmu, work, w, r, native=False)
+                    t_c_py, c_py_out = bench_c_host(case, n, fmu, work, w, r, native=False)
+                    assert np.array_equal(ref, fmpy_py_out) and np.array_equal(ref, c_py_out)
+                    rows += [("fmpy, Python per step", t_fmpy_py),
+                             ("C host, Python per step", t_c_py)]
                     t_old, old_out = bench_fmpy(case, n, old, work, w, r)
                     assert np.array_equal(ref, old_out), "pythonfmu binary differs"
                     rows.append(("fmpy, pythonfmu binary", t_old))
                 summary[kernel] = dict(rows)
+                start = len(lines)
                 lines.append(f"case {case}, kernel {kernel}: {substeps:g} internal sub-steps per "
                              "communication step")
                 for label, wall in rows:
-                    lines.append(f"  {label:22s} {wall / n * 1e6:8.1f} us/step   real-time "
+                    lines.append(f"  {label:24s} {wall / n * 1e6:8.1f} us/step   real-time "
                                  f"factor {n * STEP / wall:6.2f}   x{wall / t_step:5.2f} of the "
                                  "stepper")
                 lines.append(f"  per-step overhead: slave {(t_slave - t_step) / n * 1e6:6.1f} us, "
@@ -246,12 +258,14 @@ def main(argv=None) -> int:
                              f"fmpy host {(t_fmpy - t_step) / n * 1e6:6.1f} us, C host "
                              f"{(t_c - t_step) / n * 1e6:6.1f} us")
                 if kernel == "c":
+                    lines.append(f"  native step on / off: through fmpy "
+                                 f"x{t_fmpy / t_fmpy_py:5.2f}, in the C host x{t_c / t_c_py:5.2f}")
                     lines.append(f"  native layer / pythonfmu binary through fmpy: "
                                  f"x{t_fmpy / t_old:5.2f}")
-                print("\n".join(lines[-len(rows) - 3:]), flush=True)
+                print("\n".join(lines[start:]), flush=True)
             lines.append(f"case {case}, numpy / c time per step: " + ", ".join(
                 f"{label} {summary['numpy'][label] / summary['c'][label]:.2f}"
-                for label in summary["numpy"]))
+                for label in summary["numpy"] if label in summary["c"]))
             lines.append("")
         os.environ.pop("GEARBOX_KERNEL", None)
     text = "\n".join(lines)

@@ -129,6 +129,33 @@ class Gearbox(Fmi2Slave):
                 table[scalar.value_reference] = index
         self._output_refs = sorted(self._output_index, key=self._output_index.get)
         self._speed_vr = next(vr for vr, i in self._input_index.items() if i == 0)
+        self._native = None         # the native layer's step lane (attach_lane)
+        self._python_steps = 0      # transient steps taken here (the lane counts its own)
+
+    # -- the native layer's step lane (gearbox.fmi.native_step) ----------------------------
+    def attach_lane(self, header):
+        """The bridge hands over the native layer's lane header: after each step this class
+        takes, the layer may take the next ones in C (the same results, bit for bit)."""
+        from gearbox.fmi.native_step import NativeStep
+        self._native = NativeStep(header, self._output_index, self._input_index,
+                                  len(self._gears))
+
+    def lane_sync(self):
+        """Take what the lane did since it was armed (the bridge calls this before any other
+        call once the lane has served a step or an input): its inputs, point and outputs.
+        Returns the FMU's new time [s], or None when the lane made no step."""
+        current, point, held = self._native.pull(self._params["ste_mode"])
+        if current is None:
+            return None
+        g = len(self._gears)
+        self._speed, self._torque, self._ste = current[0], current[1:1 + g], current[1 + g:]
+        if point is None:
+            return None
+        if point.held == current:
+            held = self._inputs()           # the object the next step passes: its fast check
+        self._stepper.adopt(point, held)
+        self._out = point.outputs
+        return point.t
 
     # -- variable access ----------------------------------------------------------------------
     # pythonfmu's C layer calls get_real/set_real by name with a list of value references
@@ -423,6 +450,9 @@ class Gearbox(Fmi2Slave):
         self._update_outputs()
         if recorder is not None:
             self._log_step(time.perf_counter() - wall)
+        elif self._native is not None and transient:
+            self._native.arm(st, self._speed, self._torque, self._ste, self._out)
+        self._python_steps += 1
         return True
 
     def _steady(self, t, theta):
@@ -609,6 +639,11 @@ class Gearbox(Fmi2Slave):
             self._close_log()
         except Exception as exc:  # noqa: BLE001
             self.log(f"finishing the log failed: {self._describe(exc)}", Fmi2Status.error)
+        native = self._native
+        if native is not None:
+            lane, total = native.lane_steps, native.lane_steps + self._python_steps
+            self.log(f"{lane} of {total} communication steps taken by the native step"
+                     + ("" if native.enabled else " (GEARBOX_FMU_NATIVE_STEP=0)"))
 
     def __del__(self):
         try:

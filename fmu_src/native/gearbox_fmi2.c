@@ -30,6 +30,7 @@
 #include <limits.h>
 #include <pthread.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -56,7 +57,7 @@
     X(PyLong_FromUnsignedLong) X(PyLong_AsLong) X(PyList_New) X(PyList_SetItem) \
     X(PyList_GetItem) X(PyList_Size) X(PyTuple_GetItem) X(PyBytes_FromStringAndSize) \
     X(PyBytes_AsStringAndSize) X(PyErr_Occurred) X(PyErr_Fetch) X(PyErr_NormalizeException) \
-    X(PyErr_Clear) X(PyObject_Str) X(PyBool_FromLong)
+    X(PyErr_Clear) X(PyObject_Str) X(PyBool_FromLong) X(PyLong_AsVoidPtr)
 
 static struct {
 #define DECLARE(name) __typeof__(&name) name;
@@ -108,10 +109,27 @@ static const char *BOOTSTRAP =
 /* ---------------------------------------------------------------------------------------------
  * Instances
  * ------------------------------------------------------------------------------------------- */
+/* The step lane (gearbox/fmi/native_step.py, gearbox/transient/step_lane.py): a header the
+ * bridge owns for the instance's life. While armed, doStep and the getReal/setReal of outputs
+ * and inputs are served by the lane's C functions without Python; each returns 0 when it served
+ * the call and 1 (nothing changed) when Python must. Before any call into Python the lane is
+ * disarmed and, when it served anything since it was armed (dirty), the bridge takes its state
+ * (lane_sync); the slave arms it again after a step it took itself. */
+#define LANE_VERSION 1
+typedef struct {
+    int64_t version, armed, dirty;
+    double stop;             /* stopTime of fmi2SetupExperiment, +inf when not defined */
+    void *data;
+    long (*step)(void *data, double t, double h);
+    long (*get)(void *data, const fmi2ValueReference *vr, size_t n, double *value);
+    long (*set)(void *data, const fmi2ValueReference *vr, size_t n, const double *value);
+} Lane;
+
 typedef struct {
     char *name;
     fmi2CallbackFunctions cb;
     PyObject *bridge;
+    Lane *lane;              /* the bridge's lane header, or NULL (a slave without one) */
     PyObject *m_get_real, *m_set_real, *m_do_step;   /* bound methods of the per-step calls */
     char **strings;          /* storage behind the last fmi2GetString */
     size_t n_strings;
@@ -239,6 +257,17 @@ static fmi2Status list_status(Component *c, PyObject *result, const char *call)
 
 #define ENTER PyGILState_STATE gil__ = py.PyGILState_Ensure()
 #define LEAVE py.PyGILState_Release(gil__)
+
+/* Before a call into Python (the GIL held): the lane stops serving, Python takes its state. */
+static void lane_yield(Component *c)
+{
+    Lane *L = c->lane;
+    if (L == NULL)
+        return;
+    L->armed = 0;
+    if (L->dirty)
+        status_of(c, py.PyObject_CallMethod(c->bridge, "lane_sync", NULL), "fmi2DoStep");
+}
 
 static PyObject *vr_list(const fmi2ValueReference vr[], size_t n);
 
@@ -638,6 +667,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         } else {
             PyObject *s = py.PyObject_CallMethod(bridge_obj, "pending", NULL);
             status_of(c, s, "fmi2Instantiate");
+            /* the lane header, when the bridge has one of this layout (else: Python only) */
+            PyObject *lane = py.PyObject_CallMethod(bridge_obj, "lane_header", NULL);
+            Lane *L = lane ? py.PyLong_AsVoidPtr(lane) : NULL;
+            if (lane) py.Py_DecRef(lane);
+            if (py.PyErr_Occurred()) {
+                py.PyErr_Clear();
+                L = NULL;
+            }
+            c->lane = L != NULL && L->version == LANE_VERSION ? L : NULL;
         }
     }
     if (py.PyErr_Occurred()) py.PyErr_Clear();
@@ -662,6 +700,8 @@ void fmi2FreeInstance(fmi2Component component)
 {
     Component *c = component;
     if (c == NULL) return;
+    if (c->lane) c->lane->armed = 0;
+    c->lane = NULL;          /* the bridge's memory: gone with it */
     ENTER;
     status_of(c, py.PyObject_CallMethod(c->bridge, "free", NULL), "fmi2FreeInstance");
     py.Py_DecRef(c->m_get_real);
@@ -682,6 +722,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component component, fmi2Boolean loggingOn, s
     (void)n;
     (void)categories;
     ENTER;
+    lane_yield(c);
     fmi2Status s = status_of(c, py.PyObject_CallMethod(c->bridge, "set_debug_logging", "i",
                                                        (int)loggingOn), "fmi2SetDebugLogging");
     LEAVE;
@@ -695,6 +736,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDef
     Component *c = component;
     CHECK_C(c, "fmi2SetupExperiment");
     ENTER;
+    lane_yield(c);
     fmi2Status s = status_of(c, py.PyObject_CallMethod(c->bridge, "setup_experiment", "iddid",
                                                        (int)toleranceDefined, tolerance, startTime,
                                                        (int)stopTimeDefined, stopTime),
@@ -709,6 +751,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDef
         Component *c = component;                                                          \
         CHECK_C(c, #fmi_name);                                                             \
         ENTER;                                                                             \
+        lane_yield(c);                                                                 \
         fmi2Status s = status_of(c, py.PyObject_CallMethod(c->bridge, method, NULL), #fmi_name); \
         LEAVE;                                                                             \
         return s;                                                                          \
@@ -734,7 +777,11 @@ fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], s
     Component *c = component;
     CHECK_C(c, "fmi2GetReal");
     NULL_ARRAYS(c, "fmi2GetReal", nvr, vr, value);
+    Lane *L = c->lane;
+    if (L != NULL && L->armed && L->get(L->data, vr, nvr, value) == 0)
+        return fmi2OK;
     ENTER;
+    lane_yield(c);
     PyObject *vrs = cached_vr_list(vr, nvr, &c->get_vr, &c->n_get_vr, &c->get_list);
     PyObject *r = vrs ? py.PyObject_CallFunctionObjArgs(c->m_get_real, vrs, NULL) : NULL;
     if (vrs) py.Py_DecRef(vrs);
@@ -758,6 +805,7 @@ static fmi2Status get_ints(Component *c, const char *call, const char *method,
                            const fmi2ValueReference vr[], size_t nvr, int value[])
 {
     ENTER;
+    lane_yield(c);
     PyObject *vrs = vr_list(vr, nvr);
     PyObject *r = vrs ? py.PyObject_CallMethod(c->bridge, method, "O", vrs) : NULL;
     if (vrs) py.Py_DecRef(vrs);
@@ -802,6 +850,7 @@ fmi2Status fmi2GetString(fmi2Component component, const fmi2ValueReference vr[],
     CHECK_C(c, "fmi2GetString");
     NULL_ARRAYS(c, "fmi2GetString", nvr, vr, value);
     ENTER;
+    lane_yield(c);
     PyObject *vrs = vr_list(vr, nvr);
     PyObject *r = vrs ? py.PyObject_CallMethod(c->bridge, "get_string", "O", vrs) : NULL;
     if (vrs) py.Py_DecRef(vrs);
@@ -839,7 +888,13 @@ fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], s
     Component *c = component;
     CHECK_C(c, "fmi2SetReal");
     NULL_ARRAYS(c, "fmi2SetReal", nvr, vr, value);
+    Lane *L = c->lane;
+    if (L != NULL && L->armed && L->set(L->data, vr, nvr, value) == 0) {
+        L->dirty = 1;
+        return fmi2OK;
+    }
     ENTER;
+    lane_yield(c);
     PyObject *vrs = cached_vr_list(vr, nvr, &c->set_vr, &c->n_set_vr, &c->set_list);
     PyObject *values = py.PyList_New((Py_ssize_t)nvr);
     fmi2Status s;
@@ -860,6 +915,7 @@ static fmi2Status set_ints(Component *c, const char *call, const char *method,
                            const fmi2ValueReference vr[], size_t nvr, const int value[])
 {
     ENTER;
+    lane_yield(c);
     PyObject *vrs = vr_list(vr, nvr), *values = py.PyList_New((Py_ssize_t)nvr);
     fmi2Status s;
     if (vrs == NULL || values == NULL) {
@@ -906,6 +962,7 @@ fmi2Status fmi2SetString(fmi2Component component, const fmi2ValueReference vr[],
         }
     }
     ENTER;
+    lane_yield(c);
     PyObject *vrs = vr_list(vr, nvr), *values = py.PyList_New((Py_ssize_t)nvr);
     fmi2Status s = fmi2OK;
     if (vrs == NULL || values == NULL) {
@@ -952,6 +1009,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component component, fmi2FMUstate *FMUstate)
         return fmi2Error;
     }
     ENTER;
+    lane_yield(c);
     PyObject *r = py.PyObject_CallMethod(c->bridge, "get_state", NULL);
     fmi2Status s = list_status(c, r, "fmi2GetFMUstate");
     if (r != NULL && s <= fmi2Warning) {
@@ -987,6 +1045,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component component, fmi2FMUstate FMUstate)
         return fmi2Error;
     }
     ENTER;
+    lane_yield(c);
     fmi2Status s = status_of(c, py.PyObject_CallMethod(c->bridge, "set_state", "O", st->state),
                              "fmi2SetFMUstate");
     LEAVE;
@@ -1037,6 +1096,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component component, fmi2FMUstate FMUs
         return fmi2Error;
     }
     ENTER;
+    lane_yield(c);
     fmi2Status s = ensure_bytes(c, st);
     LEAVE;
     if (s <= fmi2Warning) *size = st->size;
@@ -1054,6 +1114,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component component, fmi2FMUstate FMUstate,
         return fmi2Error;
     }
     ENTER;
+    lane_yield(c);
     fmi2Status s = ensure_bytes(c, st);
     LEAVE;
     if (s > fmi2Warning) return s;
@@ -1076,6 +1137,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component component, const fmi2Byte seria
         return fmi2Error;
     }
     ENTER;
+    lane_yield(c);
     PyObject *data = py.PyBytes_FromStringAndSize(serializedState ? serializedState : "",
                                                   (Py_ssize_t)size);
     PyObject *r = data ? py.PyObject_CallMethod(c->bridge, "deserialize", "O", data) : NULL;
@@ -1144,7 +1206,16 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
     (void)noSetFMUStatePriorToCurrentPoint;
     Component *c = component;
     CHECK_C(c, "fmi2DoStep");
+    Lane *L = c->lane;
+    /* the lane steps within stopTime only (the bridge's rule, which refuses the rest) */
+    if (L != NULL && L->armed
+        && !(currentCommunicationPoint + communicationStepSize > L->stop * (1 + 1e-12) + 1e-12)
+        && L->step(L->data, currentCommunicationPoint, communicationStepSize) == 0) {
+        L->dirty = 1;
+        return fmi2OK;
+    }
     ENTER;
+    lane_yield(c);
     PyObject *t = py.PyFloat_FromDouble(currentCommunicationPoint);
     PyObject *h = py.PyFloat_FromDouble(communicationStepSize);
     PyObject *r = t && h ? py.PyObject_CallFunctionObjArgs(c->m_do_step, t, h, NULL) : NULL;
@@ -1173,6 +1244,7 @@ fmi2Status fmi2GetRealStatus(fmi2Component component, const fmi2StatusKind s, fm
         return fmi2Discard;
     }
     ENTER;
+    lane_yield(c);
     PyObject *r = py.PyObject_CallMethod(c->bridge, "last_successful_time", NULL);
     fmi2Status st = list_status(c, r, "fmi2GetRealStatus");
     if (r != NULL && st <= fmi2Warning) *value = py.PyFloat_AsDouble(py.PyList_GetItem(r, 1));

@@ -10,10 +10,17 @@ False means fmi2Error), ``do_step`` (False means fmi2Discard), ``terminate``, ``
 ``_set_fmu_state``, ``_fmu_state_to_bytes``, ``_fmu_state_from_bytes`` and its ``log_queue``. An
 optional ``check_value(vr, value)`` returns a message to refuse a value at once.
 
+The step lane: the bridge owns one :class:`LaneHeader` per instance (the native layer's
+``Lane``) and hands it to a slave that has ``attach_lane(header)``; the slave arms it after its
+own steps, the native layer then serves doStep, getReal and setReal of outputs and inputs in C
+and, before any other call into Python, disarms it and calls :meth:`Instance.lane_sync` when it
+served anything (see gearbox/fmi/native_step.py).
+
 Protocol with the native layer: every method returns an int status (fmi2OK 0 ... fmi2Fatal 4)
 with bit 0x100 set when messages are queued (the layer then calls :meth:`Instance.drain`);
 getters and state calls return ``[status, values...]``. Nothing here raises.
 """
+import ctypes
 import hashlib
 import importlib
 import json
@@ -37,6 +44,16 @@ _DIGEST = 32                         # SHA-256 over everything before it
 
 #: expected slave errors: their message is the whole story (no traceback in the log)
 _USER_ERRORS = (ValueError, TypeError, LookupError, OSError)
+
+
+class LaneHeader(ctypes.Structure):
+    """The native layer's ``Lane`` (gearbox_fmi2.c): the same fields in the same order."""
+    _fields_ = [("version", ctypes.c_int64), ("armed", ctypes.c_int64),
+                ("dirty", ctypes.c_int64), ("stop", ctypes.c_double), ("data", ctypes.c_void_p),
+                ("step", ctypes.c_void_p), ("get", ctypes.c_void_p), ("set", ctypes.c_void_p)]
+
+
+LANE_VERSION = 1
 
 
 def _a(word):
@@ -69,12 +86,21 @@ class Instance:
         self.cls = getattr(importlib.import_module(module), cls)
         self._kwargs = {"instance_name": name, "resources": resources, "visible": visible}
         self.slave = None
+        # the lane header lives as long as the instance (the native layer keeps its address)
+        self.lane = LaneHeader(version=LANE_VERSION, stop=math.inf)
         self._create()
 
     # -- bookkeeping ---------------------------------------------------------------------------
     def _create(self):
-        self.slave = None
+        lane = self.lane
+        lane.armed = lane.dirty = 0
+        lane.data, lane.stop = None, math.inf
+        self.slave, self._has_lane = None, False
         self.slave = self.cls(**self._kwargs)
+        attach = getattr(self.slave, "attach_lane", None)
+        self._has_lane = attach is not None
+        if attach is not None:
+            attach(lane)
         self.mode, self.why = INSTANTIATED, ""
         self.time = self.start = 0.0
         self.stop = None
@@ -124,6 +150,24 @@ class Instance:
     def pending(self):
         return self._done(OK)
 
+    def lane_header(self):
+        """Address of the lane header, or 0 when the slave takes no lane."""
+        return ctypes.addressof(self.lane) if self._has_lane else 0
+
+    def lane_sync(self):
+        """Take what the lane served since it was armed: the slave's inputs, point and
+        outputs, and the FMU's time."""
+        try:
+            self.lane.dirty = 0
+            if self.slave is not None:
+                t = self.slave.lane_sync()
+                if t is not None:
+                    self.time = t
+            return self._done(OK)
+        except BaseException as exc:  # noqa: BLE001
+            self.mode, self.why = FAILED, "taking the state of the native step failed"
+            return self._fail("fmi2DoStep", exc)
+
     def drain(self):
         self._pull()
         out, self.queue = self.queue, []
@@ -148,6 +192,7 @@ class Instance:
                                           f"{start!r}, got {stop!r}")
             self.start = self.time = float(start)
             self.stop = float(stop) if stop_defined else None
+            self.lane.stop = math.inf if self.stop is None else self.stop
             self.slave.setup_experiment(self.start, self.stop,
                                         float(tolerance) if tolerance_defined else None)
             return self._done(OK)

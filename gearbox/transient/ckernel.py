@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 SOURCE = Path(__file__).with_name("stepper_kernel.c")
-VERSION = 1                      # GBX_VERSION of the source
+VERSION = 2                      # GBX_VERSION of the source
 ENV_CACHE = "GEARBOX_KERNEL_CACHE"
 ENV_KERNEL = "GEARBOX_KERNEL"    # "c" or "numpy": what the stepper option kernel = "auto" uses
 FLAGS = ["-O2", "-std=c99", "-ffp-contract=off", "-fno-fast-math", "-shared", "-fPIC"]
@@ -130,6 +130,14 @@ def load():
         lib.gbx_values.argtypes = [vp, lp, vp, vp]
         lib.gbx_work_size.restype = lp
         lib.gbx_work_size.argtypes = [vp]
+        lib.gbx_mesh_w.restype = None
+        lib.gbx_mesh_w.argtypes = [vp, lp, vp, vp]
+        for name, args in (("gbx_lane_step", [vp, ctypes.c_double, ctypes.c_double]),
+                           ("gbx_lane_get", [vp, vp, ctypes.c_size_t, vp]),
+                           ("gbx_lane_set", [vp, vp, ctypes.c_size_t, vp]),
+                           ("gbx_lane_outputs", [vp]), ("gbx_lane_version", [])):
+            getattr(lib, name).restype = lp
+            getattr(lib, name).argtypes = args
     _loaded[key] = (lib, reason)
     return lib
 
@@ -147,7 +155,7 @@ class _Model(ctypes.Structure):
                 + [("period", ctypes.c_double), ("inv_lcm", ctypes.c_double)]
                 + [(n, ctypes.c_void_p) for n in ("E", "H", "Ht", "CzE", "G", "Gt", "Cz",
                                                   "nodes", "means", "K", "orders", "q_idx",
-                                                  "r_idx", "P", "work")])
+                                                  "r_idx", "P", "work", "W")])
 
 
 def harmonic_source(table, meshes) -> dict:
@@ -189,12 +197,32 @@ def harmonic_source(table, meshes) -> dict:
     return {"kind": 1, "orders": orders, "lcm": lcm, "P": P, "K": K}
 
 
+class MeshRows:
+    """[W q; W q'] of states in the kernel's order of summation (:c:func:`gbx_mesh_w`), for
+    the outputs of a kernel run wherever they are formed, so that they agree bit for bit."""
+
+    def __init__(self, lib, W: np.ndarray, n2: int):
+        self.lib = lib
+        self._W = np.ascontiguousarray(W, dtype=float)
+        self.n2, self.rows = n2, 2 * self._W.shape[0]
+        m = self.struct = _Model()
+        m.n2, m.r, m.W = n2, self._W.shape[0], self._W.ctypes.data
+        self.ptr = ctypes.addressof(m)
+
+    def __call__(self, x) -> np.ndarray:
+        """x (..., n2) -> (..., 2 r), a new array."""
+        xs = np.ascontiguousarray(x, dtype=float)
+        out = np.empty(xs.shape[:-1] + (self.rows,))
+        self.lib.gbx_mesh_w(self.ptr, xs.size // self.n2, xs.ctypes.data, out.ctypes.data)
+        return out
+
+
 class KernelModel:
     """The kernel's view of one set of sub-step matrices: the C struct and the arrays it points
     to (kept alive here), plus preallocated buffers for the one-interval call."""
 
     def __init__(self, lib, mats, Cz, n_mesh: int, means: np.ndarray, nodes: np.ndarray,
-                 source: dict, period_rad: float):
+                 source: dict, period_rad: float, W: np.ndarray):
         self.lib = lib
         c = lambda a, dt=np.float64: np.ascontiguousarray(a, dtype=dt)   # noqa: E731
         s = nodes.size
@@ -208,7 +236,7 @@ class KernelModel:
             "G": c(mats.G), "Gt": c(mats.Gt), "Cz": c(Cz), "nodes": c(nodes),
             "means": c(means), "K": c(source["K"]), "orders": c(orders, np.float64),
             "q_idx": c(orders // L, np.int32), "r_idx": c(orders % L, np.int32),
-            "P": P.view(np.float64)}
+            "P": P.view(np.float64), "W": c(W)}
         m = self.struct = _Model()
         m.n2, m.r, m.s, m.g, m.n_mesh = mats.E.shape[0], 2 * n_mesh, s, mats.Ht.shape[1], n_mesh
         m.kind, m.n_ord, m.n_col = source["kind"], orders.size, P.shape[1]
@@ -220,14 +248,16 @@ class KernelModel:
         m.work = self.work.ctypes.data
         self.ptr = ctypes.addressof(m)
         self.n2, self.n_mesh, self.g = m.n2, n_mesh, m.g
-        # the one-interval call (gbx_step): [theta0, a, c, hn, n_sub, mode, ste, torque, x, vals]
+        # the one-interval call (gbx_step):
+        #   [theta0, a, c, hn, n_sub, mode, ste, torque, x, vals, w]
         # one buffer seen both as a ctypes array (scalar stores ~10x cheaper than numpy's) and
         # as a numpy array (the vector stores)
-        size = 6 + n_mesh + m.g + m.n2 + 6 * n_mesh
+        self.io_size = size = 6 + n_mesh + m.g + m.n2 + 10 * n_mesh
         self._cio = (ctypes.c_double * size)()
         self._io = np.ctypeslib.as_array(self._cio)
         self._i_x = 6 + n_mesh + m.g
         self._i_vals = self._i_x + m.n2
+        self._i_w = self._i_vals + 6 * n_mesh
         self._step = lib.gbx_step
         self._io_ptr = ctypes.addressof(self._cio)
         self._held = (None, None)      # the (ste, torque) arrays in the buffer
@@ -235,9 +265,10 @@ class KernelModel:
 
     def advance(self, x, theta0, a, c, hn, n_sub, ste, torque, mode) -> tuple:
         """One interval of ``n_sub`` sub-steps from x; (new x, mesh functions at the last node
-        as a tuple, ok). ``ste`` and ``torque`` are read-only arrays (the stepper's checked
-        inputs, never changed in place): the same objects as last time are not copied again."""
-        io, cio, i, j = self._io, self._cio, self._i_x, self._i_vals
+        as a tuple, [W q; W q'] of the new x as a read-only array, ok). ``ste`` and ``torque``
+        are read-only arrays (the stepper's checked inputs, never changed in place): the same
+        objects as last time are not copied again."""
+        io, cio, i, j, k = self._io, self._cio, self._i_x, self._i_vals, self._i_w
         cio[0] = theta0
         cio[1] = a
         cio[2] = c
@@ -257,7 +288,7 @@ class KernelModel:
         # and immutable: bytes cannot be written, so while the next call starts from it, the
         # buffer (written by this call only) holds it already
         x = self._last_x = _frombuffer(io[i:j].tobytes())
-        return x, tuple(io[j:].tolist()), ok == 1
+        return x, tuple(io[j:k].tolist()), _frombuffer(io[k:].tobytes()), ok == 1
 
     def advance_many(self, x, theta0, a, c, hn, n_sub, ste, torque, mode):
         """Many intervals in one call (arrays of length k; ste (k, n_mesh), torque (k, g)).

@@ -132,6 +132,12 @@ class ExponentialStepper(Stepper):
         self._lib = lib if self.n_mesh else None        # no mesh: E x + b, numpy is enough
         self._source = (ckernel.harmonic_source(self.table, system.meshes)
                         if self._lib is not None else None)
+        self._rows = (ckernel.MeshRows(self._lib, self._W, 2 * self._n_dof)
+                      if self._lib is not None else None)
+
+    def _mesh_w(self, x):
+        # a kernel run: the kernel's sum, as its steps form it (StepReport.mesh_w)
+        return super()._mesh_w(x) if self._rows is None else self._rows(x)
 
     def substeps(self, dt: float, speed_hz: float, speed_hz_end: float | None = None,
                  t_end: float = 0.0) -> int:
@@ -214,7 +220,7 @@ class ExponentialStepper(Stepper):
                 if self._lib is not None:
                     maps.kernel = ckernel.KernelModel(self._lib, mats, model.Cz, self.n_mesh,
                                                       self.table.means, self.nodes, self._source,
-                                                      self.table.period_rad)
+                                                      self.table.period_rad, self._W)
             self._cache[key] = maps
             if len(self._cache) > self._CACHE_SIZE:
                 self._cache.popitem(last=False)
@@ -365,11 +371,11 @@ class ExponentialStepper(Stepper):
             # speed: dt = t1 - t0 comes in a few last-bit variants): the sub-steps, matrices and
             # node parameters the lines below derived from this key then, in one lookup
             kernel, theta_period, a, c, hn, n_sub, ns, hs = hot
-            x, vals, ok = kernel.advance(x, theta0 % theta_period, a, c, hn, n_sub, inputs.ste,
-                                         inputs.torque, inputs.ste_mode != "add")
+            x, vals, w, ok = kernel.advance(x, theta0 % theta_period, a, c, hn, n_sub,
+                                            inputs.ste, inputs.torque, inputs.ste_mode != "add")
             if not ok:                       # a singular stage system: the base class fails
                 x = np.full_like(x, np.nan)
-            return _new_tuple(StepReport, (x, n_sub, ns, 0, vals, hs, None))
+            return _new_tuple(StepReport, (x, n_sub, ns, 0, vals, hs, None, w))
         n_sub = self._n_sub_of.get(key)
         if n_sub is None:
             n_sub = self.substeps(dt, inputs.speed_hz, inputs.speed_hz_end, t1)
@@ -394,11 +400,11 @@ class ExponentialStepper(Stepper):
             if len(self._hot) >= 64:
                 self._hot.clear()
             self._hot[key] = (maps.kernel, self.table.period_rad, a, c, hn, n_sub, n_sub * s, hs)
-            x, vals, ok = maps.kernel.advance(x, theta_mod, a, c, hn, n_sub, inputs.ste,
-                                              inputs.torque, inputs.ste_mode != "add")
+            x, vals, w, ok = maps.kernel.advance(x, theta_mod, a, c, hn, n_sub, inputs.ste,
+                                                 inputs.torque, inputs.ste_mode != "add")
             if not ok:                       # a singular stage system: the base class fails
                 x = np.full_like(x, np.nan)
-            return StepReport(x, n_sub, n_sub * s, 0, vals, hs)
+            return StepReport(x, n_sub, n_sub * s, 0, vals, hs, None, w)
         if n_sub <= self._DIRECT:
             # the common case (one or two sub-steps per communication step): each sub-step
             # applied to the state directly, without forming its 2n x 2n matrix

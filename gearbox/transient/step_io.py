@@ -92,6 +92,9 @@ class StepReport(NamedTuple):
         The internal step size used [s].
     next_step : float, optional
         The step size the method proposes for the next interval [s] (adaptive methods).
+    mesh_w : ndarray (4 n_mesh,), optional
+        [W q; W q'] of x as the method formed it (the compiled kernel, in its own order of
+        summation); None: :class:`Stepper` forms it.
     """
 
     x: np.ndarray
@@ -101,6 +104,7 @@ class StepReport(NamedTuple):
     mesh_values: tuple | None = None
     last_step: float | None = None
     next_step: float | None = None
+    mesh_w: np.ndarray | None = None
 
 
 class GridPoints(NamedTuple):

@@ -225,6 +225,30 @@ class Stepper:
         self.last_step, self.next_step = internal.get("last_step"), internal.get("next_step")
         self._status, self._message = "ready", ""
 
+    def adopt(self, point, inputs: StepInputs) -> None:
+        """Take the point a :class:`~gearbox.transient.step_lane.StepLane` reached from this
+        stepper's point (its steps are those :meth:`advance` would have made, bit for bit).
+
+        Parameters
+        ----------
+        point : gearbox.transient.step_lane.LanePoint
+            t [s], theta [rad], x (read-only), mesh values and [W q; W q'] at the point, and
+            the counters' increments.
+        inputs : StepInputs
+            The inputs held over the lane's last step.
+        """
+        problems = []
+        held = checked_inputs(inputs, self.gear_names, self.mesh_names, problems, "inputs")
+        if problems:
+            raise SpecError(problems)
+        self._checked = (inputs, held, input_fingerprint(inputs))
+        self.point = StepPoint(float(point.t), float(point.theta), point.x, held,
+                               point.mesh_values)
+        self._w_at = (point.x, point.mesh_w, point.mesh_w.tolist())
+        self.steps += point.steps
+        self.rhs_evaluations += point.rhs_evaluations
+        self.last_step = point.last_step
+
     def serialize(self) -> bytes:
         return self.get_state().to_bytes()
 
@@ -302,6 +326,7 @@ class Stepper:
         except SolverError as err:
             self._fail(str(err))
         x = report.x
+        mesh_w = report.mesh_w
         # x . x is finite for a finite x below ~1e154 (one BLAS call, a third of x.sum()); an
         # overflow of a finite x takes the exact test, and the guard below catches such a state
         if not math.isfinite(x.dot(x)) and not np.isfinite(x).all():
@@ -311,7 +336,7 @@ class Stepper:
             # a list too: outputs() of one mesh reads Python floats)
             # ndarray.dot: the same gemv as the @ operator (the same bits as outputs_of's
             # stacked product, tests/test_stepper_kernel.py), at half its dispatch cost
-            w = self._W2.dot(x)
+            w = self._W2.dot(x) if mesh_w is None else mesh_w
             wl = w.tolist()
             self._w_at = (x, w, wl)
             # the largest |w0 q| with Python floats: a numpy reduction of a few elements costs
@@ -372,6 +397,12 @@ class Stepper:
                           None if any(m is None for m in mesh) else list(mesh),
                           np.array(st), np.array(rhs), np.array(rej), inputs)
 
+    def _mesh_w(self, x: np.ndarray) -> np.ndarray:
+        """[W q; W q'] of the states x (k, 2 n_dof), shape (k, 4 n_mesh), as :meth:`advance`
+        forms it for one state: one gemv per point (a matrix-matrix product rounds otherwise).
+        A method whose steps form it otherwise (a compiled kernel) overrides this."""
+        return np.matmul(self._W2, x[:, :, None])[:, :, 0]
+
     def _fail(self, message: str):
         self._status, self._message = "failed", message
         raise SolverError(f"{self.method}: {message}; the stepper refuses further steps until "
@@ -418,7 +449,7 @@ class Stepper:
             if held[0] is not vals:
                 held = self._end_array = (vals, np.array(vals, dtype=float).reshape(self.n_mesh, -1))
             vals = held[1]
-        w = w_at[1] if w_at[0] is x else self._W2.dot(x)
+        w = w_at[1] if w_at[0] is x else self._mesh_w(x[None, :])[0]
         dte, force = mesh_outputs(w, vals, p.inputs.ste, p.inputs.ste_mode == "add", self._cd0)
         dte.flags.writeable = force.flags.writeable = False
         # x is read-only and never changed in place, so its views are safe to hand out
@@ -446,8 +477,7 @@ class Stepper:
         # the same floats; fromiter reads the tuples ~1.3 x faster than np.array
         vals = np.fromiter(itertools.chain.from_iterable(mesh_values), float).reshape(
             k, self.n_mesh, -1)
-        # one gemv per point, as W2.dot(x) in advance(): a matrix-matrix product rounds otherwise
-        w = np.matmul(self._W2, x[:, :, None])[:, :, 0]
+        w = self._mesh_w(x)
         first = held[0]
         if all(h is first for h in held):
             return mesh_outputs(w, vals, first.ste, first.ste_mode == "add", self._cd0)

@@ -22,7 +22,7 @@
 #include <math.h>
 #include <string.h>
 
-#define GBX_VERSION 1
+#define GBX_VERSION 2
 
 typedef struct {
     int n2, r, s, g, n_mesh;     /* state size, 2 n_mesh, nodes, torque inputs, meshes */
@@ -39,6 +39,7 @@ typedef struct {
     const int *q_idx, *r_idx;    /* (n_ord,) giant and baby index of each order */
     const double *P;             /* (n_ord, n_col, 2) coefficients (re, im), weights included */
     double *work;                /* scratch, gbx_work_size doubles */
+    const double *W;             /* (r, n2 / 2) mesh rows w0, w1 of each mesh (the outputs) */
 } gbx_model;
 
 int gbx_version(void) { return GBX_VERSION; }
@@ -367,17 +368,220 @@ void gbx_values(const gbx_model *m, long n, const double *theta, double *out)
         mesh_values(m, theta[k], out + k * m->n_mesh * 6);
 }
 
+/* w = [W q; W q'] of k states x (k, n2) into w (k, 2 r): the deflections of the mesh rows and
+ * their rates. The one order of summation of every output path of a kernel run (the stepper's
+ * outputs, the blocks a run log derives, the FMU's native step), so they agree bit for bit. */
+void gbx_mesh_w(const gbx_model *m, long k, const double *x, double *w)
+{
+    const int r = m->r, n = m->n2 / 2;
+    long p;
+    int i, j;
+    for (p = 0; p < k; p++) {
+        const double *q = x + p * m->n2, *qd = q + n;
+        double *wp = w + p * 2 * r;
+        for (i = 0; i < r; i++) {
+            const double *Wi = m->W + (long)i * n;
+            double v = 0.0, vd = 0.0;
+            for (j = 0; j < n; j++) {
+                v += Wi[j] * q[j];
+                vd += Wi[j] * qd[j];
+            }
+            wp[i] = v;
+            wp[r + i] = vd;
+        }
+    }
+}
+
 /* One interval with every argument in one buffer (the per-step call of an FMU: one pointer
  * to convert instead of twelve):
- *   io = [theta0, a, c, hn, n_sub, mode, ste (n_mesh), torque (g), x (n2), vals (n_mesh 6)]
- * x is advanced in place, vals receives the mesh functions at the last node. Returns 1, or 0
- * when the interval failed (x then unchanged). */
+ *   io = [theta0, a, c, hn, n_sub, mode, ste (n_mesh), torque (g), x (n2), vals (n_mesh 6),
+ *         w (2 r)]
+ * x is advanced in place, vals receives the mesh functions at the last node and w the mesh
+ * rows' deflections [W q; W q'] of the new x. Returns 1, or 0 when the interval failed (x, vals
+ * and w then unchanged). */
 long gbx_step(const gbx_model *m, double *io)
 {
     long n_sub = (long)io[4];
     int mode = (int)io[5];
     double *ste = io + 6, *torque = ste + m->n_mesh, *x = torque + m->g;
     double *vals = x + m->n2;
-    return gbx_advance(m, x, 1, io, io + 1, io + 2, io + 3, &n_sub, ste, torque, &mode, NULL,
-                       vals);
+    long ok = gbx_advance(m, x, 1, io, io + 1, io + 2, io + 3, &n_sub, ste, torque, &mode, NULL,
+                          vals);
+    if (ok == 1)
+        gbx_mesh_w(m, 1, x, vals + 6 * m->n_mesh);
+    return ok;
+}
+
+/* ---------------------------------------------------------------------------------------------
+ * The native step of an FMU (gearbox/transient/step_lane.py): doStep, getReal and setReal of
+ * the usual kind served in C, without the host calling into Python.
+ *
+ * Python fills the lane from the stepper at a point it reached itself and arms it; the FMU's
+ * native layer then calls gbx_lane_step / gbx_lane_get / gbx_lane_set, each of which returns 0
+ * when it served the call exactly as the Python path would have (the same checks, the same
+ * floating-point operations in the same order, so the same bits) and 1 when Python must serve
+ * it: a step size, time or speed it has no sub-step matrices for, an input it does not own, a
+ * value that is refused, a failing or diverging step. A call that returns 1 changes nothing
+ * but scratch (the argument header of the kernel call).
+ * ------------------------------------------------------------------------------------------- */
+#define GBX_LANE_VERSION 1
+#define GBX_LANE_HOT 8
+
+typedef struct {                 /* one (dt, ulp(t1)) of the stepper's hot intervals */
+    const gbx_model *model;
+    double dt, ulp, period, a, c, hn, hs;
+    long n_sub, ns;
+} gbx_hot;
+
+typedef struct {
+    long version;                /* GBX_LANE_VERSION */
+    long n2, n_mesh, g, n_gear_dof, n_out, n_vr, mode, n_hot;
+    gbx_hot hot[GBX_LANE_HOT];
+    double t, theta, max_deflection, last_step;
+    long steps, rhs, advanced;   /* sub-steps, node evaluations, steps made here since armed */
+    const double *cd;            /* (n_mesh,) damping ratio c_d of each mesh [s] */
+    const long *slot;            /* value reference -> output k >= 0, input i as -2 - i, -1 */
+    double *io;                  /* the gbx_step buffer: the state lives in it */
+    double *backup;              /* x, vals, w before a step (restored when it is refused) */
+    double *inputs;              /* speed [Hz], torque of each gear [N m], STE of each mesh [m] */
+    double *out;                 /* the FMU's outputs at t */
+    double *held;                /* the inputs held over the last step (those of the point) */
+} gbx_lane;
+
+long gbx_lane_version(void) { return GBX_LANE_VERSION; }
+
+/* x % y of Python floats (y > 0: the result in [0, y)). */
+static double py_mod(double x, double y)
+{
+    double r = fmod(x, y);
+    if (r != 0.0) {
+        if ((y < 0.0) != (r < 0.0))
+            r += y;
+    } else {
+        r = copysign(0.0, y);
+    }
+    return r;
+}
+
+/* math.ulp of Python. */
+static double py_ulp(double x)
+{
+    x = fabs(x);
+    if (isnan(x) || isinf(x))
+        return x;
+    double up = nextafter(x, INFINITY);
+    if (isinf(up))
+        return x - nextafter(x, -INFINITY);
+    return up - x;
+}
+
+/* The FMU's outputs from the lane's state: theta, q and q' of the gears, then (dte, force) of
+ * each mesh: dte = w0 q - e, force = a0 dte + a1 w1 q + c_d (a0 w0 q' + a1 w1 q'). */
+static void lane_outputs(gbx_lane *L)
+{
+    const long nm = L->n_mesh, n = L->n2 / 2, G = L->n_gear_dof, r = 2 * nm;
+    const double *x = L->io + 6 + nm + L->g, *vals = x + L->n2, *w = vals + 6 * nm;
+    const double *ste = L->inputs + 1 + L->g;
+    double *out = L->out;
+    long k;
+    out[0] = L->theta;
+    memcpy(out + 1, x, sizeof(double) * G);
+    memcpy(out + 1 + G, x + n, sizeof(double) * G);
+    for (k = 0; k < nm; k++) {
+        const double *v = vals + 6 * k;
+        double e = ste[k] + (L->mode == 0 ? v[3] : 0.0);
+        double d = w[2 * k] - e;
+        double a0 = v[0], a1 = v[1];
+        out[1 + 2 * G + 2 * k] = d;
+        out[2 + 2 * G + 2 * k] = a0 * d + a1 * w[2 * k + 1]
+                                 + L->cd[k] * (a0 * w[r + 2 * k] + a1 * w[r + 2 * k + 1]);
+    }
+}
+
+long gbx_lane_outputs(gbx_lane *L)
+{
+    lane_outputs(L);
+    return 0;
+}
+
+/* doStep(t, h): the checks of the Python path (a finite h > 0, t the FMU's time within
+ * 1e-9 relative), the interval's sub-steps from the hot table, the kernel, the divergence
+ * guard |w0 q| <= max_deflection, theta by the trapezoid rule of the held speed. */
+long gbx_lane_step(gbx_lane *L, double t, double h)
+{
+    if (!(isfinite(h) && h > 0.0) || !isfinite(t))
+        return 1;
+    if (fabs(t - L->t) > 1e-9 * fmax(1.0, fabs(L->t)))
+        return 1;
+    double t1 = t + h, dt = t1 - L->t;
+    if (!(dt > 0.0) || !isfinite(t1))
+        return 1;
+    double u = py_ulp(t1);
+    const gbx_hot *e = NULL;
+    long i;
+    for (i = 0; i < L->n_hot; i++)
+        if (L->hot[i].dt == dt && L->hot[i].ulp == u) {
+            e = &L->hot[i];
+            break;
+        }
+    if (e == NULL)
+        return 1;
+    const long nm = L->n_mesh, g = L->g, seg = L->n2 + 10 * nm;
+    double *io = L->io, *x = io + 6 + nm + g, *w = x + L->n2 + 6 * nm;
+    io[0] = py_mod(L->theta, e->period);
+    io[1] = e->a;
+    io[2] = e->c;
+    io[3] = e->hn;
+    io[4] = (double)e->n_sub;
+    io[5] = (double)L->mode;
+    memcpy(io + 6, L->inputs + 1 + g, sizeof(double) * nm);
+    memcpy(io + 6 + nm, L->inputs + 1, sizeof(double) * g);
+    memcpy(L->backup, x, sizeof(double) * seg);
+    if (gbx_step(e->model, io) != 1)
+        return 1;
+    for (i = 0; i < nm; i++)
+        if (fabs(w[2 * i]) > L->max_deflection) {
+            memcpy(x, L->backup, sizeof(double) * seg);
+            return 1;
+        }
+    double s = L->inputs[0];
+    L->theta = L->theta + 3.141592653589793 * dt * (s + s);
+    L->t = t1;
+    L->steps += e->n_sub;
+    L->rhs += e->ns;
+    L->last_step = e->hs;
+    L->advanced += 1;
+    memcpy(L->held, L->inputs, sizeof(double) * (1 + g + nm));
+    lane_outputs(L);
+    return 0;
+}
+
+/* getReal of outputs and inputs. */
+long gbx_lane_get(const gbx_lane *L, const unsigned int *vr, size_t n, double *value)
+{
+    size_t i;
+    for (i = 0; i < n; i++) {
+        long s = vr[i] < (unsigned long)L->n_vr ? L->slot[vr[i]] : -1;
+        if (s == -1)
+            return 1;
+        value[i] = s >= 0 ? L->out[s] : L->inputs[-2 - s];
+    }
+    return 0;
+}
+
+/* setReal of inputs: finite torques and STEs, and the speed it was armed with (another speed
+ * needs other sub-step matrices and the speed limit's check: Python). All or nothing. */
+long gbx_lane_set(gbx_lane *L, const unsigned int *vr, size_t n, const double *value)
+{
+    size_t i;
+    for (i = 0; i < n; i++) {
+        long s = vr[i] < (unsigned long)L->n_vr ? L->slot[vr[i]] : -1;
+        if (s > -2 || !isfinite(value[i]))
+            return 1;
+        if (s == -2 && memcmp(&value[i], &L->inputs[0], sizeof(double)) != 0)
+            return 1;
+    }
+    for (i = 0; i < n; i++)
+        L->inputs[-2 - L->slot[vr[i]]] = value[i];
+    return 0;
 }

@@ -1,0 +1,70 @@
+"""The FMU's native step: the slave's side of the native layer's step lane.
+
+The FMU's native layer (fmu_src/native/gearbox_fmi2.c) owns a small header per instance
+(``gearbox_lane``: armed, dirty, stopTime and the three entry points); while it is armed the
+layer serves doStep, getReal and setReal of outputs and inputs in C with a
+:class:`~gearbox.transient.step_lane.StepLane`, without calling Python, and before any call
+into Python it disarms the lane and lets the slave pull what the lane did. :class:`NativeStep`
+arms the lane after each step the slave took itself (when the lane can take the next one:
+transient mode, the compiled kernel, no run log) and pulls its point.
+
+``GEARBOX_FMU_NATIVE_STEP=0`` in the host's environment keeps every call on the Python path
+(the same results, bit for bit; read when the instance is created).
+"""
+from __future__ import annotations
+
+import os
+
+from ..transient.step_lane import StepLane, held_inputs
+
+ENV = "GEARBOX_FMU_NATIVE_STEP"
+
+
+class NativeStep:
+    """Arms the native layer's lane header for the slave's stepper and pulls its point.
+
+    Parameters
+    ----------
+    header : ctypes structure
+        The native layer's ``gearbox_lane`` (fields armed, data, step, get, set).
+    output_index, input_index : dict
+        Value reference -> position in the outputs, and in the inputs (speed, torques, STEs).
+    n_gears : int
+    """
+
+    def __init__(self, header, output_index: dict, input_index: dict, n_gears: int):
+        self.header = header
+        self.enabled = os.environ.get(ENV, "1") != "0"
+        self.n_gears = n_gears
+        self._slots = dict(output_index)
+        self._slots.update({vr: -2 - i for vr, i in input_index.items()})
+        self._lane = None
+        self.lane_steps = 0          # communication steps the lane took (pulled so far)
+
+    def arm(self, stepper, speed: float, torque: list, ste: list, outputs: list) -> bool:
+        """Arm the lane at the stepper's point with the held inputs and current outputs;
+        False (left disarmed) when it cannot take the next step."""
+        if not self.enabled or not StepLane.supports(stepper):
+            return False
+        lane = self._lane
+        if lane is None or lane.stepper is not stepper:
+            lane = self._lane = StepLane(stepper, self._slots, 6 * self.n_gears, len(outputs))
+        if not lane.arm(speed, torque, ste, outputs):
+            return False
+        h = self.header
+        h.data = lane.address
+        h.step, h.get, h.set = lane.functions
+        h.armed = 1
+        return True
+
+    def pull(self, ste_mode: str):
+        """(the lane's current inputs [speed, torques..., STEs...] or None, the point it
+        reached as a LanePoint or None, the StepInputs held over its last step or None)."""
+        lane = self._lane
+        if lane is None:
+            return None, None, None
+        current, point = lane.inputs(), lane.pull()
+        if point is None:
+            return current, None, None
+        self.lane_steps += point.advanced
+        return current, point, held_inputs(point.held, self.n_gears, ste_mode)

@@ -1,0 +1,123 @@
+"""The FMU's native step (gearbox/fmi/native_step.py): the same calls give the same results
+with it and without it (``GEARBOX_FMU_NATIVE_STEP=0``), bit for bit, statuses and messages
+included, and it really serves the calls.
+
+One scripted co-simulation in a child process through fmpy (which calls the FMU's binary, so
+the native layer decides per call): a torque input changed every step and an STE input every
+fifth, communication steps of three sizes (several last-bit variants of the interval), a state
+saved and restored, a speed change, a non-finite input, a step from the wrong time, reads of a
+parameter and of inputs, and a step past the stop time. The transcript (every output as hex,
+every status, every message) must be identical on both paths; the step count the FMU reports
+at fmi2Terminate shows the native step took nearly all steps.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from gearbox.fmi.build import build_fmu
+
+pytestmark = pytest.mark.fmu
+
+SCRIPT = r"""
+import json, math, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, case = sys.argv[1], sys.argv[2]
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+lines = []
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="lane")
+s.instantiate(loggingOn=True)
+def call(name, *args):
+    try:
+        r = getattr(s, name)(*args)
+        lines.append(f"{name} ok")
+        return r
+    except Exception as exc:
+        lines.append(f"{name} failed {type(exc).__name__}: {exc}")
+        return None
+s.setReal([vr["speed"]], [30.0])
+s.setString([vr["case"]], [case])
+s.setReal([vr["damping"]], [1e-4])
+s.setupExperiment(startTime=0.0, stopTime=0.02)
+s.enterInitializationMode()
+s.exitInitializationMode()
+t, saved = 0.0, None
+sizes = [1e-4, 2e-4, 0.5e-4]
+for k in range(240):
+    h = sizes[k % 3] if k < 90 else 1e-4
+    call("setReal", [vr["pinion.torque"]], [0.01 * math.sin(k)])
+    if k % 5 == 0:
+        call("setReal", [vr["mesh.ste"]], [1e-7 * math.cos(k)])
+    if k == 100:
+        saved = (call("getFMUstate"), t)
+    if k == 130:
+        call("setFMUstate", saved[0])
+        t = saved[1]
+    if k == 150:
+        call("setReal", [vr["speed"]], [35.0])
+    if k == 160:
+        call("setReal", [vr["pinion.torque"]], [float("nan")])
+    if k == 170:
+        call("doStep", t + 1e-3, h)              # not the FMU's time: refused
+    if k == 180:
+        lines.append("damping " + repr(call("getReal", [vr["damping"]])))
+    if k % 7 == 0:
+        lines.append("inputs " + repr(call("getReal", [vr["speed"], vr["pinion.torque"]])))
+    call("doStep", t, h)
+    if lines[-1] == "doStep ok":
+        t += h
+    values = call("getReal", outputs)
+    lines.append(f"t={t.hex()} " + " ".join(x.hex() for x in values))
+call("terminate")
+s.freeInstance()
+print("TRANSCRIPT " + json.dumps(lines))
+"""
+
+
+@pytest.fixture(scope="module")
+def fmu(tmp_path_factory):
+    return build_fmu(tmp_path_factory.mktemp("native_step_fmu"))
+
+
+def transcript(fmu, case, native):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("GEARBOX_FMU_NATIVE")}
+    env["GEARBOX_FMU_NATIVE_STEP"] = "1" if native else "0"
+    done = subprocess.run([sys.executable, "-c", SCRIPT, str(fmu), case], capture_output=True,
+                          text=True, timeout=600, env=env)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    line = next(x for x in done.stdout.splitlines() if x.startswith("TRANSCRIPT "))
+    return json.loads(line[len("TRANSCRIPT "):]), done.stdout
+
+
+@pytest.mark.parametrize("case", ["I", "IV"])
+def test_native_step_is_the_python_path_bit_for_bit(fmu, case):
+    python, out_python = transcript(fmu, case, native=False)
+    native, out_native = transcript(fmu, case, native=True)
+    steps = [x for x in python if x.startswith("t=")]
+    assert len(steps) == 240 and len(set(steps)) > 200        # the run moved
+    # the stopTime 0.02 s comes before the last 25 steps
+    refused = [x for x in python if "failed" in x]
+    # the NaN input, the step from the wrong time, the steps past the stop time
+    assert any(x.startswith("setReal failed") for x in refused), refused
+    assert any(x.startswith("doStep failed") for x in refused), refused
+    assert native == python
+    # the messages the FMU logs (fmpy prints them): the same, except the step count
+    count = [x for x in out_native.splitlines() if "taken by the native step" in x]
+    assert len(count) == 1, out_native[-2000:]
+    taken, total = (int(v) for v in count[0].split("communication steps")[0].split()[-3::2])
+    # Python takes the first step, the first of each new (interval, last bits of its end) and
+    # the step after each call that only Python serves (state, speed, refused values, reads of
+    # parameters): 29 of the 215 completed steps here
+    assert total == len([x for x in python if x == "doStep ok"]) and taken >= 0.8 * total, count
+    assert "0 of" in next(x for x in out_python.splitlines() if "taken by the native" in x)
+    strip = lambda text: [x for x in text.splitlines()          # noqa: E731
+                          if not x.startswith("TRANSCRIPT ") and "taken by the native" not in x]
+    assert strip(out_native) == strip(out_python)
