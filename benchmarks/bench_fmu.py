@@ -13,6 +13,8 @@ side by side in one run:
   Python, through the FMU's native layer (what a C/C++ co-simulation host pays);
 - fmpy / C host, Python per step: the same with ``GEARBOX_FMU_NATIVE_STEP=0``: every FMI call
   through the slave in Python (the FMU's native step off), for the before/after comparison;
+- fmpy / C host, logged (and Python per step): the same with ``log_path`` set, every step
+  written to an MCAP file;
 - fmpy, pythonfmu binary: the fmpy path with pythonfmu's prebuilt binary in place of the native
   layer (the FMU's binary before the native layer), for the before/after comparison.
 
@@ -65,12 +67,15 @@ CHILD = textwrap.dedent('''
     from fmpy.fmi2 import FMU2Slave
     path, case, n, step = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
     outputs, warmup, repeats = json.loads(sys.argv[5]), int(sys.argv[6]), int(sys.argv[7])
+    log = sys.argv[8]
     md = read_model_description(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
     s.instantiate()
     s.setString([vr["case"]], [case]); s.setReal([vr["damping"]], [1e-4])
+    if log:
+        s.setString([vr["log_path"]], [log])
     s.setupExperiment(startTime=0.0); s.enterInitializationMode(); s.exitInitializationMode()
     out_vrs = [vr[o] for o in outputs]
     speed_vr = [vr["speed"]]
@@ -135,12 +140,12 @@ def bench_slave(case, n, resources, warmup, repeats, log_path=None):
     return min(walls[1:]), np.array(values)
 
 
-def bench_fmpy(case, n, fmu, work, warmup, repeats, native=True):
+def bench_fmpy(case, n, fmu, work, warmup, repeats, native=True, log=""):
     script = Path(work) / "child.py"
     script.write_text(CHILD)
     env = {**os.environ, NATIVE_ENV: "1" if native else "0"}
     done = subprocess.run([sys.executable, "-I", str(script), str(fmu), case, str(n), str(STEP),
-                           json.dumps(OUTPUTS), str(warmup), str(repeats)],
+                           json.dumps(OUTPUTS), str(warmup), str(repeats), str(log)],
                           capture_output=True, text=True, timeout=900, env=env)
     if done.returncode != 0:
         raise RuntimeError(done.stdout + done.stderr)
@@ -165,7 +170,7 @@ def with_pythonfmu_binary(fmu, dest):
     return out
 
 
-def bench_c_host(case, n, fmu, work, warmup, repeats, native=True):
+def bench_c_host(case, n, fmu, work, warmup, repeats, native=True, log=""):
     import re
     import zipfile
     work = Path(work)
@@ -182,7 +187,9 @@ def bench_c_host(case, n, fmu, work, warmup, repeats, native=True):
     command = [str(host), "--bench", f"{vr['speed']}={SPEED!r}", "--warmup", str(warmup),
                "--repeats", str(repeats), str(folder), md.coSimulation.modelIdentifier,
                md.guid, str(n), repr(STEP), f"s:{vr['case']}={case}",
-               f"r:{vr['damping']}={DAMPING!r}", "--", *[str(vr[o]) for o in OUTPUTS]]
+               f"r:{vr['damping']}={DAMPING!r}",
+               *([f"s:{vr['log_path']}={log}"] if log else []),
+               "--", *[str(vr[o]) for o in OUTPUTS]]
     env = {"PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1",
            NATIVE_ENV: "1" if native else "0"}
     if "GEARBOX_KERNEL" in os.environ:
@@ -242,6 +249,14 @@ def main(argv=None) -> int:
                     assert np.array_equal(ref, fmpy_py_out) and np.array_equal(ref, c_py_out)
                     rows += [("fmpy, Python per step", t_fmpy_py),
                              ("C host, Python per step", t_c_py)]
+                    # logged to MCAP (every step), the native step on and off
+                    for native in (True, False):
+                        tag = "" if native else ", Python per step"
+                        log = Path(work) / f"fmu_{case}_{native}.mcap"
+                        t_fl, out_fl = bench_fmpy(case, n, fmu, work, w, r, native, log)
+                        t_cl, out_cl = bench_c_host(case, n, fmu, work, w, r, native, log)
+                        assert np.array_equal(ref, out_fl) and np.array_equal(ref, out_cl)
+                        rows += [(f"fmpy, logged{tag}", t_fl), (f"C host, logged{tag}", t_cl)]
                     t_old, old_out = bench_fmpy(case, n, old, work, w, r)
                     assert np.array_equal(ref, old_out), "pythonfmu binary differs"
                     rows.append(("fmpy, pythonfmu binary", t_old))
@@ -250,7 +265,7 @@ def main(argv=None) -> int:
                 lines.append(f"case {case}, kernel {kernel}: {substeps:g} internal sub-steps per "
                              "communication step")
                 for label, wall in rows:
-                    lines.append(f"  {label:24s} {wall / n * 1e6:8.1f} us/step   real-time "
+                    lines.append(f"  {label:32s} {wall / n * 1e6:8.1f} us/step   real-time "
                                  f"factor {n * STEP / wall:6.2f}   x{wall / t_step:5.2f} of the "
                                  "stepper")
                 lines.append(f"  per-step overhead: slave {(t_slave - t_step) / n * 1e6:6.1f} us, "
@@ -260,6 +275,11 @@ def main(argv=None) -> int:
                 if kernel == "c":
                     lines.append(f"  native step on / off: through fmpy "
                                  f"x{t_fmpy / t_fmpy_py:5.2f}, in the C host x{t_c / t_c_py:5.2f}")
+                    d = dict(rows)
+                    py = ", logged, Python per step"
+                    lines.append(f"  logged, native step on / off: through fmpy x"
+                                 f"{d['fmpy, logged'] / d['fmpy' + py]:5.2f}, in the C host "
+                                 f"x{d['C host, logged'] / d['C host' + py]:5.2f}")
                     lines.append(f"  native layer / pythonfmu binary through fmpy: "
                                  f"x{t_fmpy / t_old:5.2f}")
                 print("\n".join(lines[start:]), flush=True)

@@ -144,7 +144,15 @@ class Gearbox(Fmi2Slave):
         """Take what the lane did since it was armed (the bridge calls this before any other
         call once the lane has served a step or an input): its inputs, point and outputs.
         Returns the FMU's new time [s], or None when the lane made no step."""
-        current, point, held = self._native.pull(self._params["ste_mode"])
+        mode = self._params["ste_mode"]
+        if self._recorder is not None:
+            try:
+                self._native.log_rows(self._recorder, mode)
+            except Exception as exc:  # noqa: BLE001 - logging must never break the simulation
+                self._failures += 1
+                self.log(f"logging the native step's points failed: {self._describe(exc)}",
+                         Fmi2Status.error)
+        current, point, held = self._native.pull(mode)
         if current is None:
             return None
         g = len(self._gears)
@@ -450,8 +458,9 @@ class Gearbox(Fmi2Slave):
         self._update_outputs()
         if recorder is not None:
             self._log_step(time.perf_counter() - wall)
-        elif self._native is not None and transient:
-            self._native.arm(st, self._speed, self._torque, self._ste, self._out)
+        if self._native is not None and transient:
+            self._native.arm(st, self._speed, self._torque, self._ste, self._out, recorder,
+                             self._params["ste_mode"])
         self._python_steps += 1
         return True
 

@@ -17,6 +17,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from gearbox.fmi.build import build_fmu
@@ -27,7 +28,7 @@ SCRIPT = r"""
 import json, math, sys
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
-path, case = sys.argv[1], sys.argv[2]
+path, case, log, restore = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4] == "1"
 md = read_model_description(path)
 vr = {v.name: v.valueReference for v in md.modelVariables}
 outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
@@ -46,6 +47,8 @@ def call(name, *args):
 s.setReal([vr["speed"]], [30.0])
 s.setString([vr["case"]], [case])
 s.setReal([vr["damping"]], [1e-4])
+if log:
+    s.setString([vr["log_path"]], [log])
 s.setupExperiment(startTime=0.0, stopTime=0.02)
 s.enterInitializationMode()
 s.exitInitializationMode()
@@ -58,7 +61,7 @@ for k in range(240):
         call("setReal", [vr["mesh.ste"]], [1e-7 * math.cos(k)])
     if k == 100:
         saved = (call("getFMUstate"), t)
-    if k == 130:
+    if k == 130 and restore:
         call("setFMUstate", saved[0])
         t = saved[1]
     if k == 150:
@@ -87,11 +90,12 @@ def fmu(tmp_path_factory):
     return build_fmu(tmp_path_factory.mktemp("native_step_fmu"))
 
 
-def transcript(fmu, case, native):
+def transcript(fmu, case, native, log="", restore=True):
     env = {k: v for k, v in os.environ.items() if not k.startswith("GEARBOX_FMU_NATIVE")}
     env["GEARBOX_FMU_NATIVE_STEP"] = "1" if native else "0"
-    done = subprocess.run([sys.executable, "-c", SCRIPT, str(fmu), case], capture_output=True,
-                          text=True, timeout=600, env=env)
+    done = subprocess.run([sys.executable, "-c", SCRIPT, str(fmu), case, str(log),
+                           "1" if restore else "0"],
+                          capture_output=True, text=True, timeout=600, env=env)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     line = next(x for x in done.stdout.splitlines() if x.startswith("TRANSCRIPT "))
     return json.loads(line[len("TRANSCRIPT "):]), done.stdout
@@ -121,3 +125,74 @@ def test_native_step_is_the_python_path_bit_for_bit(fmu, case):
     strip = lambda text: [x for x in text.splitlines()          # noqa: E731
                           if not x.startswith("TRANSCRIPT ") and "taken by the native" not in x]
     assert strip(out_native) == strip(out_python)
+
+
+def test_a_logged_run_logs_the_same_points_and_replays(fmu, tmp_path):
+    """With log_path set the lane keeps its points for the log, which takes them in blocks:
+    the log holds the same inputs, outputs, states and counters as the Python path's, bit for
+    bit (only the wall times differ), and replays bit for bit (the script's run without its
+    state restore: a log whose time goes back is not one trajectory and is not replayed)."""
+    from gearbox.io.log_reader import read_log
+    from gearbox.io.recorder import TOPIC_SOLVER_STATS
+    from gearbox.io.replay import replay
+    logs = {}
+    for native in (False, True):
+        logs[native] = tmp_path / f"run_{native}.mcap"
+        lines, out = transcript(fmu, "I", native, logs[native], restore=False)
+        count = next(x for x in out.splitlines() if "taken by the native step" in x)
+        taken = int(count.split("communication steps")[0].split()[-3])
+        assert (taken > 150) == native, count
+    runs = {native: read_log(path) for native, path in logs.items()}
+    a, b = runs[False], runs[True]
+    assert a.status == b.status
+    for topic in ("/gear/inputs", "/gear/outputs", "/gear/state"):
+        ta, tb = a.topics[topic], b.topics[topic]
+        assert ta.field_names == tb.field_names
+        for name in ta.field_names:
+            assert np.array_equal(ta.column(name), tb.column(name), equal_nan=True), \
+                (topic, name)
+    sa, sb = a.topics[TOPIC_SOLVER_STATS], b.topics[TOPIC_SOLVER_STATS]
+    for name in sa.field_names:
+        if "wall" not in name:
+            assert np.array_equal(sa.column(name), sb.column(name)), name
+    assert len(a.topics["/gear/state"].column("t")) > 180
+    report = replay(logs[True])
+    assert report.bit_identical, report.format()
+
+
+IDLE = r"""
+import os, sys, time
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, log, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="idle")
+s.instantiate()
+s.setReal([vr["speed"]], [30.0])
+s.setString([vr["log_path"]], [log])
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+for k in range(n):
+    s.setReal([vr["pinion.torque"]], [0.001 * k])
+    s.doStep(k * 1e-4, 1e-4)
+time.sleep(2.6)          # the host idles past two flush deadlines (1 s) ...
+os._exit(0)              # ... and dies without fmi2Terminate or fmi2FreeInstance
+"""
+
+
+def test_points_of_an_idle_host_reach_the_log_within_the_flush_interval(fmu, tmp_path):
+    """The run log's flush thread takes the lane's points at its deadlines, as it writes the
+    points of the Python path: a host that stops calling and then dies loses none of them."""
+    from gearbox.io.log_reader import read_log
+    from gearbox.io.log_salvage import recover
+    log, fixed = tmp_path / "idle.mcap", tmp_path / "recovered.mcap"
+    done = subprocess.run([sys.executable, "-c", IDLE, str(fmu), str(log), "150"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    recover(log, fixed)
+    state = read_log(fixed).topics["/gear/state"]
+    assert len(state.column("t")) == 151                   # the initial point and every step
+    assert state.column("t")[-1] == pytest.approx(0.015, abs=1e-12)

@@ -700,9 +700,9 @@ void fmi2FreeInstance(fmi2Component component)
 {
     Component *c = component;
     if (c == NULL) return;
-    if (c->lane) c->lane->armed = 0;
-    c->lane = NULL;          /* the bridge's memory: gone with it */
     ENTER;
+    lane_yield(c);           /* the lane's last points reach the slave (and its log) */
+    c->lane = NULL;          /* the bridge's memory: gone with it */
     status_of(c, py.PyObject_CallMethod(c->bridge, "free", NULL), "fmi2FreeInstance");
     py.Py_DecRef(c->m_get_real);
     py.Py_DecRef(c->m_set_real);

@@ -6,7 +6,8 @@ layer serves doStep, getReal and setReal of outputs and inputs in C with a
 :class:`~gearbox.transient.step_lane.StepLane`, without calling Python, and before any call
 into Python it disarms the lane and lets the slave pull what the lane did. :class:`NativeStep`
 arms the lane after each step the slave took itself (when the lane can take the next one:
-transient mode, the compiled kernel, no run log) and pulls its point.
+transient mode, the compiled kernel) and pulls its point; with a run log the lane keeps the
+points of its steps in a ring that the log takes in blocks.
 
 ``GEARBOX_FMU_NATIVE_STEP=0`` in the host's environment keeps every call on the Python path
 (the same results, bit for bit; read when the instance is created).
@@ -41,9 +42,12 @@ class NativeStep:
         self._lane = None
         self.lane_steps = 0          # communication steps the lane took (pulled so far)
 
-    def arm(self, stepper, speed: float, torque: list, ste: list, outputs: list) -> bool:
+    def arm(self, stepper, speed: float, torque: list, ste: list, outputs: list,
+            recorder=None, ste_mode: str = "add") -> bool:
         """Arm the lane at the stepper's point with the held inputs and current outputs;
-        False (left disarmed) when it cannot take the next step."""
+        False (left disarmed) when it cannot take the next step. With a run log
+        (``recorder``, a TransientLog) the lane keeps its points for it, and the log takes
+        them (:meth:`log_rows`) at its flush deadlines too."""
         if not self.enabled or not StepLane.supports(stepper):
             return False
         lane = self._lane
@@ -51,11 +55,27 @@ class NativeStep:
             lane = self._lane = StepLane(stepper, self._slots, 6 * self.n_gears, len(outputs))
         if not lane.arm(speed, torque, ste, outputs):
             return False
+        if recorder is not None:
+            if lane.log_capacity == 0:
+                lane.enable_log(recorder.BLOCK_ROWS)
+            recorder.set_source(lambda: self._taken(lane, ste_mode))
         h = self.header
         h.data = lane.address
         h.step, h.get, h.set = lane.functions
         h.armed = 1
         return True
+
+    @staticmethod
+    def _taken(lane, ste_mode):
+        rows = lane.take()
+        return None if rows is None else (rows, lane.stepper.rejected_steps, ste_mode)
+
+    def log_rows(self, recorder, ste_mode: str) -> None:
+        """Hand the points the lane kept to the run log (before its point is pulled)."""
+        if self._lane is not None:
+            got = self._taken(self._lane, ste_mode)
+            if got is not None:
+                recorder.record_rows(*got)
 
     def pull(self, ste_mode: str):
         """(the lane's current inputs [speed, torques..., STEs...] or None, the point it

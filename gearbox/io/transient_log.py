@@ -147,6 +147,7 @@ class TransientLog:
         # flag under the lock and drains only when the writer is outside record(); with the
         # GIL these steps are sequentially consistent, so one of the two always sees the other.
         self._lock = threading.RLock()
+        self._source = None              # set_source
         self._in_record = 0
         self._drain_wanted = False
         rec.add_flush_hook(self._timed_drain)
@@ -228,6 +229,8 @@ class TransientLog:
             try:
                 if not self._in_record & 1 and not self.recorder.finished:
                     self._drain()
+                    if self._source is not None:
+                        self._take_source()
             finally:
                 self._drain_wanted = False
 
@@ -343,6 +346,70 @@ class TransientLog:
             self.t = float(t[-1])
             if now >= self._next_flush:
                 self.flush()
+
+    def record_rows(self, rows, rejected_steps: int, ste_mode: str) -> None:
+        """Log the points of an FMU's native step (``rows``, a
+        :class:`~gearbox.transient.step_lane.LogRows`) as :meth:`record` logs each, one block
+        per topic: the same messages, with the inputs held over each step, the outputs the host
+        received (those of ``Stepper.outputs()``, bit for bit), the stepper's counters and each
+        step's wall time. ``rejected_steps``: the stepper's (the lane rejects none)."""
+        with self._lock:
+            self._drain()
+            self._write_rows(rows, rejected_steps, ste_mode)
+            if _perf_counter() >= self._next_flush:
+                self.flush()
+
+    def _write_rows(self, rows, rejected_steps: int, ste_mode: str) -> None:
+        """:meth:`record_rows` with the lock held and the kept points drained."""
+        k = len(rows.t)
+        a, b, c, n, nm = self._slices
+        if k:
+            t = rows.t
+            if self._dt_ns is None:
+                times = np.rint(t * 1e9).astype(np.int64)
+            else:
+                times = self._t0_ns + (self.points + np.arange(k, dtype=np.int64)) * self._dt_ns
+                off = np.abs(t * 1e9 - times) > 0.5 + 1e-12 * times
+                if off.any():
+                    i = int(np.argmax(off))
+                    self.points += i
+                    self._time_ns(float(t[i]))    # raises
+            speed = rows.held[:, 0]
+            block = np.empty((k, c + 1))
+            block[:, 0], block[:, 1], block[:, 2] = t, speed, math.nan
+            block[:, a:c] = rows.held[:, 1:]
+            block[:, c] = ste_mode != "add"
+            self._inputs.write_many(times, block)
+            block = np.empty((k, 3 + n + 2 * nm))
+            block[:, 0], block[:, 1], block[:, 2] = t, rows.theta, speed
+            block[:, 3:3 + n] = rows.x[:, :n]
+            block[:, 3 + n::2], block[:, 4 + n::2] = rows.dte, rows.force
+            self._outputs.write_many(times, block)
+            block = np.empty((k, 1 + 2 * n))
+            block[:, 0], block[:, 1:] = t, rows.x
+            self._state.write_many(times, block)
+            block = np.empty((k, len(STATS_FIELDS)))
+            block[:, 0], block[:, 1], block[:, 2] = t, rows.steps, rows.rhs_evaluations
+            block[:, 3], block[:, 4] = rejected_steps, rows.wall
+            block[:, 5] = rows.clock - self._wall_start
+            self._stats.write_many(times, block)
+            self._wall_last = float(rows.clock[-1])
+            self.points += k
+            self.t = float(t[-1])
+
+    def set_source(self, source) -> None:
+        """Points kept elsewhere (an FMU's native step): ``source()`` returns the next
+        (rows, rejected_steps, ste_mode) of :meth:`record_rows`, or None. Called with the lock
+        held by the flush thread's deadline write and by :meth:`finish`, so that those points
+        reach the file within the same flush interval as the points of :meth:`record`.
+        None: no source."""
+        self._source = source
+
+    def _take_source(self) -> None:
+        """Write what the source holds (the lock held, the kept points drained)."""
+        got = self._source()
+        if got is not None:
+            self._write_rows(*got)
 
     def _input_row(self, inputs, held) -> tuple:
         """The ``/gear/inputs`` values of ``inputs`` but the time: (speed, end speed, torque,
@@ -470,6 +537,8 @@ class TransientLog:
         if not self.recorder.finished:
             with self._lock:
                 self._drain()
+                if self._source is not None:
+                    self._take_source()
                 points, t = self.points, self.t
             # outside the lock: finish() joins the flush thread, which may wait for it
             self.recorder.finish(status, {"points": points, "end_time_s": t,

@@ -26,7 +26,7 @@ import numpy as np
 from .step_io import StepInputs
 
 HOT = 8                          # GBX_LANE_HOT: intervals the lane keeps matrices for
-LANE_VERSION = 1                 # GBX_LANE_VERSION of the kernel source
+LANE_VERSION = 2                 # GBX_LANE_VERSION of the kernel source
 
 _c_long, _c_double, _vp = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 
@@ -45,7 +45,26 @@ class _Lane(ctypes.Structure):
                 + [(n, _c_double) for n in ("t", "theta", "max_deflection", "last_step")]
                 + [(n, _c_long) for n in ("steps", "rhs", "advanced")]
                 + [(n, _vp) for n in ("cd", "slot", "io", "backup", "inputs", "out",
-                                      "held")])
+                                      "held", "log")]
+                + [(n, _c_long) for n in ("log_cap", "log_width", "log_head", "log_tail")])
+
+
+class LogRows:
+    """Points the lane logged (:meth:`StepLane.take`), k rows each.
+
+    Attributes
+    ----------
+    t, theta, clock, wall, steps, rhs_evaluations : ndarray (k,)
+        [s], [rad], CLOCK_MONOTONIC at the end of the step (Python's perf_counter) [s], the
+        step's wall time [s], the stepper's counters after it.
+    held : ndarray (k, 1 + n_gears + n_mesh)
+        The inputs held over the step: speed [Hz], torques [N m], STEs [m].
+    x : ndarray (k, 2 n_dof)
+    dte, force : ndarray (k, n_mesh)
+        [m], [N], as the lane gave them to the host (Stepper.outputs()'s, bit for bit).
+    """
+    __slots__ = ("t", "theta", "clock", "wall", "steps", "rhs_evaluations", "held", "x", "dte",
+                 "force")
 
 
 class LanePoint:
@@ -104,6 +123,43 @@ class StepLane:
         fn = lambda f: ctypes.cast(f, _vp).value   # noqa: E731
         self.functions = (fn(lib.gbx_lane_step), fn(lib.gbx_lane_get), fn(lib.gbx_lane_set))
         self._models = []            # the kernel models of the hot entries, kept alive
+        self._log = self._rows = None
+
+    @property
+    def log_capacity(self) -> int:
+        """Points the lane keeps for a run log (0: no log)."""
+        return 0 if self._log is None else self._log.shape[0]
+
+    def enable_log(self, capacity: int) -> None:
+        """Keep the points of the lane's steps for a run log, ``capacity`` at most: a step
+        that finds the ring full is left to Python (which takes the rows first)."""
+        L, st = self.struct, self.stepper
+        width = 6 + (1 + st.n_gears + st.n_mesh) + L.n2 + 2 * st.n_mesh
+        self._log = np.zeros((capacity, width))
+        self._rows = np.zeros((capacity, width))
+        L.log_cap, L.log_width, L.log_head, L.log_tail = capacity, width, 0, 0
+        L.log = self._log.ctypes.data
+
+    def take(self) -> LogRows | None:
+        """The rows logged since the last take, oldest first (None: none). One caller at a
+        time (the run log's lock)."""
+        if self._log is None:
+            return None
+        buf = self._rows
+        k = self.lib.gbx_lane_take(self.address, buf.ctypes.data, buf.shape[0])
+        if not k:
+            return None
+        rows = buf[:k].copy()
+        st, nm = self.stepper, self.stepper.n_mesh
+        n_in = 1 + st.n_gears + nm
+        r = LogRows()
+        r.t, r.theta, r.clock, r.wall = rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3]
+        r.steps, r.rhs_evaluations = rows[:, 4].astype(np.int64), rows[:, 5].astype(np.int64)
+        r.held = rows[:, 6:6 + n_in]
+        r.x = rows[:, 6 + n_in:6 + n_in + self.struct.n2]
+        pairs = rows[:, 6 + n_in + self.struct.n2:]
+        r.dte, r.force = pairs[:, 0::2], pairs[:, 1::2]
+        return r
 
     @staticmethod
     def supports(stepper) -> bool:
@@ -143,7 +199,7 @@ class StepLane:
         self._out[:] = outputs
         L.mode = int(p.inputs.ste_mode != "add")
         L.t, L.theta = p.t, p.theta
-        L.steps = L.rhs = L.advanced = 0
+        L.steps, L.rhs, L.advanced = st.steps, st.rhs_evaluations, 0
         L.last_step = 0.0
         return True
 
@@ -153,8 +209,8 @@ class StepLane:
 
     def pull(self) -> LanePoint | None:
         """The point the lane reached (state, mesh values and [W q; W q'], the inputs held over
-        its last step, the outputs, the counters' increments); None when it made no step since
-        it was armed. Resets the counters: each step is pulled once."""
+        its last step, the outputs, the stepper's counters); None when it made no step since
+        it was pulled or armed."""
         L, st = self.struct, self.stepper
         if not L.advanced:
             return None
@@ -170,7 +226,7 @@ class StepLane:
         p.held = self._held.tolist()
         p.outputs = self._out.tolist()
         p.steps, p.rhs_evaluations, p.last_step = L.steps, L.rhs, L.last_step
-        L.advanced = L.steps = L.rhs = 0
+        L.advanced = 0
         return p
 
 

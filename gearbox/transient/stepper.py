@@ -233,7 +233,7 @@ class Stepper:
         ----------
         point : gearbox.transient.step_lane.LanePoint
             t [s], theta [rad], x (read-only), mesh values and [W q; W q'] at the point, and
-            the counters' increments.
+            the counters there.
         inputs : StepInputs
             The inputs held over the lane's last step.
         """
@@ -245,8 +245,7 @@ class Stepper:
         self.point = StepPoint(float(point.t), float(point.theta), point.x, held,
                                point.mesh_values)
         self._w_at = (point.x, point.mesh_w, point.mesh_w.tolist())
-        self.steps += point.steps
-        self.rhs_evaluations += point.rhs_evaluations
+        self.steps, self.rhs_evaluations = point.steps, point.rhs_evaluations
         self.last_step = point.last_step
 
     def serialize(self) -> bytes:

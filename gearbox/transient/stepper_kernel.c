@@ -19,8 +19,10 @@
  * the platform's libm only (the run logs name the kernel; replay uses the same one).
  * No allocation, no global state: everything lives in the caller's buffers.
  */
+#define _POSIX_C_SOURCE 200112L   /* clock_gettime */
 #include <math.h>
 #include <string.h>
+#include <time.h>
 
 #define GBX_VERSION 2
 
@@ -424,7 +426,7 @@ long gbx_step(const gbx_model *m, double *io)
  * value that is refused, a failing or diverging step. A call that returns 1 changes nothing
  * but scratch (the argument header of the kernel call).
  * ------------------------------------------------------------------------------------------- */
-#define GBX_LANE_VERSION 1
+#define GBX_LANE_VERSION 2
 #define GBX_LANE_HOT 8
 
 typedef struct {                 /* one (dt, ulp(t1)) of the stepper's hot intervals */
@@ -438,7 +440,8 @@ typedef struct {
     long n2, n_mesh, g, n_gear_dof, n_out, n_vr, mode, n_hot;
     gbx_hot hot[GBX_LANE_HOT];
     double t, theta, max_deflection, last_step;
-    long steps, rhs, advanced;   /* sub-steps, node evaluations, steps made here since armed */
+    long steps, rhs;             /* the stepper's counters: sub-steps, node evaluations */
+    long advanced;               /* steps made here since armed */
     const double *cd;            /* (n_mesh,) damping ratio c_d of each mesh [s] */
     const long *slot;            /* value reference -> output k >= 0, input i as -2 - i, -1 */
     double *io;                  /* the gbx_step buffer: the state lives in it */
@@ -446,9 +449,25 @@ typedef struct {
     double *inputs;              /* speed [Hz], torque of each gear [N m], STE of each mesh [m] */
     double *out;                 /* the FMU's outputs at t */
     double *held;                /* the inputs held over the last step (those of the point) */
+    /* the run log's points (NULL: no log): a ring of log_cap rows of log_width doubles,
+     *   [t, theta, clock, wall, steps, rhs, held inputs (1 + g + n_mesh), x (n2),
+     *    (dte, force) of each mesh]
+     * clock: CLOCK_MONOTONIC at the end of the step [s] (Python's perf_counter), wall: the
+     * step's time [s]. One writer (the step), one reader at a time (gbx_lane_take, under the
+     * run log's lock): head and tail move with release stores and are read with acquire loads */
+    double *log;
+    long log_cap, log_width, log_head, log_tail;
 } gbx_lane;
 
 long gbx_lane_version(void) { return GBX_LANE_VERSION; }
+
+/* CLOCK_MONOTONIC [s]: the clock of Python's time.perf_counter on Linux. */
+static double monotonic(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
 
 /* x % y of Python floats (y > 0: the result in [0, y)). */
 static double py_mod(double x, double y)
@@ -536,6 +555,13 @@ long gbx_lane_step(gbx_lane *L, double t, double h)
     io[5] = (double)L->mode;
     memcpy(io + 6, L->inputs + 1 + g, sizeof(double) * nm);
     memcpy(io + 6 + nm, L->inputs + 1, sizeof(double) * g);
+    long head = 0;
+    if (L->log != NULL) {
+        head = L->log_head;
+        if (head - __atomic_load_n(&L->log_tail, __ATOMIC_ACQUIRE) >= L->log_cap)
+            return 1;                /* the log's ring is full: Python writes it */
+    }
+    double t_start = L->log != NULL ? monotonic() : 0.0;
     memcpy(L->backup, x, sizeof(double) * seg);
     if (gbx_step(e->model, io) != 1)
         return 1;
@@ -553,7 +579,33 @@ long gbx_lane_step(gbx_lane *L, double t, double h)
     L->advanced += 1;
     memcpy(L->held, L->inputs, sizeof(double) * (1 + g + nm));
     lane_outputs(L);
+    if (L->log != NULL) {
+        const long n_in = 1 + g + nm, G = L->n_gear_dof;
+        double *row = L->log + (head % L->log_cap) * L->log_width;
+        double now = monotonic();
+        row[0] = L->t; row[1] = L->theta; row[2] = now; row[3] = now - t_start;
+        row[4] = (double)L->steps; row[5] = (double)L->rhs;
+        memcpy(row + 6, L->held, sizeof(double) * n_in);
+        memcpy(row + 6 + n_in, x, sizeof(double) * L->n2);
+        memcpy(row + 6 + n_in + L->n2, L->out + 1 + 2 * G, sizeof(double) * 2 * nm);
+        __atomic_store_n(&L->log_head, head + 1, __ATOMIC_RELEASE);
+    }
     return 0;
+}
+
+/* Move up to max logged rows, oldest first, into out (max rows of log_width); returns how
+ * many. One caller at a time (the run log's lock), from any thread. */
+long gbx_lane_take(gbx_lane *L, double *out, long max)
+{
+    if (L->log == NULL)
+        return 0;
+    long tail = L->log_tail, head = __atomic_load_n(&L->log_head, __ATOMIC_ACQUIRE);
+    long k = head - tail < max ? head - tail : max, i;
+    for (i = 0; i < k; i++)
+        memcpy(out + i * L->log_width, L->log + ((tail + i) % L->log_cap) * L->log_width,
+               sizeof(double) * L->log_width);
+    __atomic_store_n(&L->log_tail, tail + k, __ATOMIC_RELEASE);
+    return k;
 }
 
 /* getReal of outputs and inputs. */
