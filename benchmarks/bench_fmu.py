@@ -252,9 +252,11 @@ def main(argv=None) -> int:
                     # logged to MCAP (every step), the native step on and off
                     for native in (True, False):
                         tag = "" if native else ", Python per step"
-                        log = Path(work) / f"fmu_{case}_{native}.mcap"
-                        t_fl, out_fl = bench_fmpy(case, n, fmu, work, w, r, native, log)
-                        t_cl, out_cl = bench_c_host(case, n, fmu, work, w, r, native, log)
+                        log = Path(work) / f"fmu_{case}_{native}"
+                        t_fl, out_fl = bench_fmpy(case, n, fmu, work, w, r, native,
+                                                  log.with_suffix(".fmpy.mcap"))
+                        t_cl, out_cl = bench_c_host(case, n, fmu, work, w, r, native,
+                                                    log.with_suffix(".c.mcap"))
                         assert np.array_equal(ref, out_fl) and np.array_equal(ref, out_cl)
                         rows += [(f"fmpy, logged{tag}", t_fl), (f"C host, logged{tag}", t_cl)]
                     t_old, old_out = bench_fmpy(case, n, old, work, w, r)
