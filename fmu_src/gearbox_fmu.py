@@ -147,7 +147,7 @@ class Gearbox(Fmi2Slave):
         mode = self._params["ste_mode"]
         if self._recorder is not None:
             try:
-                self._native.log_rows(self._recorder, mode)
+                self._native.log_rows(self._recorder)
             except Exception as exc:  # noqa: BLE001 - logging must never break the simulation
                 self._failures += 1
                 self.log(f"logging the native step's points failed: {self._describe(exc)}",

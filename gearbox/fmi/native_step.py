@@ -70,12 +70,12 @@ class NativeStep:
         rows = lane.take()
         return None if rows is None else (rows, lane.stepper.rejected_steps, ste_mode)
 
-    def log_rows(self, recorder, ste_mode: str) -> None:
-        """Hand the points the lane kept to the run log (before its point is pulled)."""
-        if self._lane is not None:
-            got = self._taken(self._lane, ste_mode)
-            if got is not None:
-                recorder.record_rows(*got)
+    @staticmethod
+    def log_rows(recorder) -> None:
+        """Hand the points the lane kept to the run log (before its point is pulled): through
+        the log's source, under its lock, as its flush thread takes them (one reader of the
+        lane's ring at a time)."""
+        recorder.drain_source()
 
     def pull(self, ste_mode: str):
         """(the lane's current inputs [speed, torques..., STEs...] or None, the point it

@@ -405,6 +405,15 @@ class TransientLog:
         None: no source."""
         self._source = source
 
+    def drain_source(self) -> None:
+        """Write what the source holds now (the points kept here first)."""
+        with self._lock:
+            self._drain()
+            if self._source is not None:
+                self._take_source()
+            if _perf_counter() >= self._next_flush:
+                self.flush()
+
     def _take_source(self) -> None:
         """Write what the source holds (the lock held, the kept points drained)."""
         got = self._source()
