@@ -8,7 +8,11 @@ fifth, communication steps of three sizes (several last-bit variants of the inte
 saved and restored, a speed change, a non-finite input, a step from the wrong time, reads of a
 parameter and of inputs, and a step past the stop time. The transcript (every output as hex,
 every status, every message) must be identical on both paths; the step count the FMU reports
-at fmi2Terminate shows the native step took nearly all steps.
+at fmi2Terminate shows the native step took nearly all steps. Three random call sequences
+(any input, refused values, speed changes, reads of any Real, states saved and restored, steps
+of several sizes and from the wrong time) give the same transcripts too. With a run log the
+logs are the same but for wall times and replay bit for bit, and a host that idles and dies
+loses no logged point.
 """
 from __future__ import annotations
 
@@ -196,3 +200,86 @@ def test_points_of_an_idle_host_reach_the_log_within_the_flush_interval(fmu, tmp
     state = read_log(fixed).topics["/gear/state"]
     assert len(state.column("t")) == 151                   # the initial point and every step
     assert state.column("t")[-1] == pytest.approx(0.015, abs=1e-12)
+
+
+RANDOM = r"""
+import json, math, random, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, seed = sys.argv[1], int(sys.argv[2])
+rng = random.Random(seed)
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+real = [v.valueReference for v in md.modelVariables if v.type == "Real"]
+inputs = [vr["pinion.torque"], vr["gear.torque"], vr["mesh.ste"]]
+scale = [0.05, 0.05, 1e-6]                     # N m, N m, m
+s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="fuzz")
+s.instantiate(loggingOn=True)
+lines = []
+def call(name, *args):
+    try:
+        r = getattr(s, name)(*args)
+        lines.append(f"{name} ok " + ("" if not isinstance(r, list) else
+                                      " ".join(float(x).hex() for x in r)))
+        return r
+    except Exception as exc:
+        lines.append(f"{name} failed {exc}")
+s.setReal([vr["speed"]], [30.0])
+s.setString([vr["case"]], [rng.choice(["I", "IV"])])
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+t, states = 0.0, []
+for k in range(400):
+    r = rng.random()
+    if r < 0.3:
+        which = rng.sample(range(3), rng.randint(1, 3))
+        call("setReal", [inputs[i] for i in which],
+             [rng.uniform(-1, 1) * scale[i] for i in which])
+    elif r < 0.33:
+        call("setReal", [rng.choice(inputs)], [rng.choice([math.nan, math.inf])])
+    elif r < 0.36:
+        call("setReal", [vr["speed"]], [rng.choice([30.0, 30.0, 31.5])])
+    elif r < 0.40:
+        call("getReal", rng.sample(real, rng.randint(1, 8)))
+    elif r < 0.42:
+        states.append((call("getFMUstate"), t))
+    elif r < 0.44 and states:
+        state, when = rng.choice(states)
+        call("setFMUstate", state)
+        if lines[-1].startswith("setFMUstate ok"):
+            t = when
+    elif r < 0.45:
+        call("doStep", t + rng.choice([1e-3, -1e-4]), 1e-4)
+    h = rng.choice([1e-4, 1e-4, 1e-4, 2e-4, 0.5e-4])
+    call("doStep", t, h)
+    if lines[-1].startswith("doStep ok"):
+        t += h
+    call("getReal", [v.valueReference for v in md.modelVariables if v.causality == "output"])
+call("terminate")
+print("TRANSCRIPT " + json.dumps(lines))
+"""
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_random_call_sequences_equal_the_python_path(fmu, seed):
+    """Random sequences of the calls a host makes (inputs, refused values, speed changes,
+    reads of any Real, states saved and restored, steps of several sizes and from the wrong
+    time): the same transcript, every value and status, with and without the native step."""
+    out = {}
+    for native in (False, True):
+        env = {k: v for k, v in os.environ.items() if not k.startswith("GEARBOX_FMU_NATIVE")}
+        env["GEARBOX_FMU_NATIVE_STEP"] = "1" if native else "0"
+        done = subprocess.run([sys.executable, "-c", RANDOM, str(fmu), str(seed)],
+                              capture_output=True, text=True, timeout=600, env=env)
+        assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+        line = next(x for x in done.stdout.splitlines() if x.startswith("TRANSCRIPT "))
+        out[native] = json.loads(line[len("TRANSCRIPT "):])
+        assert sum(x.startswith("doStep ok") for x in out[native]) > 300
+        if native:
+            # both paths in turn: the lane takes most steps, Python those after its calls
+            count = next(x for x in done.stdout.splitlines() if "taken by the native" in x)
+            taken, total = (int(v) for v in count.split("communication steps")[0].split()[-3::2])
+            assert total / 2 < taken < total, count
+    assert out[True] == out[False]
