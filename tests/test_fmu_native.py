@@ -139,6 +139,24 @@ def test_c_host_without_python_matches_fmpy_bit_for_bit(fmu, unzipped, host):
     assert any(abs(r[3]) > 0 for r in rows[1:])   # the mesh force moved
 
 
+def test_c_host_native_step_equals_every_call_through_python(unzipped, host):
+    """In a process without Python of its own the native step (the default) gives the rows of
+    GEARBOX_FMU_NATIVE_STEP=0, bit for bit, and reports at fmi2Terminate that it took most."""
+    sets = c_sets(unzipped[1], {**CASE, "case": "IV"})
+    rows = {}
+    for native in ("0", "1"):
+        done = run_c_host(host, unzipped, sets, n_steps=300,
+                          env={"GEARBOX_FMU_NATIVE_STEP": native})
+        assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+        rows[native] = parse_rows(done.stdout)
+        count = next(x for x in done.stdout.splitlines() if "taken by the native step" in x)
+        taken, total = int(count.split()[3]), int(count.split()[5])
+        # Python takes the first step and the first of each new interval (the last bits of
+        # t1 - t0 and of t1 change as t passes powers of two): 19 of 300 here
+        assert total == 300 and (taken == 0 if native == "0" else taken >= 270), count
+    assert len(rows["1"]) == 301 and rows["1"] == rows["0"]
+
+
 def test_c_host_two_instances_alternately_equal_separate_runs(unzipped, host):
     sets = c_sets(unzipped[1], {**CASE, "speed": "30.0,45.0", "damping": "1e-4,3e-4"})
     both = run_c_host(host, unzipped, sets, n_steps=20, options=["--instances", "2"])
