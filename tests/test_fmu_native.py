@@ -4,7 +4,8 @@
   ``binaries/linux64/Gearbox.so`` in a process with no Python, an empty environment and no
   LD_PRELOAD: it runs, its outputs equal fmpy's bit for bit (the same calls and time
   arithmetic), two instances with different parameters stepped alternately equal separate
-  runs, 100 instantiate/free cycles keep the memory bounded; when libpython or numpy cannot be
+  runs, 100 instantiate/free cycles keep the memory bounded, the native step gives the rows of
+  every call through Python bit for bit; when libpython or numpy cannot be
   found, fmi2Instantiate returns NULL with a message that names what is missing and the fix.
 - The bad-call matrix (tests/fmu_bad_calls.py, each case in its own process so that a crash
   counts): every case exits 0, prints no traceback, returns the status FMI 2.0 prescribes for
