@@ -131,10 +131,11 @@ def test_native_step_is_the_python_path_bit_for_bit(fmu, case):
     assert strip(out_native) == strip(out_python)
 
 
-def test_a_logged_run_logs_the_same_points_and_replays(fmu, tmp_path):
+@pytest.mark.parametrize("restore", [False, True])
+def test_a_logged_run_logs_the_same_points_and_replays(fmu, tmp_path, restore):
     """With log_path set the lane keeps its points for the log, which takes them in blocks:
-    the log holds the same inputs, outputs, states and counters as the Python path's, bit for
-    bit (only the wall times differ), and replays bit for bit (the script's run without its
+    the log holds the same inputs, outputs, states, counters and events as the Python path's,
+    bit for bit (only the wall times differ), and replays bit for bit (the run without the
     state restore: a log whose time goes back is not one trajectory and is not replayed)."""
     from gearbox.io.log_reader import read_log
     from gearbox.io.recorder import TOPIC_SOLVER_STATS
@@ -142,7 +143,7 @@ def test_a_logged_run_logs_the_same_points_and_replays(fmu, tmp_path):
     logs = {}
     for native in (False, True):
         logs[native] = tmp_path / f"run_{native}.mcap"
-        lines, out = transcript(fmu, "I", native, logs[native], restore=False)
+        lines, out = transcript(fmu, "I", native, logs[native], restore=restore)
         count = next(x for x in out.splitlines() if "taken by the native step" in x)
         taken = int(count.split("communication steps")[0].split()[-3])
         assert (taken > 150) == native, count
@@ -159,7 +160,11 @@ def test_a_logged_run_logs_the_same_points_and_replays(fmu, tmp_path):
     for name in sa.field_names:
         if "wall" not in name:
             assert np.array_equal(sa.column(name), sb.column(name)), name
+    assert [(e.level, e.message) for e in a.events] == [(e.level, e.message) for e in b.events]
     assert len(a.topics["/gear/state"].column("t")) > 180
+    if restore:
+        assert any("time went back" in e.message for e in b.events)
+        return
     report = replay(logs[True])
     assert report.bit_identical, report.format()
 
