@@ -20,7 +20,8 @@ from gearbox.model.settings import ModelSettings, build
 from gearbox.solve import shooting as sh
 from gearbox.solve.collocation_shooting import CollocationShooting
 from gearbox.solve.floquet_blocks import decompose
-from gearbox.solve.floquet_scan import mesh_cycle_multipliers, scan
+from gearbox.solve.floquet_scan import scan
+from gearbox.solve.mesh_cycle import mesh_cycle_multipliers
 from gearbox.solve.speed_map import speed_map_of_system
 from gearbox.solve.stability import FloquetScanner
 
@@ -195,14 +196,43 @@ def test_batched_mesh_cycle_with_speed_dependent_mean_system_equals_the_scanner(
         assert np.allclose(got, ref, rtol=1e-11)
 
 
-def test_node_maps_by_eigen_analysis_equal_the_augmented_exponential(spinning_pair, config1,
-                                                                       monkeypatch):
-    """Both ways to the collocation node maps agree (speed-independent and per-speed mean
-    generators), and speeds whose eigenvectors are too ill-conditioned take the exponential:
-    with the condition limit at 0 every speed does, with the same multipliers."""
-    from gearbox.solve import floquet_scan as fsc
-    from gearbox.transient.integrators import (ModalModel, lagrange_monomials,
-                                               lobatto_nodes)
+def _reference_node_maps(A, Bin, To, Ti, Cz, h, nodes, L):
+    """The node maps one speed and node at a time by scipy.linalg.expm of the augmented
+    generator (the integrals of e^{(t - tau) A} B tau^k / k! as its top-right blocks)."""
+    from math import factorial
+
+    from scipy.linalg import expm
+    n2, r = Bin.shape
+    s = nodes.size
+    N = n2 + s * r
+    out = []
+    for b in range(h.size):
+        Ab = np.zeros((N, N))
+        Ab[:n2, :n2] = A[b] if A.ndim == 3 else A
+        Ab[:n2, n2:n2 + r] = Bin
+        for k in range(s - 1):
+            Ab[n2 + k * r:n2 + (k + 1) * r, n2 + (k + 1) * r:n2 + (k + 2) * r] = np.eye(r)
+        Ec, Wc = [], []
+        for c in nodes[1:]:
+            X = expm(c * h[b] * Ab)
+            Ik = [X[:n2, n2 + k * r:n2 + (k + 1) * r] for k in range(s)]
+            Ec.append(To @ X[:n2, :n2] @ Ti)
+            Wc.append(np.stack([To @ sum(L[j, k] * factorial(k) / h[b] ** k * Ik[k]
+                                         for k in range(s)) for j in range(s)]))
+        out.append((Ec[-1], Wc[-1], np.stack([Cz @ e for e in Ec]),
+                    np.stack([Cz @ w for w in Wc])))
+    return [np.stack(x) for x in zip(*out)]
+
+
+def test_node_maps_of_both_routes_equal_scipy_expm(spinning_pair, config1, monkeypatch):
+    """The node maps by the eigen-analysis of the mean generator and by the batched Pade
+    exponentials of the augmented generator (node times reached by the semigroup property)
+    both equal scipy.linalg.expm of the augmented generator at every node, for
+    speed-independent and per-speed (gyroscopic) mean generators; and speeds whose
+    eigenvectors are too ill-conditioned take the exponential: with the condition limit at 0
+    every speed does, with the same multipliers."""
+    from gearbox.solve import mesh_cycle as mcy
+    from gearbox.transient.integrators import ModalModel, lagrange_monomials, lobatto_nodes
     nodes = lobatto_nodes(6)
     L = lagrange_monomials(nodes)
     f = np.geomspace(5.0, 1800.0, 9)
@@ -211,14 +241,23 @@ def test_node_maps_by_eigen_analysis_equal_the_augmented_exponential(spinning_pa
             model = ModalModel(b.system, np.zeros(0, dtype=np.int64))
             A = (np.array([model.at_speed(x).A for x in f]) if b.system.has_gyroscopic
                  else model.A)
+            Cz, Bin = model.Cz, model.B
+            live = np.any(Cz != 0, axis=1) | np.any(Bin != 0, axis=0)
+            Cz, Bin = Cz[live], Bin[:, live]
             h = 1e-4 * 30.0 / f
-            E1, W1 = fsc._node_maps_eig(A, model.B, model.T_out, model.T_in, h, nodes, L)
-            E2, W2 = fsc._node_maps_expm(np.broadcast_to(A, (f.size,) + model.A.shape),
-                                         model.B, model.T_out, model.T_in, h, nodes, L)
-            for a, c in zip(E1 + W1, E2 + W2):
-                assert np.abs(a - c).max() < 1e-12 * np.abs(c).max()
-        mu = mesh_cycle_multipliers(decompose(system).blocks[0].system, f, 918)
-        monkeypatch.setattr(fsc, "EIG_CONDITION_LIMIT", 0.0)
-        again = mesh_cycle_multipliers(decompose(system).blocks[0].system, f, 918)
-        monkeypatch.undo()
-        assert np.allclose(again, mu, rtol=1e-12)
+            ref = _reference_node_maps(A, Bin, model.T_out, model.T_in, Cz, h, nodes, L)
+            eig = mcy._cycle_maps(mcy._eigen_parts(A, Bin, model.T_out, model.T_in), Cz, h,
+                                  nodes, L)
+            pade = mcy._cycle_maps_expm(np.broadcast_to(A, (f.size,) + model.A.shape), Bin,
+                                        model.T_out, model.T_in, Cz, h, nodes, L)
+            for got in (eig, pade):
+                for a, c in zip(got, ref):
+                    assert a.shape == c.shape
+                    assert np.abs(a - c).max() < 1e-12 * np.abs(c).max()
+        blocks = [b for b in decompose(system).blocks if not b.system.has_gyroscopic]
+        for b in blocks:
+            mu = mesh_cycle_multipliers(b.system, f, 918)
+            monkeypatch.setattr(mcy, "EIG_CONDITION_LIMIT", 0.0)
+            again = mesh_cycle_multipliers(b.system, f, 918)
+            monkeypatch.undo()
+            assert np.allclose(again, mu, rtol=1e-12)
