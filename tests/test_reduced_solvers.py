@@ -366,6 +366,37 @@ def test_floquet_scan_integrates_the_mesh_coupled_modes_only(tx, gyroscopic, n_c
         assert abs(np.abs(mu).max() - np.abs(full).max()) < 2e-7
 
 
+@pytest.mark.parametrize("gyroscopic", [False, True])
+def test_batched_floquet_pass_equals_one_speed_products_and_the_whole_monodromy(tx, gyroscopic):
+    """The speed map's batched mesh-cycle pass (gearbox.solve.mesh_cycle: node maps from one
+    eigen-analysis, or with the gyroscopic term from exponentials of each speed's augmented
+    generator; collocation solved on the mesh rows, sub-step maps as a tree) against the
+    one-speed collocation product of each class (CollocationShooting: the exponentials of that
+    speed's sub-step matrices, one sub-step after the other) to 1e-11, at speeds inside the
+    three unstable ranges and outside; and the scan's flags against the eigenvalues of the
+    whole system's monodromy by the fast stepper (no split into classes)."""
+    from gearbox.solve.collocation_shooting import CollocationShooting
+    from gearbox.solve.floquet_scan import ExactFloquet
+    from gearbox.solve.stability import FloquetScanner
+    system = build(tx, ModelSettings(gyroscopic=gyroscopic))
+    speeds = np.array([5.0, 17.0, 35.8177, 40.0696, 44.3188, 120.0, 200.0])
+    ef = ExactFloquet(system)
+    assert sorted(cl.system.n_dof for cl in ef.classes) == ([12, 15] if gyroscopic else [7, 9])
+    for cl in ef.classes:
+        assert cl.cheap is cl.exact                       # mesh-periodic: one cycle is exact
+        got = cl.mesh_cycle()(speeds)
+        one = CollocationShooting(cl.system)
+        ref = [one.max_multiplier(f, cl.periods(f)[1]) for f in speeds]
+        assert np.allclose(got, ref, rtol=1e-11, atol=0)
+    scan = ef.scan(speeds)
+    assert scan.stable.tolist() == [1, 1, 0, 0, 0, 1, 1]
+    whole = FloquetScanner(system)
+    for f, flag, mu in zip(speeds, scan.stable, scan.max_multiplier):
+        full = np.abs(np.linalg.eigvals(whole.monodromy(f))).max()
+        assert (full <= 1.0 + 1e-6) == bool(flag), f
+        assert abs(full - mu) < 2e-7, f              # the rigid Jordan pair: 1 +- 1e-7
+
+
 def test_periodic_shooting_agrees_with_harmonic_balance(ltv):
     """The exact periodic solution by shooting against the harmonic balance (mesh harmonics to
     8), gear DOF pinion.y at t = 0."""
