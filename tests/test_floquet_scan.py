@@ -196,7 +196,7 @@ def test_batched_mesh_cycle_with_speed_dependent_mean_system_equals_the_scanner(
         assert np.allclose(got, ref, rtol=1e-11)
 
 
-def _reference_node_maps(A, Bin, To, Ti, Cz, h, nodes, L):
+def _reference_node_maps(A, Bin, Cz, h, nodes, L):
     """The node maps one speed and node at a time by scipy.linalg.expm of the augmented
     generator (the integrals of e^{(t - tau) A} B tau^k / k! as its top-right blocks)."""
     from math import factorial
@@ -216,8 +216,8 @@ def _reference_node_maps(A, Bin, To, Ti, Cz, h, nodes, L):
         for c in nodes[1:]:
             X = expm(c * h[b] * Ab)
             Ik = [X[:n2, n2 + k * r:n2 + (k + 1) * r] for k in range(s)]
-            Ec.append(To @ X[:n2, :n2] @ Ti)
-            Wc.append(np.stack([To @ sum(L[j, k] * factorial(k) / h[b] ** k * Ik[k]
+            Ec.append(X[:n2, :n2])
+            Wc.append(np.stack([sum(L[j, k] * factorial(k) / h[b] ** k * Ik[k]
                                          for k in range(s)) for j in range(s)]))
         out.append((Ec[-1], Wc[-1], np.stack([Cz @ e for e in Ec]),
                     np.stack([Cz @ w for w in Wc])))
@@ -225,7 +225,7 @@ def _reference_node_maps(A, Bin, To, Ti, Cz, h, nodes, L):
 
 
 def test_node_maps_of_both_routes_equal_scipy_expm(spinning_pair, config1, monkeypatch):
-    """The node maps by the eigen-analysis of the mean generator and by the batched Pade
+    """The node maps by the eigen-analysis of the mean generator and by the batched Taylor
     exponentials of the augmented generator (node times reached by the semigroup property)
     both equal scipy.linalg.expm of the augmented generator at every node, for
     speed-independent and per-speed (gyroscopic) mean generators; and speeds whose
@@ -243,14 +243,13 @@ def test_node_maps_of_both_routes_equal_scipy_expm(spinning_pair, config1, monke
                  else model.A)
             Cz, Bin = model.Cz, model.B
             live = np.any(Cz != 0, axis=1) | np.any(Bin != 0, axis=0)
-            Cz, Bin = Cz[live], Bin[:, live]
+            Cz, Bin = Cz[live] @ model.T_out, Bin[:, live]        # in the modal state
             h = 1e-4 * 30.0 / f
-            ref = _reference_node_maps(A, Bin, model.T_out, model.T_in, Cz, h, nodes, L)
-            eig = mcy._cycle_maps(mcy._eigen_parts(A, Bin, model.T_out, model.T_in), Cz, h,
-                                  nodes, L)
-            pade = mcy._cycle_maps_expm(np.broadcast_to(A, (f.size,) + model.A.shape), Bin,
-                                        model.T_out, model.T_in, Cz, h, nodes, L)
-            for got in (eig, pade):
+            ref = _reference_node_maps(A, Bin, Cz, h, nodes, L)
+            eig = mcy._cycle_maps(mcy._eigen_parts(A, Bin), Cz, h, nodes, L)
+            taylor = mcy._cycle_maps_expm(np.broadcast_to(A, (f.size,) + model.A.shape), Bin,
+                                          Cz, h, nodes, L)
+            for got in (eig, taylor):
                 for a, c in zip(got, ref):
                     assert a.shape == c.shape
                     assert np.abs(a - c).max() < 1e-12 * np.abs(c).max()

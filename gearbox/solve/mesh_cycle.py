@@ -83,7 +83,10 @@ class MeshCycle:
         live = np.any(model.Cz != 0, axis=1) | np.any(model.B != 0, axis=0)
         if not live.all():
             D = D[:, :, live][:, :, :, live]
-        self.D, self.Bin, self.Cz = D, model.B[:, live], model.Cz[live]
+        # the pass works in the modal state y = T_in x (T_out = T_in^-1): the monodromy there is
+        # similar to the one in physical coordinates, with the same multipliers, and the maps
+        # back to x are left out of every sub-step
+        self.D, self.Bin, self.Cz = D, model.B[:, live], model.Cz[live] @ model.T_out
         self.L = lagrange_monomials(nodes)
         n = model.lam.size
         if system.has_gyroscopic:
@@ -96,7 +99,7 @@ class MeshCycle:
             # one mean generator serves every speed: its eigen-analysis is made once, not at
             # each call (a scan calls for every round of its bisection)
             self._G = None
-            self._parts = _eigen_parts(model.A, self.Bin, model.T_out, model.T_in)
+            self._parts = _eigen_parts(model.A, self.Bin)
 
     def generators(self, speeds_hz) -> np.ndarray:
         """The mean generator (2n, 2n), or one per speed (B, 2n, 2n) with a gyroscopic term."""
@@ -107,13 +110,12 @@ class MeshCycle:
 
     def __call__(self, speeds_hz) -> np.ndarray:
         f = np.asarray(speeds_hz, dtype=float)
-        model, Cz = self.model, self.Cz
+        Cz = self.Cz
         h = self.angle / (2.0 * math.pi * f) / self.n_sub             # (B,)
         A = self.generators(f)
-        To, Ti = model.T_out, model.T_in
         if self._parts is None:
             # a mean generator per speed: its exponentials cost less than its eigen-analysis
-            E, H, CzE, CzW = _cycle_maps_expm(A, self.Bin, To, Ti, Cz, h, self.nodes, self.L)
+            E, H, CzE, CzW = _cycle_maps_expm(A, self.Bin, Cz, h, self.nodes, self.L)
             bad = np.zeros(0, dtype=np.int64)
         else:
             E, H, CzE, CzW = _cycle_maps(self._parts, Cz, h, self.nodes, self.L)
@@ -121,8 +123,8 @@ class MeshCycle:
         if bad.size:
             # (nearly) defective mean systems: the exponential of the augmented generator
             Ab = A[bad] if A.ndim == 3 else np.broadcast_to(A, (bad.size,) + A.shape)
-            E[bad], H[bad], CzE[bad], CzW[bad] = _cycle_maps_expm(Ab, self.Bin, To, Ti, Cz,
-                                                                  h[bad], self.nodes, self.L)
+            E[bad], H[bad], CzE[bad], CzW[bad] = _cycle_maps_expm(Ab, self.Bin, Cz, h[bad],
+                                                                  self.nodes, self.L)
         Phi = _monodromy(E, H, CzE, CzW, self.D, Cz)
         mu = np.linalg.eigvals(Phi)
         return np.abs(mu).max(axis=1) if mu.shape[1] else np.zeros(f.size)
@@ -186,15 +188,14 @@ def _phi(z: np.ndarray, count: int) -> np.ndarray:
     return out
 
 
-def _eigen_parts(A, Bin, To, Ti):
+def _eigen_parts(A, Bin):
     """What :func:`_cycle_maps` takes from the mean generator A = V diag(lambda) V^-1 alone
-    ((n2, n2), or (B, n2, n2) per speed): its eigenvalues, the eigenvectors mapped to physical
-    coordinates (To V, V^-1 Ti, V^-1 B) and their 1-norm condition number (made once for a
-    speed-independent A)."""
+    ((n2, n2), or (B, n2, n2) per speed): its eigenvalues, V, V^-1, V^-1 B and the 1-norm
+    condition number of V (made once for a speed-independent A)."""
     lam, V = np.linalg.eig(A)
     Vinv = np.linalg.inv(V)
     cond = np.abs(V).sum(axis=-2).max(axis=-1) * np.abs(Vinv).sum(axis=-2).max(axis=-1)
-    return lam, To @ V, Vinv @ Ti, Vinv @ Bin, cond
+    return lam, V, Vinv, Vinv @ Bin, cond
 
 
 def _cycle_maps(parts, Cz, h, nodes, L):
@@ -206,13 +207,14 @@ def _cycle_maps(parts, Cz, h, nodes, L):
     of e^{(t - tau) A} tau^k / k!, variation of constants), so every map is V (a diagonal)
     V^-1. Returns E (B, n2, n2) = e^{hA} and H (B, s, n2, r) at the step's end, and at every
     node c_i, i >= 1, CzE (B, s-1, r, n2) = Cz e^{c_i h A} and CzW (B, s-1, s, r, r) = Cz W_{c_i}
-    (r rows of the state maps instead of n2: O(r n2^2) a node). Speeds whose eigenvectors are
-    worse conditioned than :data:`EIG_CONDITION_LIMIT` are NaN."""
-    lam, TV, VT, VB, cond = parts              # TV, VT (.., n2, n2); VB (.., n2, r)
+    (r rows of the state maps instead of n2: O(r n2^2) a node), all in the coordinates of A (Cz:
+    the mesh rows in them). Speeds whose eigenvectors are worse conditioned than
+    :data:`EIG_CONDITION_LIMIT` are NaN."""
+    lam, V, Vinv, VB, cond = parts             # V, Vinv (.., n2, n2); VB (.., n2, r)
     s = nodes.size
     Bn = h.size
     lam = np.broadcast_to(lam, (Bn, lam.shape[-1]))
-    CzTV = Cz @ TV                             # (.., r, n2)
+    CzV = Cz @ V                               # (.., r, n2)
     fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
     CzE, CzW = [], []
     for i, c in enumerate(nodes[1:], start=1):
@@ -225,13 +227,13 @@ def _cycle_maps(parts, Cz, h, nodes, L):
         dj = h[None, :, None] * np.einsum("jk,kbn->jbn", L, wk)        # (s, B, n2)
         weighted = dj.transpose(1, 0, 2)[..., None] * VB[..., None, :, :]    # (B, s, n2, r)
         if i == s - 1:                                     # the step's end
-            E = np.real((TV * ez) @ VT)
-            H = np.real(TV[..., None, :, :] @ weighted)
+            E = np.real((V * ez) @ Vinv)
+            H = np.real(V[..., None, :, :] @ weighted)
             CzE.append(Cz @ E)
             CzW.append(Cz @ H)
         else:
-            CzE.append(np.real((CzTV * ez) @ VT))
-            CzW.append(np.real(CzTV[..., None, :, :] @ weighted))
+            CzE.append(np.real((CzV * ez) @ Vinv))
+            CzW.append(np.real(CzV[..., None, :, :] @ weighted))
     CzE, CzW = np.stack(CzE, axis=1), np.stack(CzW, axis=1)
     bad = np.broadcast_to(~(cond <= EIG_CONDITION_LIMIT), (Bn,))
     if np.any(bad):
@@ -239,7 +241,7 @@ def _cycle_maps(parts, Cz, h, nodes, L):
     return E, H, CzE, CzW
 
 
-def _cycle_maps_expm(A, Bin, To, Ti, Cz, h, nodes, L):
+def _cycle_maps_expm(A, Bin, Cz, h, nodes, L):
     """:func:`_cycle_maps` by the exponential of the augmented generator
     Abar = [[A, B, 0], [0, J]] (J shifts the input's Taylor coefficients): any mean system,
     defective or not, and no eigen-analysis (``A`` (B, n2, n2), one per speed).
@@ -263,26 +265,25 @@ def _cycle_maps_expm(A, Bin, To, Ti, Cz, h, nodes, L):
     step = {g: _expm_batched((g * h)[:, None, None] * Abar) for g in np.unique(gaps)}
     fact = np.array([math.factorial(k) for k in range(s)], dtype=float)
     hk = fact[None, :] / h[:, None] ** np.arange(s)[None, :]          # (B, s): k! h^-k
-    CzTo = Cz @ To                                                    # (r, n2)
     rows = np.zeros((Bn, r, N))
-    rows[:, :, :n2] = CzTo
+    rows[:, :, :n2] = Cz
     X = None
     CzE, CzW = [], []
     for i, g in enumerate(gaps, start=1):
         X = step[g] if X is None else step[g] @ X                     # e^{c_i h Abar}
         if i < s - 1:
-            rows = rows @ step[g]                                     # Cz To [top rows]
+            rows = rows @ step[g]                                     # Cz [top rows]
             top = rows
         else:
             top = X[:, :n2]
         Ik = top[:, :, n2:].reshape(Bn, top.shape[1], s, r)           # (B, ., k, r)
         Wj = np.einsum("jk,bk,bnkr->bjnr", L, hk, Ik)                 # (B, s, ., r)
         if i < s - 1:
-            CzE.append(top[:, :, :n2] @ Ti)
+            CzE.append(top[:, :, :n2])
             CzW.append(Wj)
         else:
-            E = To @ X[:, :n2, :n2] @ Ti
-            H = To[None, None] @ Wj
+            E = X[:, :n2, :n2]
+            H = Wj
             CzE.append(Cz @ E)
             CzW.append(Cz @ H)
     return E, H, np.stack(CzE, axis=1), np.stack(CzW, axis=1)
