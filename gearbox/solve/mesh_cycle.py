@@ -16,8 +16,9 @@ The collocation equations of the step, (I + G'' D'') z' = (CzE' - G'_0 D_0 Cz) x
 right-hand side in the span of the s r rows R = [Cz; Cz e^{c_1 h A}; ...], the same for every
 sub-step of a speed, so they are solved for the s r columns of R instead of the 2n state
 columns, and the sub-step map is E minus one rank-(s r) product:
-T_j = E - U_j R, U_j = [H_0 D_j0, ..., H_k D_jk] [[I, 0], Z_j]. All sub-steps of all speeds are
-solved in one batched call and their maps multiplied as a binary tree.
+T_j = E - U_j R, U_j = [H_0 D_j0, ..., H_k D_jk] [[I, 0], Z_j]. All sub-steps of a group of
+speeds are solved in one batched call, and the group is small enough for its maps to stay in
+the cache while they are multiplied.
 """
 from __future__ import annotations
 
@@ -26,6 +27,9 @@ import math
 import numpy as np
 
 from ..transient.integrators import CoefficientTable, ModalModel, lagrange_monomials, lobatto_nodes
+
+#: doubles per (n2 x n2) stack of one sub-step's maps in a group of speeds
+_CACHE_ELEMENTS = 65_536
 
 #: largest 1-norm condition number of the eigenvectors of the mean generator for the node maps
 #: by eigen-decomposition (their error is about this times the rounding); beyond it, by the
@@ -110,6 +114,12 @@ class MeshCycle:
 
     def __call__(self, speeds_hz) -> np.ndarray:
         f = np.asarray(speeds_hz, dtype=float)
+        # speeds in groups whose (n2 x n2) maps of one sub-step stay within the cache (~0.5 MB):
+        # the pass is bound by memory traffic beyond it (a third faster for the 30 x 30 maps of a
+        # spinning Craig-Bampton class than in groups of 500)
+        group = max(16, _CACHE_ELEMENTS // max(self.model.A.shape[0], 1) ** 2)
+        if f.size > group:
+            return np.concatenate([self(f[i:i + group]) for i in range(0, f.size, group)])
         Cz = self.Cz
         h = self.angle / (2.0 * math.pi * f) / self.n_sub             # (B,)
         A = self.generators(f)
@@ -154,13 +164,17 @@ def _monodromy(E, H, CzE, CzW, D, Cz):
     N[:, :, r:] = np.linalg.solve(lhs, rhs)                           # z' = Z R
     HD = np.einsum("bknx,jkxy->bjnky", H, D).reshape(B, n_sub, n2, m)  # [H_k D_jk]
     R = np.concatenate([np.broadcast_to(Cz, (B, r, n2)), CzE.reshape(B, q, n2)], axis=1)
-    T = E[:, None] - (HD @ N) @ R[:, None]                            # (B, n_sub, n2, n2)
-    # T_{n-1} ... T_0 as a binary tree: pairs (T_{2k+1} T_{2k}) at each level
-    while T.shape[1] > 1:
-        k = T.shape[1] // 2
-        pairs = T[:, 1:2 * k:2] @ T[:, 0:2 * k:2]
-        T = np.concatenate([pairs, T[:, 2 * k:]], axis=1) if T.shape[1] % 2 else pairs
-    return T[:, 0]
+    U = HD @ N                                                        # (B, n_sub, n2, s r)
+    # T_j = E - U_j R and Phi = T_j Phi, one sub-step after the other in buffers that stay in
+    # the cache (all n_sub maps at once, or a tree of their products, move more memory)
+    Phi = E - U[:, 0] @ R
+    T, UR, nxt = np.empty_like(E), np.empty_like(E), np.empty_like(E)
+    for j in range(1, n_sub):
+        np.matmul(U[:, j], R, out=UR)
+        np.subtract(E, UR, out=T)
+        np.matmul(T, Phi, out=nxt)
+        Phi, nxt = nxt, Phi
+    return Phi
 
 
 def _phi(z: np.ndarray, count: int) -> np.ndarray:
