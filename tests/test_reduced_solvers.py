@@ -397,6 +397,40 @@ def test_batched_floquet_pass_equals_one_speed_products_and_the_whole_monodromy(
         assert abs(full - mu) < 2e-7, f              # the rigid Jordan pair: 1 +- 1e-7
 
 
+@pytest.mark.parametrize("gyroscopic", [False, True])
+def test_scan_with_the_radius_bound_reports_what_the_eigenvalues_report(tx, gyroscopic,
+                                                                        monkeypatch):
+    """Classes proven inside the unit circle by squaring their monodromy (||Phi^K||^(1/K) >=
+    max |mu|) skip their eigenvalues: the bound is above the eigenvalues' max |mu| and below 1
+    wherever it is taken, it is taken for most speeds of the damped class, and the 400-speed
+    scan (max |mu|, flags, bisected ranges) is the same to the bit as with every class by its
+    eigenvalues."""
+    from gearbox.solve import mesh_cycle as mcy
+    from gearbox.solve.floquet_scan import ExactFloquet
+    system = build(tx, ModelSettings(gyroscopic=gyroscopic))
+    speeds = np.geomspace(5.0, 200.0, 400)
+    ef = ExactFloquet(system)
+    proven_somewhere = False
+    for cl in ef.classes:
+        mc = cl.mesh_cycle()
+        exact = mc(speeds)
+        mc._skip_bound = 0
+        f = speeds[::4]
+        h = mc.angle / (2 * np.pi * f) / mc.n_sub
+        maps = (mcy._cycle_maps(mc._parts, mc.Cz, h, mc.nodes, mc.L) if mc._parts is not None
+                else mcy._cycle_maps_expm(mc.generators(f), mc.Bin, mc.Cz, h, mc.nodes, mc.L))
+        inside, bound = mcy.inside_radius(mcy._monodromy(*maps, mc.D, mc.Cz), np.ones(f.size))
+        assert np.all(bound[inside] >= exact[::4][inside]) and np.all(bound[inside] < 1.0)
+        proven_somewhere |= inside.mean() > 0.9
+    assert proven_somewhere
+    with_bound = ExactFloquet(system).scan(speeds)
+    monkeypatch.setattr(mcy, "BOUND_MIN_SIZE", 10 ** 9)
+    eigen_only = ExactFloquet(system).scan(speeds)
+    assert np.array_equal(with_bound.max_multiplier, eigen_only.max_multiplier)
+    assert np.array_equal(with_bound.stable, eigen_only.stable)
+    assert with_bound.ranges == eigen_only.ranges and len(eigen_only.ranges) == 3
+
+
 def test_periodic_shooting_agrees_with_harmonic_balance(ltv):
     """The exact periodic solution by shooting against the harmonic balance (mesh harmonics to
     8), gear DOF pinion.y at t = 0."""

@@ -119,9 +119,11 @@ class _Class:
         full = N / f / (self.full_gcd or 1)
         return full, N / f / (self.mesh_gcd or 1)
 
-    def cheap_values(self, speeds) -> np.ndarray:
-        """:meth:`cheap_value` at many speeds at once (:func:`mesh_cycle_multipliers`)."""
-        mu = self.mesh_cycle()(speeds)
+    def cheap_values(self, speeds, floor=None) -> np.ndarray:
+        """:meth:`cheap_value` at many speeds at once (:func:`mesh_cycle_multipliers`); with
+        ``floor`` (B,), a bound below it where the class is proven to stay below it
+        (:meth:`MeshCycle.__call__`)."""
+        mu = self.mesh_cycle()(speeds, floor)
         if self.cheap is self.exact:
             self.n_exact += mu.size
             return mu
@@ -244,7 +246,9 @@ def _scan(ef, speeds_hz, resolution, progress):
     for j0 in range(0, n, 500):
         sl = slice(j0, min(n, j0 + 500))
         for c, cl in enumerate(classes):
-            cheap[c, sl] = cl.cheap_values(f_sorted[sl])
+            # a class proven below the free modes' max |mu| (the rigid rotation's 1) does not
+            # set the result, and its eigenvalues are not needed
+            cheap[c, sl] = cl.cheap_values(f_sorted[sl], free[sl])
         if progress is not None:
             progress(sl.stop - sl.start)
     limit = 1.0 + tolerance

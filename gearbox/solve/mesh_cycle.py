@@ -104,6 +104,7 @@ class MeshCycle:
             # each call (a scan calls for every round of its bisection)
             self._G = None
             self._parts = _eigen_parts(model.A, self.Bin)
+        self._skip_bound = 0             # groups to go before inside_radius is tried again
 
     def generators(self, speeds_hz) -> np.ndarray:
         """The mean generator (2n, 2n), or one per speed (B, 2n, 2n) with a gyroscopic term."""
@@ -112,14 +113,21 @@ class MeshCycle:
         f = np.asarray(speeds_hz, dtype=float)
         return self.model.A[None] - (2.0 * math.pi * f)[:, None, None] * self._G[None]
 
-    def __call__(self, speeds_hz) -> np.ndarray:
+    def __call__(self, speeds_hz, floor=None) -> np.ndarray:
+        """max |mu| at each speed [Hz]. ``floor`` (a value or one a speed): where the
+        multipliers are proven below it (:func:`inside_radius`), that bound instead, below the
+        floor, in place of the eigenvalues (a scan passes the |mu| of the modes outside every
+        class, at least the rigid rotation's 1: a class below it does not set the result)."""
         f = np.asarray(speeds_hz, dtype=float)
+        floor = None if floor is None else np.broadcast_to(np.asarray(floor, float), f.shape)
         # speeds in groups whose (n2 x n2) maps of one sub-step stay within the cache (~0.5 MB):
         # the pass is bound by memory traffic beyond it (a third faster for the 30 x 30 maps of a
         # spinning Craig-Bampton class than in groups of 500)
         group = max(16, _CACHE_ELEMENTS // max(self.model.A.shape[0], 1) ** 2)
         if f.size > group:
-            return np.concatenate([self(f[i:i + group]) for i in range(0, f.size, group)])
+            return np.concatenate([self(f[i:i + group],
+                                        None if floor is None else floor[i:i + group])
+                                   for i in range(0, f.size, group)])
         Cz = self.Cz
         h = self.angle / (2.0 * math.pi * f) / self.n_sub             # (B,)
         A = self.generators(f)
@@ -136,8 +144,74 @@ class MeshCycle:
             E[bad], H[bad], CzE[bad], CzW[bad] = _cycle_maps_expm(Ab, self.Bin, Cz, h[bad],
                                                                   self.nodes, self.L)
         Phi = _monodromy(E, H, CzE, CzW, self.D, Cz)
-        mu = np.linalg.eigvals(Phi)
-        return np.abs(mu).max(axis=1) if mu.shape[1] else np.zeros(f.size)
+        out = np.zeros(f.size)
+        if Phi.shape[1] == 0:
+            return out
+        todo = np.ones(f.size, dtype=bool)
+        if floor is not None and Phi.shape[1] >= BOUND_MIN_SIZE:
+            if self._skip_bound:
+                self._skip_bound -= 1
+            else:
+                inside, bound = inside_radius(Phi, floor)
+                out[inside] = bound[inside]
+                todo = ~inside
+                # a class whose multipliers sit on the unit circle (undamped modes) is not
+                # proven inside: the next groups go to the eigenvalues directly (tried again
+                # after eight)
+                self._skip_bound = 0 if inside.mean() >= 0.25 else 8
+        if todo.any():
+            out[todo] = np.abs(np.linalg.eigvals(Phi[todo])).max(axis=1)
+        return out
+
+
+#: classes of fewer states take their eigenvalues at once (cheaper than the squarings of
+#: :func:`inside_radius` at that size)
+BOUND_MIN_SIZE = 12
+#: most squarings :func:`inside_radius` tries (Phi^(2^30)), the squarings before it judges
+#: from the rate at which the bound falls whether it gets there (before, the transient growth
+#: of ||Phi^K|| hides the rate), and the relative margin below the floor that a bound must keep
+#: (far above the rounding of the squarings, some n u in log |mu|)
+MAX_SQUARINGS, JUDGED_FROM, BOUND_MARGIN = 30, 15, 1e-12
+
+
+def inside_radius(Phi: np.ndarray, floor: np.ndarray):
+    """Speeds whose multipliers are all proven below ``floor`` (B,) without their eigenvalues.
+
+    max |mu| <= ||Phi^K||^(1/K) for every K and norm, and the bound tends to max |mu| as K
+    grows (||Phi^K|| ~ c max|mu|^K), so Phi is squared (K = 2, 4, ... 2^30, each power scaled to
+    1-norm 1 and the logarithm of the scale carried) until the bound is below the floor (times
+    1 - 1e-12). From the 15th squaring on, a speed whose bound falls too slowly to get there
+    within the squarings left (log ||Phi^K|| ~ log c + K log max|mu|) gives up. Returns (proven
+    (B,) bool, the bound (B,), inf where not proven). A damped Craig-Bampton class with
+    1 - max|mu| >= 1e-6 is proven in some 15 squarings, half to two thirds of the cost of
+    LAPACK's eigenvalues for its 18 x 18 to 24 x 24 maps."""
+    B = Phi.shape[0]
+    target = np.log(np.maximum(floor, 1e-300)) + np.log1p(-BOUND_MARGIN)
+    proven, bound = np.zeros(B, dtype=bool), np.full(B, np.inf)
+    live = np.flatnonzero(target > -np.inf)
+    P = Phi[live]
+    nu = np.maximum(np.abs(P).sum(axis=-2).max(axis=-1), 1e-300)
+    P = P / nu[:, None, None]
+    ell = np.log(nu)                                  # log ||Phi^K||, K = 2^k, 1-norm
+    for k in range(1, MAX_SQUARINGS + 1):
+        P = P @ P
+        nu = np.maximum(np.abs(P).sum(axis=-2).max(axis=-1), 1e-300)
+        P /= nu[:, None, None]
+        new = 2.0 * ell + np.log(nu)
+        K = 2.0 ** k
+        ok = new / K < target[live]                   # log of the bound below the floor's
+        proven[live[ok]] = True
+        bound[live[ok]] = np.exp(new[ok] / K)
+        # with log ||Phi^K|| = log c + K rate, the power at which the bound gets below the
+        # floor: K' = log c / (target - rate)
+        rate = (new - ell) / (K / 2)                  # -> log max |mu|
+        t = target[live]
+        need = np.where(rate < t, (new - K * rate) / np.maximum(t - rate, 1e-300), np.inf)
+        keep = ~ok & ((k < JUDGED_FROM) | (need <= 2.0 ** MAX_SQUARINGS))
+        if not keep.any():
+            break
+        live, P, ell = live[keep], P[keep], new[keep]
+    return proven, bound
 
 
 def _monodromy(E, H, CzE, CzW, D, Cz):
