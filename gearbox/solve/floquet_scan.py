@@ -6,8 +6,11 @@ whose exact monodromy costs thousands of sub-steps; a map therefore works in thr
 
 1. *Cheap pass*: each uncoupled class of modes (:mod:`gearbox.solve.floquet_blocks`) over one
    mesh cycle, with the mesh-periodic part of its stiffness (the orders that are multiples of
-   the mesh order), at every map speed. Where the stiffness has no shaft orders this is already
-   the exact multiplier.
+   the mesh order), at every map speed (:mod:`gearbox.solve.mesh_cycle`). Where the stiffness
+   has no shaft orders this is already the exact multiplier. A class proven below the max |mu|
+   of the modes outside every class (at least the rigid rotation's 1) by repeated squaring of
+   its monodromy (:func:`gearbox.solve.mesh_cycle.inside_radius`) cannot set the result and
+   takes that bound instead of its eigenvalues.
 2. *Candidates*, where the flag can differ from the cheap one: speeds the cheap pass finds
    unstable, and the centres of the tongues a first-order perturbation estimate predicts for
    every stiffness harmonic k (shaft orders included) and pair of modes i, j of a class,
