@@ -14,7 +14,8 @@ from math import gcd
 import numpy as np
 
 from ..core.errors import SolverError
-from .krylov import gmres_batched
+from .galerkin_gmres import (apply_sparse, solve_iterative, sparse_toeplitz, splits,
+                             toeplitz_blocks)
 from .periodic import CONDITION_LIMIT, Prepared
 
 _MEMORY_ELEMENTS = 4_000_000  # complex elements per batched block matrix chunk (~64 MB)
@@ -22,7 +23,6 @@ _MEMORY_ELEMENTS = 4_000_000  # complex elements per batched block matrix chunk 
 # so that the element-wise receptance arithmetic stays in cache (a third faster on
 # configuration 1, case II, than 64 MB chunks; the same to the bit, each speed is computed alone)
 _CACHE_ELEMENTS = 65_536
-ITERATIVE_MIN_SIZE = 96       # classes with fewer reduced unknowns are always solved directly
 
 
 def classes(prep: Prepared, hs: np.ndarray):
@@ -42,36 +42,6 @@ def classes(prep: Prepared, hs: np.ndarray):
         done.update({int(kk), ck})
         out.append(np.nonzero(key == kk)[0])
     return out
-
-
-def _toeplitz(prep: Prepared, ks: np.ndarray) -> np.ndarray:
-    """dS_{k-l} blocks (variation only) for one class of orders ks (..., c), shape
-    (..., c, c, r, r)."""
-    r = prep.rank
-    diff = ks[..., :, None] - ks[..., None, :]
-    top = max(prep.S)
-    table = np.zeros((top + 1, r, r), dtype=complex)
-    for k, Sk in prep.S.items():
-        if k > 0:
-            table[k] = Sk
-    d = np.abs(diff)
-    T = table[np.minimum(d, top)] * (d <= top)[..., None, None]
-    return np.where((diff < 0)[..., None, None], np.conj(T), T)
-
-
-def preconditioner_gcd(prep: Prepared) -> int:
-    """Base order g_p whose multiples form the block-diagonal preconditioner of the iterative
-    solve: the gcd over meshes of the order of each mesh's largest stiffness variation (its
-    mesh order, |a0_k| largest, whatever the strength of the shaft-order terms). 0 when the
-    stiffness is constant."""
-    g = 0
-    # every row (a restricted Prepared, see forced_part, may keep one row of a mesh); the
-    # rocking row's largest a2 variation is at the mesh order too
-    for i in range(prep.rank):
-        big = {k: abs(Sk[i, i]) for k, Sk in prep.S.items() if k > 0}
-        if big and max(big.values()) > 0:
-            g = gcd(g, max(big, key=big.get))
-    return g
 
 
 def _receptances(prep: Prepared, omega: np.ndarray, f_eta: np.ndarray, C_out: np.ndarray,
@@ -265,47 +235,6 @@ def forced_part(prep: Prepared, f_eta: np.ndarray) -> Prepared:
                                order_gcd=g)
 
 
-def sparse_toeplitz(prep: Prepared, ks: np.ndarray):
-    """dS_{k-l} (variation only) for the orders ks (c,) as a sparse (c r, c r) CSR matrix.
-
-    Only the orders of dS are stored: a few hundred thousand entries instead of (c r)^2 (e.g.
-    90k against 6.4M at 631 base orders, case IV). Row block k, column block l.
-    """
-    from scipy import sparse  # here: importing gearbox costs no scipy
-    r, c = prep.rank, ks.size
-    orders = np.array([k for k in prep.S if k > 0], dtype=np.int64)
-    if orders.size == 0 or c == 0:
-        return sparse.csr_matrix((c * r, c * r), dtype=complex)
-    signed = np.concatenate([orders, -orders])
-    blocks = np.concatenate([np.array([prep.S[int(k)] for k in orders]),
-                             np.conj(np.array([prep.S[int(k)] for k in orders]))])
-    # position of each order in ks by a table over the orders' range (a few times c entries)
-    lo = int(ks.min())
-    table = np.full(int(ks.max()) - lo + 1, -1, dtype=np.int64)
-    table[ks - lo] = np.arange(c)
-    lval = ks[:, None] - signed[None, :] - lo                     # l = k - j, shifted
-    inside = (lval >= 0) & (lval < table.size)
-    pos = np.where(inside, table[np.where(inside, lval, 0)], -1)
-    ki, si = np.nonzero(pos >= 0)
-    li = pos[ki, si]
-    if r == 1:             # one row: CSR at once (ki is sorted: np.nonzero is row-major)
-        v = blocks[si, 0, 0]
-        nz = v != 0
-        ki, li, v = ki[nz], li[nz], v[nz]
-        indptr = np.searchsorted(ki, np.arange(c + 1))
-        return sparse.csr_matrix((v, li, indptr), shape=(c, c))
-    rows, cols, vals = [], [], []
-    for a in range(r):
-        for b in range(r):
-            v = blocks[si, a, b]
-            nz = v != 0
-            rows.append(ki[nz] * r + a)
-            cols.append(li[nz] * r + b)
-            vals.append(v[nz])
-    return sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                             shape=(c * r, c * r))
-
-
 def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndarray,
                   F_hs: np.ndarray, tolerance: float | None = None,
                   statistics: dict | None = None, reduced: dict | None = None) -> np.ndarray:
@@ -317,7 +246,7 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     ``tolerance`` None: every coupled class by LU (exact to rounding). A float: classes of at
     least ITERATIVE_MIN_SIZE reduced unknowns that split into sub-classes modulo
     :func:`preconditioner_gcd` are solved by GMRES preconditioned with those sub-classes' exact
-    blocks, to a relative residual ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds
+    blocks (:mod:`gearbox.solve.galerkin_gmres`), to a relative residual ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds
     that do not get there are solved by LU. ``statistics`` (a dict) receives the counts.
 
     ``reduced`` (a dict), when given, receives the mesh deflections z of this solve as
@@ -346,14 +275,14 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
         ks = hs[idx]
         N = c * r
         f_eta = f_eta_all[idx]                                        # (n_cls, c, n_e)
-        iterative = tolerance is not None and r > 0 and _splits(prep, ks, N)
+        iterative = tolerance is not None and r > 0 and splits(prep, ks, N)
         if iterative:
             # large classes: sparse Toeplitz operator, never the dense (c r)^2 matrix
             A0 = [sparse_toeplitz(prep, k) for k in ks]
             coupled = any(a.nnz for a in A0)
             per_speed = idx.shape[0] * N * 70                         # Krylov basis, no G
         else:
-            T0 = np.array([_toeplitz(prep, k) for k in ks])           # (n_cls, c, c, r, r)
+            T0 = np.array([toeplitz_blocks(prep, k) for k in ks])     # (n_cls, c, c, r, r)
             T1 = T0 * (ks[:, None, :, None, None] * prep.D)
             coupled = bool(np.any(T0))
             per_speed = idx.shape[0] * c * c * r * r * 3
@@ -372,9 +301,9 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
             w = w0[s0:s0 + chunk]
             R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out, w, ks)
             if coupled and iterative:
-                z = _iterative(prep, ks, A0, R, P, w, float(tolerance), statistics,
+                z = solve_iterative(prep, ks, A0, R, P, w, float(tolerance), statistics,
                                None if guess is None else guess[s0:s0 + chunk])
-                g = _apply_sparse(prep, ks, A0, w, z)
+                g = apply_sparse(prep, ks, A0, w, z)
                 vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             elif coupled:
                 TE = T0 + 1j * w[:, None, None, None, None, None] * T1   # (s, n, c, c, r, r)
@@ -425,128 +354,6 @@ def _guess(start, ks):
     g = np.zeros((S,) + ks.shape + (r,), dtype=complex)
     g[:, have] = start["z"][:, pos[have]]
     return g
-
-
-def _splits(prep: Prepared, ks: np.ndarray, N: int) -> bool:
-    """Whether classes ks (n_cls, c) are large and split into several preconditioner blocks."""
-    gp = preconditioner_gcd(prep)
-    return N >= ITERATIVE_MIN_SIZE and gp > 0 and np.unique(ks[0] % gp).size > 1
-
-
-def _apply_sparse(prep, ks, A0, w, z):
-    """sum_l dS_{k-l} (I + i l w0 D) z_l for z (s, n, c, r) -> (s, n, c, r), A0 sparse."""
-    s_, n, c, r = z.shape
-    y = np.empty_like(z)
-    for m in range(n):
-        lD = (ks[m][:, None] * prep.D[None, :]).ravel()
-        x = z[:, m].reshape(s_, c * r) * (1.0 + 1j * w[:, None] * lD)
-        y[:, m] = (A0[m] @ x.T).T.reshape(s_, c, r)
-    return y
-
-
-def _iterative(prep, ks, A0, R, P, w, tolerance, statistics, guess=None):
-    """GMRES on G z = P, G = I + R dS (I + i w l D), one class at a time, speeds batched.
-
-    dS is the sparse Toeplitz matrix A0 of :func:`sparse_toeplitz`. Preconditioner: the exact G
-    restricted to couplings k - l = 0 mod g_p (block diagonal after sorting the class by
-    k mod g_p; each block inverted per speed, blocks of equal size batched). ``guess``
-    (s, n, c, r), optional: GMRES's initial z. Returns
-    z (s, n, c, r).
-    """
-    s_, n, c, r = P.shape
-    N = c * r
-    gp = preconditioner_gcd(prep)
-    z = np.empty_like(P)
-    for m in range(n):
-        A = A0[m].tocsr()
-        Rm = R[:, m]                                                  # (s, c, r, r)
-        lD = (ks[m][:, None] * prep.D[None, :]).ravel()               # T1 = T0 diag(l D)
-        key = ks[m] % gp
-        by_size: dict = {}
-        for kk in np.unique(key):
-            pos = np.nonzero(key == kk)[0]
-            by_size.setdefault(pos.size, []).append(pos)
-        # unknowns reordered block by block (blocks of a size together), so that each block is
-        # a contiguous slice: the preconditioner then reshapes instead of gathering/scattering
-        blocks, order, off = [], [], 0                                # (start, n_b, q, inverses)
-        for size, group in by_size.items():
-            pos = np.array(group)                                     # (n_b, size)
-            sub = (pos[..., None] * r + np.arange(r)).reshape(pos.shape[0], size * r)
-            # dS_{k-l} of the block's orders, dense (the entries of A at rows and columns sub)
-            A0b = _toeplitz(prep, ks[m][pos]).transpose(0, 1, 3, 2, 4).reshape(
-                pos.shape[0], size * r, size * r)                     # (n_b, q, q)
-            TEb = A0b[None] * (1.0 + 1j * w[:, None, None, None] * lD[sub][None, :, None, :])
-            Rb = Rm[:, pos]                                           # (s, n_b, size, r, r)
-            Gb = np.einsum("sbkac,sbkcq->sbkaq", Rb,
-                           TEb.reshape(s_, pos.shape[0], size, r, size * r))
-            q = size * r
-            Gb = Gb.reshape(s_, pos.shape[0], q, q) + np.eye(q)
-            with np.errstate(all="ignore"):
-                try:
-                    inv = np.linalg.inv(Gb)
-                except np.linalg.LinAlgError:         # a singular block: LU for every speed
-                    inv = np.full_like(Gb, np.nan)
-            blocks.append((off, pos.shape[0], q, inv))
-            order.append(pos.ravel())
-            off += sub.size
-        order = np.concatenate(order)                                 # class positions
-        perm = (order[:, None] * r + np.arange(r)).ravel()            # unknowns, r innermost
-        Ap = A[perm][:, perm]
-        Ep = (1.0 + 1j * w[:, None] * lD[perm])                       # (s, N) diag(I + i w l D)
-        Rp = Rm[:, order].reshape(s_, N) if r == 1 else Rm[:, order]  # one row: a scalar per k
-        chosen = {}                   # per-speed factors of the active speeds, by active set
-
-        def gathered(act):
-            key = act.tobytes()
-            if key not in chosen:     # a GMRES cycle keeps its active set: gathered once
-                chosen.clear()
-                full = act.size == s_
-                chosen[key] = (Ep if full else Ep[act], Rp if full else Rp[act],
-                               [(o, nb, q, inv if full else inv[act]) for o, nb, q, inv in blocks])
-            return chosen[key]
-
-        def operator(x, act):
-            E, Rs, _ = gathered(act)
-            y = (Ap @ (x * E).T).T
-            if r == 1:
-                return x + Rs * y
-            return x + (Rs @ y.reshape(-1, c, r, 1)).reshape(-1, N)
-
-        def preconditioner(x, act):
-            y = np.empty_like(x)
-            for o, nb, q, inv in gathered(act)[2]:
-                seg = x[:, o:o + nb * q].reshape(-1, nb, q, 1)
-                y[:, o:o + nb * q] = (inv @ seg).reshape(-1, nb * q)
-            return y
-
-        b = P[:, m].reshape(s_, N)
-        with np.errstate(all="ignore"):
-            xp, rel, its = gmres_batched(operator, preconditioner, b[:, perm],
-                                         tolerance=tolerance, x0=None if guess is None else
-                                         guess[:, m].reshape(s_, N)[:, perm])
-        x = np.empty_like(xp)
-        x[:, perm] = xp
-        bad = np.nonzero(~(rel <= tolerance))[0]                     # NaN included
-        for j in bad:                                                 # LU where GMRES failed
-            Ad = A.toarray() * (1.0 + 1j * w[j] * lD)[None, :]
-            G = np.eye(N) + np.einsum("kab,kbn->kan", Rm[j], Ad.reshape(c, r, N)).reshape(N, N)
-            try:
-                x[j] = np.linalg.solve(G, b[j])
-            except np.linalg.LinAlgError as exc:
-                raise SolverError(f"singular harmonic balance matrix at w0 = {w[j]} rad/s") \
-                    from exc
-        if statistics is not None:
-            statistics["iterative_solves"] = statistics.get("iterative_solves", 0) + s_
-            statistics["direct_fallbacks"] = statistics.get("direct_fallbacks", 0) + bad.size
-            statistics["max_iterations"] = max(statistics.get("max_iterations", 0),
-                                               int(its.max(initial=0)))
-            ok = rel[~np.isin(np.arange(rel.size), bad)]
-            statistics["max_relative_residual"] = max(
-                statistics.get("max_relative_residual", 0.0), float(ok.max(initial=0.0)))
-            statistics["tolerance"] = tolerance
-            statistics["preconditioner_gcd"] = gp
-        z[:, m] = x.reshape(s_, c, r)
-    return z
 
 
 def rigid_coordinates(prep: Prepared, hs: np.ndarray, w0: np.ndarray, F_hs: np.ndarray) -> np.ndarray:

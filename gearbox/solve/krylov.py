@@ -5,7 +5,10 @@ structure; running the Arnoldi process for all of them together turns every oper
 into one matrix-matrix product. Givens rotations (complex form) give each system's residual norm
 at every step; each system stops at its own step count. With right preconditioning the GMRES
 residual is the residual of the original system, so the tolerance is on ||b - A x|| / ||b||; the
-caller re-checks it on the returned x. Pure numerics: no I/O.
+caller re-checks it on the returned x. The arrays may be real: then the process runs in real
+arithmetic (real inner products and rotations), as it must for an operator that is only
+real-linear (e.g. z -> A z + B conj(z), a complex vector seen as its real and imaginary parts).
+Pure numerics: no I/O.
 """
 from __future__ import annotations
 
@@ -24,7 +27,8 @@ def gmres_batched(apply_operator: Callable, apply_preconditioner: Callable, b: n
     apply_operator, apply_preconditioner : callable ``(x, active) -> y``
         x (n_active, N) complex; active the indices of the systems in x. Return A_s x_s and
         M_s^-1 x_s, same shape.
-    b : ndarray of complex, shape (S, N)
+    b : ndarray of complex or float, shape (S, N)
+        With float, x, the Krylov basis and the operators' arguments are float too.
     tolerance : float
         Target relative residual ||b - A x|| / ||b||.
     max_iterations : int
@@ -79,22 +83,27 @@ def _cycle(apply_operator, apply_preconditioner, r0, active, target, m):
     the operator is then applied only to the systems still iterating."""
     n, N = r0.shape
     beta = np.linalg.norm(r0, axis=1)
-    V = np.zeros((n, m + 1, N), dtype=complex)
+    dt = r0.dtype                       # complex, or float for a real-linear operator
+    real = not np.iscomplexobj(r0)
+    V = np.zeros((n, m + 1, N), dtype=dt)
     V[:, 0] = r0 / beta[:, None]
-    Hs = np.zeros((n, m + 1, m), dtype=complex)
-    cs, sn = np.zeros((n, m)), np.zeros((n, m), dtype=complex)
-    g = np.zeros((n, m + 1), dtype=complex)
+    Hs = np.zeros((n, m + 1, m), dtype=dt)
+    cs, sn = np.zeros((n, m)), np.zeros((n, m), dtype=dt)
+    g = np.zeros((n, m + 1), dtype=dt)
     g[:, 0] = beta
     steps = np.full(n, m)
     done = np.zeros(n, dtype=bool)
     live = np.arange(n)                 # the systems in the working arrays, by their row
-    dx = np.zeros((n, N), dtype=complex)
+    dx = np.zeros((n, N), dtype=dt)
     tiny = np.finfo(float).tiny
     for j in range(m):
         w = apply_operator(apply_preconditioner(V[:, j], active[live]), active[live])
-        h = np.zeros((live.size, j + 2), dtype=complex)
+        h = np.zeros((live.size, j + 2), dtype=dt)
         for _ in range(2):              # classical Gram-Schmidt, twice (orthogonal to rounding)
-            c = np.conj(V[:, :j + 1] @ np.conj(w)[..., None])[..., 0]
+            if real:
+                c = (V[:, :j + 1] @ w[..., None])[..., 0]
+            else:
+                c = np.conj(V[:, :j + 1] @ np.conj(w)[..., None])[..., 0]
             w = w - (c[:, None, :] @ V[:, :j + 1])[:, 0]
             h[:, :j + 1] += c
         hn = np.linalg.norm(w, axis=1)
@@ -124,7 +133,7 @@ def _cycle(apply_operator, apply_preconditioner, r0, active, target, m):
             _corrections(dx, live[done], steps, Hs[done], g[done], V[done])
             keep = ~done
             live = live[keep]
-            Vn = np.empty((live.size, m + 1, N), dtype=complex)
+            Vn = np.empty((live.size, m + 1, N), dtype=dt)
             Vn[:, :j + 2] = V[keep, :j + 2]
             V, Hs, cs, sn, g = Vn, Hs[keep], cs[keep], sn[keep], g[keep]
             done = done[keep]
