@@ -106,3 +106,18 @@ def test_real_gmres_solves_a_real_linear_system():
     ref = np.linalg.solve(M, np.concatenate([b.real, b.imag], axis=1)[..., None])[..., 0]
     z = x.view(complex)
     assert np.abs(np.concatenate([z.real, z.imag], axis=1) - ref).max() < 1e-10 * np.abs(ref).max()
+
+
+def test_speed_chunks_reuse_each_class_plan(reduced_system, monkeypatch):
+    """With a memory budget of one or two speeds per chunk, the layout and operator made at the
+    first chunk serve the others: the same solution as one chunk for all speeds."""
+    from gearbox.solve import galerkin
+    system, prep, hs, w0, G, P, gp = reduced_system
+    C = prep.elastic[[system.dof_index("pinion.y")]]
+    F = force_matrix(prep, hs)
+    whole = solve_reduced(prep, hs, w0, C, F, hb.SPEED_MAP_TOLERANCE)
+    monkeypatch.setattr(galerkin, "_MEMORY_ELEMENTS", hs.size * 40 * 2)
+    stats = {}
+    chunked = solve_reduced(prep, hs, w0, C, F, hb.SPEED_MAP_TOLERANCE, stats)
+    assert stats["iterative_solves"] == w0.size
+    assert np.all(np.abs(chunked - whole) <= 1e-11 * np.abs(whole).max(axis=2, keepdims=True))

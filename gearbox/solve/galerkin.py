@@ -280,7 +280,10 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
             # large classes: sparse Toeplitz operator, never the dense (c r)^2 matrix
             A0 = [sparse_toeplitz(prep, k) for k in ks]
             coupled = any(a.nnz for a in A0)
-            per_speed = idx.shape[0] * N * 70                         # Krylov basis, no G
+            plans = [None] * len(ks)           # layouts and operators, made at the first chunk
+            # the Krylov basis, no G: half as large for a class solved in its real form
+            symmetric = all(np.array_equal(-k[::-1], k) for k in ks)
+            per_speed = idx.shape[0] * N * (40 if symmetric else 70)
         else:
             T0 = np.array([toeplitz_blocks(prep, k) for k in ks])     # (n_cls, c, c, r, r)
             T1 = T0 * (ks[:, None, :, None, None] * prep.D)
@@ -302,7 +305,7 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
             R, P, Yf, Yg = _receptances(prep, w[:, None, None] * ks, f_eta, C_out, w, ks)
             if coupled and iterative:
                 z = solve_iterative(prep, ks, A0, R, P, w, float(tolerance), statistics,
-                               None if guess is None else guess[s0:s0 + chunk])
+                                    None if guess is None else guess[s0:s0 + chunk], plans)
                 g = apply_sparse(prep, ks, A0, w, z)
                 vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             elif coupled:

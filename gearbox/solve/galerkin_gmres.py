@@ -148,38 +148,78 @@ def _layout(kc: np.ndarray, gp: int):
     return blocks, symmetric
 
 
-def solve_iterative(prep, ks, A0, R, P, w, tolerance, statistics, guess=None):
+def iterative_plan(prep, kc: np.ndarray, A) -> dict:
+    """The speed-independent part of the GMRES solve of one class of orders kc (c,): the
+    layout of the solved unknowns (:func:`_layout`), the operator's rows for them, the dense
+    dS of each preconditioner block. Made once for every speed chunk of a map."""
+    r = prep.rank
+    rows = np.arange(r)
+    gp = preconditioner_gcd(prep)
+    layout, real = _layout(kc, gp)
+    by_size: dict = {}
+    for pos, partner in layout:
+        by_size.setdefault(pos.size, []).append((pos, partner))
+    # the solved unknowns ordered block by block (blocks of a size together), so that each
+    # block is a contiguous slice: the preconditioner then reshapes instead of gathering
+    groups, order, part, src, weight, off = [], [], [], [], [], 0
+    for size, group in by_size.items():
+        pos = np.array([p for p, _ in group])                         # (n_b, size)
+        sub = (pos[..., None] * r + rows).reshape(pos.shape[0], size * r)
+        # dS_{k-l} of the block's orders, dense (the entries of A at rows and columns sub)
+        A0b = toeplitz_blocks(prep, kc[pos]).transpose(0, 1, 3, 2, 4).reshape(
+            pos.shape[0], size * r, size * r)                         # (n_b, q, q)
+        groups.append((off, pos, sub, A0b))
+        for b, (p, partner) in enumerate(group):
+            order.append(p)
+            # a block with a conjugate partner stands for both: weight sqrt 2
+            weight.append(np.full(p.size, np.sqrt(2.0) if partner is not None else 1.0))
+            if partner is not None:
+                part.append(partner)
+                src.append(off // r + b * size + np.arange(size))
+        off += sub.size
+    order = np.concatenate(order)                                     # class positions solved
+    perm = (order[:, None] * r + rows).ravel()                        # unknowns, r innermost
+    scale = np.repeat(np.concatenate(weight), r)                      # (n_u,)
+    if part:
+        part_perm = (np.concatenate(part)[:, None] * r + rows).ravel()
+        src_u = (np.concatenate(src)[:, None] * r + rows).ravel()      # solved unknown of each
+    else:
+        part_perm = src_u = np.zeros(0, dtype=np.int64)
+    full = np.concatenate([perm, part_perm])                          # every unknown, once
+    # rows of the solved unknowns, columns of every unknown: the partners' columns act on
+    # the conjugates of the solved unknowns
+    return {"real": real, "groups": groups, "order": order, "perm": perm, "scale": scale,
+            "src_u": src_u, "full": full, "Ah": A[perm][:, full],
+            "lD": (kc[:, None] * prep.D[None, :]).ravel(), "gp": gp}
+
+
+def solve_iterative(prep, ks, A0, R, P, w, tolerance, statistics, guess=None, plans=None):
     """GMRES on G z = P, G = I + R dS (I + i w l D), one class at a time, speeds batched.
 
     dS is the sparse Toeplitz matrix A0 of :func:`sparse_toeplitz`. Preconditioner: the exact G
     restricted to couplings k - l = 0 mod g_p (block diagonal after sorting the class by
     k mod g_p; each block inverted per speed, blocks of equal size batched). A class closed
     under negation is solved in its real form (module docstring). ``guess`` (s, n, c, r),
-    optional: GMRES's initial z. Speeds where GMRES does not reach ``tolerance`` are solved by
-    LU. Returns z (s, n, c, r).
+    optional: GMRES's initial z. ``plans``, optional: a list (one entry per class, None until
+    made) that keeps each class's :func:`iterative_plan` for the next speed chunk. Speeds
+    where GMRES does not reach ``tolerance`` are solved by LU. Returns z (s, n, c, r).
     """
     s_, n, c, r = P.shape
     N = c * r
-    gp = preconditioner_gcd(prep)
     z = np.empty_like(P)
-    rows = np.arange(r)
     for m in range(n):
         A = A0[m].tocsr()
+        plan = plans[m] if plans is not None and plans[m] is not None else \
+            iterative_plan(prep, ks[m], A)
+        if plans is not None:
+            plans[m] = plan
+        real, order, scale, src_u, full = (plan[k] for k in ("real", "order", "scale", "src_u",
+                                                              "full"))
+        perm, Ah, lD, gp = plan["perm"], plan["Ah"], plan["lD"], plan["gp"]
         Rm = R[:, m]                                                  # (s, c, r, r)
-        lD = (ks[m][:, None] * prep.D[None, :]).ravel()               # T1 = T0 diag(l D)
-        layout, real = _layout(ks[m], gp)
-        by_size: dict = {}
-        for pos, partner in layout:
-            by_size.setdefault(pos.size, []).append((pos, partner))
-        # the solved unknowns ordered block by block (blocks of a size together), so that each
-        # block is a contiguous slice: the preconditioner then reshapes instead of gathering
-        blocks, order, part, src, weight, off = [], [], [], [], [], 0
-        for size, group in by_size.items():
-            pos = np.array([p for p, _ in group])                     # (n_b, size)
-            sub = (pos[..., None] * r + rows).reshape(pos.shape[0], size * r)
-            # dS_{k-l} of the block's orders, dense (the entries of A at rows and columns sub)
-            A0b = toeplitz_blocks(prep, ks[m][pos]).transpose(0, 1, 3, 2, 4).reshape(
-                pos.shape[0], size * r, size * r)                     # (n_b, q, q)
+        blocks = []                                                   # (start, n_b, q, inverses)
+        for off, pos, sub, A0b in plan["groups"]:
+            size = pos.shape[1]
             TEb = A0b[None] * (1.0 + 1j * w[:, None, None, None] * lD[sub][None, :, None, :])
             Rb = Rm[:, pos]                                           # (s, n_b, size, r, r)
             Gb = np.einsum("sbkac,sbkcq->sbkaq", Rb,
@@ -192,27 +232,7 @@ def solve_iterative(prep, ks, A0, R, P, w, tolerance, statistics, guess=None):
                 except np.linalg.LinAlgError:         # a singular block: LU for every speed
                     inv = np.full_like(Gb, np.nan)
             blocks.append((off, pos.shape[0], q, inv))
-            for b, (p, partner) in enumerate(group):
-                order.append(p)
-                # a block with a conjugate partner stands for both: weight sqrt 2
-                weight.append(np.full(p.size, np.sqrt(2.0) if partner is not None else 1.0))
-                if partner is not None:
-                    part.append(partner)
-                    src.append(off // r + b * size + np.arange(size))
-            off += sub.size
-        order = np.concatenate(order)                                 # class positions solved
-        perm = (order[:, None] * r + rows).ravel()                    # unknowns, r innermost
-        scale = np.repeat(np.concatenate(weight), r)                  # (n_u,)
-        if part:
-            part_perm = (np.concatenate(part)[:, None] * r + rows).ravel()
-            src_u = (np.concatenate(src)[:, None] * r + rows).ravel()  # solved unknown of each
-        else:
-            part_perm = src_u = np.zeros(0, dtype=np.int64)
-        full = np.concatenate([perm, part_perm])                      # every unknown, once
         nu = perm.size
-        # rows of the solved unknowns, columns of every unknown: the partners' columns act on
-        # the conjugates of the solved unknowns (x unscaled by the weights through E)
-        Ah = A[perm][:, full]
         Ef = (1.0 + 1j * w[:, None] * lD[full]) / np.concatenate([scale, scale[src_u]])[None]
         Rs = Rm[:, order]                                             # (s, n_p, r, r)
         Rs = Rs.reshape(s_, nu) * scale if r == 1 else Rs             # one row: a scalar per k
