@@ -14,16 +14,21 @@ Floquet flags), as a fresh process: start-up, imports and model build included. 
 
 The CLI runs (this code's default, (4, 4), main's default) are each timed ``REPEATS`` times,
 alternating, and the median is printed (one run each when one takes more than 10 s): a
-one-second run on the shared machine varies by 10-20 % from one run to the next. The header
-says whether Python's bytecode cache is off (PYTHONDONTWRITEBYTECODE): then every module is
-compiled at each start-up.
+one-second run on the shared machine varies by 10-20 % from one run to the next. Each run's
+CPU time (user + system of the child process) is printed beside its wall time: on the shared
+machine the wall time of a minute-long run (cases III, IV) depends on the other work running,
+the CPU time much less. The header says whether Python's bytecode cache is off
+(PYTHONDONTWRITEBYTECODE): then every module is compiled at each start-up.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_speed_map.py [CASE ...]
+(e.g. ``III IV``: results in benchmarks/results/speed_map_III_IV.txt; about 8 minutes, most of
+it main's maps)
 """
 from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -36,33 +41,43 @@ ROOT = Path(__file__).resolve().parents[1]
 REPEATS = 3
 
 
+def _child_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def cli(python, args, env=None, cwd=None):
-    """Wall time [s] and the JSON map of one `gearbox speedmap` run in a fresh process."""
+    """Wall time [s], CPU time [s] and the JSON map of one `gearbox speedmap` run in a fresh
+    process."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "map.json"
-        t0 = time.perf_counter()
+        c0, t0 = _child_cpu(), time.perf_counter()
         done = subprocess.run([python, "-m", "gearbox.cli.main", "speedmap", "config1",
                                *args, "--json", str(out)], capture_output=True, text=True,
                               env=env, cwd=cwd)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, _child_cpu() - c0
         if done.returncode != 0:
             raise RuntimeError(done.stderr)
-        return wall, json.loads(out.read_text())["maps"]["LTV"], done.stdout.strip()
+        return wall, cpu, json.loads(out.read_text())["maps"]["LTV"], done.stdout.strip()
 
 
 def median_cli(python, runs):
     """Each (args, env, cwd) of ``runs`` timed REPEATS times, alternating (once when a run
-    takes more than 10 s): [(median wall [s], map, stdout)] in the order given."""
+    takes more than 10 s): [(median wall [s], median CPU [s], map, stdout)] in the order
+    given."""
     walls = [[] for _ in runs]
+    cpus = [[] for _ in runs]
     last = [None] * len(runs)
     for k in range(REPEATS):
         if k and max(max(w) for w in walls) > 10.0:
             break
         for i, (args, env, cwd) in enumerate(runs):
-            wall, m, text = cli(python, args, env=env, cwd=cwd)
+            wall, cpu, m, text = cli(python, args, env=env, cwd=cwd)
             walls[i].append(wall)
+            cpus[i].append(cpu)
             last[i] = (m, text)
-    return [(float(np.median(w)), m, text) for w, (m, text) in zip(walls, last)]
+    return [(float(np.median(w)), float(np.median(c)), m, text)
+            for w, c, (m, text) in zip(walls, cpus, last)]
 
 
 def differences(a, b) -> str:
@@ -143,27 +158,28 @@ def main(cases):
             if base is not None:
                 runs.append((["--case", case], {**env, "PYTHONPATH": str(base)}, str(base)))
             got = median_cli(sys.executable, runs)
-            (wall, m, text), (wall_p, mp, _) = got[0], got[1]
+            (wall, cpu, m, text), (wall_p, cpu_p, mp, _) = got[0], got[1]
             idx = np.array(m["set_index"], dtype=int)
             sizes = np.array([len(s) for s in m["harmonic_sets"]])[idx]
             est = np.array(m["error_estimate"], dtype=float)
-            out(f"case {case:3s} default (converged)  {wall:7.2f} s   orders per speed "
-                f"{sizes.min()}-{sizes.max()} (median {int(np.median(sizes))}), largest error "
-                f"estimate {est.max():.1e}, unconverged {m['accuracy']['unconverged']}, "
-                f"unstable points {sum(1 for v in m['stable'] if v is False)}")
-            out(f"         paper (4,4) + excitation  {wall_p:7.2f} s   "
+            out(f"case {case:3s} default (converged)  {wall:7.2f} s (CPU {cpu:6.2f} s)   "
+                f"orders per speed {sizes.min()}-{sizes.max()} (median {int(np.median(sizes))}), "
+                f"largest error estimate {est.max():.1e}, unconverged "
+                f"{m['accuracy']['unconverged']}, unstable points "
+                f"{sum(1 for v in m['stable'] if v is False)}")
+            out(f"         paper (4,4) + excitation  {wall_p:7.2f} s (CPU {cpu_p:6.2f} s)   "
                 f"{len(mp['harmonic_sets'][0])} orders (ratio default / this {wall / wall_p:.2f})")
             if base is not None:
-                wall_b, mb, _ = got[2]
+                wall_b, cpu_b, mb, _ = got[2]
                 same = (np.array_equal(mb["speeds_hz"], m["speeds_hz"])
                         and mb["harmonic_sets"] == m["harmonic_sets"]
                         and mb["set_index"] == m["set_index"])
                 check = (differences(mb, m) if same else
                          "its default grid or sets differ, maps not compared")
-                out(f"         main branch default       {wall_b:7.2f} s   "
+                out(f"         main branch default       {wall_b:7.2f} s (CPU {cpu_b:6.2f} s)   "
                     f"{len(mb['harmonic_sets'][0])}-{len(mb['harmonic_sets'][-1])} orders "
-                    f"(ratio default / main {wall / wall_b:.2f}; this code's map against main's: "
-                    f"{check})")
+                    f"(ratio default / main {wall / wall_b:.2f}, CPU {cpu / cpu_b:.2f}; this "
+                    f"code's map against main's: {check})")
             t_rk = rk45_per_speed(case, 120.0)
             out(f"         RK45 to steady state      {t_rk:7.1f} s at 120 Hz -> 2000 points "
                 f"~{2000 * t_rk / 3600:.1f} h (ratio {2000 * t_rk / wall:.0f}x the default map)")
