@@ -107,6 +107,22 @@ class CollocationShooting:
         self._from_elastic = np.block([[elastic, Z.T], [Z.T, elastic]])  # (2n, 2n_e)
         self._elastic = elastic
         self._n = n
+        self._grids: dict = {}        # mesh functions on the node grid, by sub-step count
+
+    def _grid(self, n_sub: int) -> np.ndarray:
+        """The mesh functions at the nodes of n_sub equal sub-steps over the common period.
+
+        Over the whole period the sub-step count is period_revs 2 pi rate / max_phase_step at
+        every speed, so a scan's exact evaluations (a Floquet map at dozens of speeds) share one
+        grid: made once (read-only), the same values as made at each speed."""
+        g = self._grids.get(n_sub)
+        if g is None:
+            if len(self._grids) >= 4:
+                self._grids.clear()
+            g = self.table.values_on_grid(n_sub, self.nodes)
+            g.setflags(write=False)
+            self._grids[n_sub] = g
+        return g
 
     def substeps(self, period: float, speed_hz: float) -> int:
         """Sub-steps over ``period`` [s] at a speed [Hz]."""
@@ -128,7 +144,7 @@ class CollocationShooting:
         Ts, bs = [], []
         full = abs(a * period - self.table.period_rad) <= 1e-12 * self.table.period_rad
         # over the whole common period the node angles are a uniform grid: FFT evaluation
-        grid = self.table.values_on_grid(n_sub, self.nodes) if full else None
+        grid = self._grid(n_sub) if full else None
         for j0 in range(0, n_sub, 512):
             p = min(n_sub, j0 + 512) - j0
             if grid is not None:

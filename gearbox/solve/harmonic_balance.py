@@ -29,7 +29,8 @@ harmonic couples to every other: one dense class (450 unknowns for configuration
 n_s = 2). :func:`solve` factors it by LU (exact to rounding, the default); :func:`speed_map` by
 default solves it by GMRES preconditioned with the exact mesh-order blocks, batched over speeds,
 to the relative residual :data:`SPEED_MAP_TOLERANCE` of the reduced system, with LU for any speed
-that does not reach it (:mod:`gearbox.solve.galerkin`, :mod:`gearbox.solve.krylov`).
+that does not reach it (:mod:`gearbox.solve.galerkin`, :mod:`gearbox.solve.galerkin_gmres`,
+:mod:`gearbox.solve.krylov`).
 
 Modules: :mod:`gearbox.solve.harmonic_sets` (HarmonicSet, SteadyState), :mod:`gearbox.solve.periodic`
 (speed-independent preparation), :mod:`gearbox.solve.galerkin` (the reduced solve), this
