@@ -177,7 +177,8 @@ def main(cases):
                 check = (differences(mb, m) if same else
                          "its default grid or sets differ, maps not compared")
                 out(f"         main branch default       {wall_b:7.2f} s (CPU {cpu_b:6.2f} s)   "
-                    f"{len(mb['harmonic_sets'][0])}-{len(mb['harmonic_sets'][-1])} orders "
+                    f"{min(map(len, mb['harmonic_sets']))}-{max(map(len, mb['harmonic_sets']))} "
+                    f"orders "
                     f"(ratio default / main {wall / wall_b:.2f}, CPU {cpu / cpu_b:.2f}; this "
                     f"code's map against main's: {check})")
             t_rk = rk45_per_speed(case, 120.0)

@@ -20,8 +20,10 @@ sets converge (geometrically, as the harmonics of a damped response do away from
 instability) the larger set's true error is smaller still, so e_j over-estimates it. Measured
 against exact shooting over the full period (tests/test_converged_sets.py, docs/forced_response.md)
 the true error is below e_j at every checked point; the documented guarantee is that it does
-not exceed :data:`ESTIMATE_FACTOR` e_j. Speeds that do not converge by the last set keep it and
-are counted in the result (``unconverged``).
+not exceed :data:`ESTIMATE_FACTOR` e_j. It fails below the checked speeds: at 1.35-1.45 Hz in
+case III two small sets that miss the same high mesh harmonics (those reaching the first
+natural frequency) agree to 3e-6 while both are 1e-3 off (docs/forced_response.md). Speeds that
+do not converge by the last set keep it and are counted in the result (``unconverged``).
 
 Speeds are solved together per set (one batched solve per set and per class of harmonics),
 so the cost is that of the sets the speeds need, not of the largest set everywhere.

@@ -130,10 +130,11 @@ def apply_sparse(prep, ks, A0, w, z):
 def _layout(kc: np.ndarray, gp: int):
     """Preconditioner blocks of one class of orders kc (c,) sorted, and their conjugate pairs.
 
-    Returns (blocks, partners): blocks a list of position arrays into kc (one per residue
-    modulo gp that is solved: every residue when kc is not closed under negation, else one of
-    each pair {kk, -kk mod gp}), each with its conjugate-partner positions (those of -k, member
-    by member) or None for a block that is its own conjugate or has no partner solved apart.
+    Returns (blocks, symmetric): blocks a list of (positions into kc, partner positions) for
+    each residue modulo gp that is solved (every residue when kc is not closed under negation,
+    else one of each pair {kk, -kk mod gp}); the partner positions are those of -k, member by
+    member, or None for a block that is its own conjugate or has no partner solved apart.
+    ``symmetric``: kc is closed under negation (the real form applies).
     """
     key = kc % gp
     symmetric = np.array_equal(-kc[::-1], kc)
