@@ -246,9 +246,9 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     ``tolerance`` None: every coupled class by LU (exact to rounding). A float: classes of at
     least ITERATIVE_MIN_SIZE reduced unknowns that split into sub-classes modulo
     preconditioner_gcd are solved by GMRES preconditioned with those sub-classes' exact
-    blocks (both in :mod:`gearbox.solve.galerkin_gmres`), to a relative residual ||P - G z|| / ||P|| <=
-    tolerance of the reduced system; speeds that do not get there are solved by LU.
-    ``statistics`` (a dict) receives the counts.
+    blocks (both in :mod:`gearbox.solve.galerkin_gmres`), to a relative residual
+    ||P - G z|| / ||P|| <= tolerance of the reduced system; speeds that do not get there are
+    solved by LU. ``statistics`` (a dict) receives the counts.
 
     ``reduced`` (a dict), when given, receives the mesh deflections z of this solve as
     ``orders`` (sorted two-sided orders of the coupled classes solved, conjugate classes left
