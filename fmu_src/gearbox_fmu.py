@@ -460,7 +460,7 @@ class Gearbox(Fmi2Slave):
             self._log_step(time.perf_counter() - wall)
         if self._native is not None and transient:
             self._native.arm(st, self._speed, self._torque, self._ste, self._out, recorder,
-                             self._params["ste_mode"])
+                             self._params["ste_mode"], self._speed_max, MAX_SUBSTEPS)
         self._python_steps += 1
         return True
 

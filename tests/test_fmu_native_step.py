@@ -5,10 +5,11 @@ included, and it really serves the calls.
 One scripted co-simulation in a child process through fmpy (which calls the FMU's binary, so
 the native layer decides per call): a torque input changed every step and an STE input every
 fifth, communication steps of three sizes (several last-bit variants of the interval), a state
-saved and restored, a speed change, a non-finite input, a step from the wrong time, reads of a
-parameter and of inputs, and a step past the stop time. The transcript (every output as hex,
-every status, every message) must be identical on both paths; the step count the FMU reports
-at fmi2Terminate shows the native step took nearly all steps. Three random call sequences
+saved and restored, a speed change, a run-up (a new speed every step), a non-finite input, a
+step from the wrong time, reads of a parameter and of inputs, and a step past the stop time.
+The transcript (every output as hex, every status, every message) must be identical on both
+paths; the step count the FMU reports at fmi2Terminate shows the native step took nearly all
+steps. Three random call sequences
 (any input, refused values, speed changes, reads of any Real, states saved and restored, steps
 of several sizes and from the wrong time) give the same transcripts too. With a run log the
 logs are the same but for wall times and replay bit for bit, and a host that idles and dies
@@ -70,6 +71,8 @@ for k in range(240):
         t = saved[1]
     if k == 150:
         call("setReal", [vr["speed"]], [35.0])
+    if k >= 190:                                 # a run-up: a new speed every step
+        call("setReal", [vr["speed"]], [35.0 + 0.25 * (k - 190)])
     if k == 160:
         call("setReal", [vr["pinion.torque"]], [float("nan")])
     if k == 170:

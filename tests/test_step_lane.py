@@ -58,12 +58,12 @@ def outputs_of(st):
     return out
 
 
-def make_lane(st):
+def make_lane(st, **limits):
     g, nm = st.n_gears, st.n_mesh
     n_out = 1 + 12 * g + 2 * nm
     slots = {k: k for k in range(n_out)}
     slots.update({IN0 + i: -2 - i for i in range(1 + g + nm)})
-    return StepLane(st, slots, 6 * g, n_out), n_out
+    return StepLane(st, slots, 6 * g, n_out, **limits), n_out
 
 
 def call_set(lane, vrs, values):
@@ -84,8 +84,12 @@ def inputs_of(speed, torque, ste):
     return StepInputs(speed, t, e)
 
 
+@pytest.mark.parametrize("ramp", [False, True], ids=["constant speed", "run-up"])
 @pytest.mark.parametrize("name", list(SYSTEMS))
-def test_lane_steps_are_the_steppers_bit_for_bit(name):
+def test_lane_steps_are_the_steppers_bit_for_bit(name, ramp):
+    """The run-up sets a new speed every step (30 -> 105 Hz): without a gyroscopic term the
+    lane takes it (the sub-step count from the speed, matrices per interval); with one the
+    matrices depend on the speed, so every step goes through Python."""
     system = SYSTEMS[name]()
     speed = 30.0
     ref = create_stepper(system, "fast", kernel="c")
@@ -97,6 +101,8 @@ def test_lane_steps_are_the_steppers_bit_for_bit(name):
     t, armed, by_lane = 0.0, False, 0
     for k in range(150):
         h = sizes[k % 3] if k < 60 else 1e-4
+        if ramp:
+            speed = 30.0 + 0.5 * k
         torque[0] = 0.02 * math.sin(0.7 * k)
         if k % 4 == 0:
             ste[-1] = 2e-7 * math.cos(k)
@@ -104,6 +110,8 @@ def test_lane_steps_are_the_steppers_bit_for_bit(name):
         expected = outputs_of(ref)
         vrs = [IN0 + 1] + ([IN0 + 1 + g + nm - 1] if k % 4 == 0 else [])
         values = [torque[0]] + ([ste[-1]] if k % 4 == 0 else [])
+        if ramp:
+            vrs, values = [IN0] + vrs, [speed] + values
         served = armed and call_set(lane, vrs, values) == 0
         served = served and lane.lib.gbx_lane_step(lane.address, t, h) == 0
         if served:
@@ -121,6 +129,9 @@ def test_lane_steps_are_the_steppers_bit_for_bit(name):
             armed = lane.arm(speed, torque, ste, got)
         assert got == expected, (name, k)
         t += h
+    if ramp and st.speed_key(speed) is not None:
+        assert by_lane == 0
+        return
     assert by_lane >= 100, by_lane
     point = lane.pull()
     st.adopt(point, inputs_of(point.held[0], point.held[1:1 + g], point.held[1 + g:]))
@@ -142,7 +153,7 @@ def lane_bytes(lane):
 def test_refused_calls_change_nothing():
     system = SYSTEMS["config1-I"]()
     st = create_stepper(system, "fast", kernel="c")
-    lane, n_out = make_lane(st)
+    lane, n_out = make_lane(st, speed_max=40.0)
     # steps of a binary fraction: the interval from 5 H to 6 H is the one from 4 H to 5 H
     # (the same length, the same last bits of the end time), which the stepper has taken
     H = 2.0 ** -13
@@ -156,7 +167,8 @@ def test_refused_calls_change_nothing():
                  (5 * H, 3 * H)]:              # an interval the stepper has no matrices for
         assert step(t, h) == 1, (t, h)
         assert lane_bytes(lane) == before, (t, h)
-    for vrs, values in [([IN0], [31.0]),                      # another speed
+    for vrs, values in [([IN0], [41.0]),                      # beyond the speed limit
+                        ([IN0], [math.nan]),
                         ([IN0 + 1], [math.nan]), ([IN0 + 1], [math.inf]),
                         ([IN0 + 1, IN0 + 3], [0.1, math.nan]),  # all or nothing
                         ([0], [1.0]),                         # an output
@@ -173,3 +185,10 @@ def test_refused_calls_change_nothing():
     lane.struct.max_deflection = st.options["max_mesh_deflection"]
     assert step(5 * H, H) == 0 and lane.struct.t == 6 * H
     assert call_get(lane, [IN0, IN0 + 1]) == (0, [30.0, 0.0])
+    # a new speed within the limit is taken; with a gyroscopic term it is not
+    assert call_set(lane, [IN0], [35.0]) == 0
+    gyro = create_stepper(SYSTEMS["timoshenko, gyroscopic"](), "fast", kernel="c")
+    glane = make_lane(gyro)[0]
+    gyro.advance(H, inputs_of(30.0, [0.0, 0.0], [0.0]))
+    assert glane.arm(30.0, [0.0, 0.0], [0.0], outputs_of(gyro))
+    assert call_set(glane, [IN0], [35.0]) == 1 and call_set(glane, [IN0], [30.0]) == 0

@@ -43,16 +43,20 @@ class NativeStep:
         self.lane_steps = 0          # communication steps the lane took (pulled so far)
 
     def arm(self, stepper, speed: float, torque: list, ste: list, outputs: list,
-            recorder=None, ste_mode: str = "add") -> bool:
+            recorder=None, ste_mode: str = "add", speed_max: float = float("inf"),
+            max_substeps: int = 100_000) -> bool:
         """Arm the lane at the stepper's point with the held inputs and current outputs;
         False (left disarmed) when it cannot take the next step. With a run log
         (``recorder``, a TransientLog) the lane keeps its points for it, and the log takes
-        them (:meth:`log_rows`) at its flush deadlines too."""
+        them (:meth:`log_rows`) at its flush deadlines too. ``speed_max`` [Hz] and
+        ``max_substeps``: the slave's speed limit and sub-step budget, which the lane checks as
+        the slave does."""
         if not self.enabled or not StepLane.supports(stepper):
             return False
         lane = self._lane
         if lane is None or lane.stepper is not stepper:
-            lane = self._lane = StepLane(stepper, self._slots, 6 * self.n_gears, len(outputs))
+            lane = self._lane = StepLane(stepper, self._slots, 6 * self.n_gears, len(outputs),
+                                         speed_max, max_substeps)
         if not lane.arm(speed, torque, ste, outputs):
             return False
         if recorder is not None:

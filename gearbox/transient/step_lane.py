@@ -26,7 +26,7 @@ import numpy as np
 from .step_io import StepInputs
 
 HOT = 8                          # GBX_LANE_HOT: intervals the lane keeps matrices for
-LANE_VERSION = 2                 # GBX_LANE_VERSION of the kernel source
+LANE_VERSION = 3                 # GBX_LANE_VERSION of the kernel source
 
 _c_long, _c_double, _vp = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 
@@ -34,7 +34,7 @@ _c_long, _c_double, _vp = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 class _Hot(ctypes.Structure):
     _fields_ = ([("model", _vp)]
                 + [(n, _c_double) for n in ("dt", "ulp", "period", "a", "c", "hn", "hs")]
-                + [("n_sub", _c_long), ("ns", _c_long)])
+                + [("n_sub", _c_long), ("ns", _c_long), ("speed", _c_double)])
 
 
 class _Lane(ctypes.Structure):
@@ -46,7 +46,9 @@ class _Lane(ctypes.Structure):
                 + [(n, _c_long) for n in ("steps", "rhs", "advanced")]
                 + [(n, _vp) for n in ("cd", "slot", "io", "backup", "inputs", "out",
                                       "held", "log")]
-                + [(n, _c_long) for n in ("log_cap", "log_width", "log_head", "log_tail")])
+                + [(n, _c_long) for n in ("log_cap", "log_width", "log_head", "log_tail",
+                                          "speed_free", "max_substeps")]
+                + [(n, _c_double) for n in ("max_step", "max_phase_step", "rate", "speed_max")])
 
 
 class LogRows:
@@ -89,7 +91,8 @@ class StepLane:
         Outputs: theta, n_gear_dof displacements, n_gear_dof velocities, (dte, force) per mesh.
     """
 
-    def __init__(self, stepper, slots: dict, n_gear_dof: int, n_out: int):
+    def __init__(self, stepper, slots: dict, n_gear_dof: int, n_out: int,
+                 speed_max: float = float("inf"), max_substeps: int = 100_000):
         lib = stepper._lib
         if lib is None or not stepper.n_mesh:
             raise ValueError("a step lane needs the compiled kernel and at least one mesh")
@@ -115,6 +118,13 @@ class StepLane:
         L.version, L.n2, L.n_mesh, L.g, L.n_gear_dof = LANE_VERSION, n2, nm, g, n_gear_dof
         L.n_out, L.n_vr = n_out, n_vr
         L.max_deflection = stepper._max_deflection
+        # a new speed in C (FastStepper.substeps and the FMU's budget): without a gyroscopic
+        # term the sub-step matrices depend on the interval only
+        L.speed_free = int(stepper.speed_key(1.0) is None)
+        L.max_substeps, L.speed_max = int(max_substeps), float(speed_max)
+        L.max_step = stepper.options["max_step"]
+        L.max_phase_step = stepper.options["max_phase_step"]
+        L.rate = stepper.table.max_rate()
         for name, a in (("cd", self._cd), ("slot", self._slot), ("io", self._io),
                         ("backup", self._backup), ("inputs", self._inputs), ("out", self._out),
                         ("held", self._held)):
@@ -175,15 +185,24 @@ class StepLane:
         p = st.point
         if st.status != "ready" or p.mesh_values is None or p.inputs.speed_hz_end is not None:
             return False
-        hot = [(k, v) for k, v in st._hot.items() if k[2] == speed and k[3] is None][-HOT:]
+        # the intervals of a held speed the stepper took, the most recent last: without a
+        # gyroscopic term one per (interval, last bits of its end, sub-steps) at any speed
+        free = bool(L.speed_free)
+        hot = {}
+        for (dt, ulp, s0, s1), v in st._hot.items():
+            if s1 is None and (free or s0 == speed):
+                key = (dt, ulp, v[5]) if free else (dt, ulp, v[5], s0)
+                hot.pop(key, None)
+                hot[key] = (dt, ulp, s0, v)
+        hot = list(hot.values())[-HOT:]
         if not hot:
             return False
         self._models = []
-        for i, ((dt, ulp, _, _), (kernel, period, a, c, hn, n_sub, ns, hs)) in enumerate(hot):
+        for i, (dt, ulp, s0, (kernel, period, a, c, hn, n_sub, ns, hs)) in enumerate(hot):
             e = L.hot[i]
             e.model = kernel.ptr
             e.dt, e.ulp, e.period, e.a, e.c, e.hn, e.hs = dt, ulp, period, a, c, hn, hs
-            e.n_sub, e.ns = n_sub, ns
+            e.n_sub, e.ns, e.speed = n_sub, ns, s0
             self._models.append(kernel)
         L.n_hot = len(hot)
         nm, i = st.n_mesh, self._i_x

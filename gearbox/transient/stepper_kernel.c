@@ -426,13 +426,14 @@ long gbx_step(const gbx_model *m, double *io)
  * value that is refused, a failing or diverging step. A call that returns 1 changes nothing
  * but scratch (the argument header of the kernel call).
  * ------------------------------------------------------------------------------------------- */
-#define GBX_LANE_VERSION 2
+#define GBX_LANE_VERSION 3
 #define GBX_LANE_HOT 8
 
-typedef struct {                 /* one (dt, ulp(t1)) of the stepper's hot intervals */
+typedef struct {                 /* one interval of the stepper's hot table */
     const gbx_model *model;
     double dt, ulp, period, a, c, hn, hs;
     long n_sub, ns;
+    double speed;                /* the speed [Hz] it was taken at (matrices that depend on it) */
 } gbx_hot;
 
 typedef struct {
@@ -457,6 +458,12 @@ typedef struct {
      * run log's lock): head and tail move with release stores and are read with acquire loads */
     double *log;
     long log_cap, log_width, log_head, log_tail;
+    /* a new speed: the sub-step count of the stepper (FastStepper.substeps) and the slave's
+     * budget (gearbox_fmu.py _substeps, MAX_SUBSTEPS) from these; speed_free = 1 when the
+     * sub-step matrices do not depend on the speed (no gyroscopic term), else a step needs an
+     * interval taken at the held speed itself; |speed| <= speed_max (the slave's check) */
+    long speed_free, max_substeps;
+    double max_step, max_phase_step, rate, speed_max;
 } gbx_lane;
 
 long gbx_lane_version(void) { return GBX_LANE_VERSION; }
@@ -535,21 +542,46 @@ long gbx_lane_step(gbx_lane *L, double t, double h)
     double t1 = t + h, dt = t1 - L->t;
     if (!(dt > 0.0) || !isfinite(t1))
         return 1;
-    double u = py_ulp(t1);
+    const double PI = 3.141592653589793, s = L->inputs[0];
+    /* the slave's budget: n = h / max_step, or the phase-step rule's count (whichever is
+     * larger), at most max_substeps */
+    double nb = h / L->max_step;
+    if (L->rate > 0) {
+        double v = h * 2.0 * PI * fabs(s) * L->rate / L->max_phase_step;
+        if (v > nb)
+            nb = v;
+    }
+    if (!isfinite(nb) || ceil(nb) > (double)L->max_substeps)
+        return 1;
+    /* the stepper's sub-steps: h <= max_step and <= max_phase_step of the highest harmonic,
+     * less a slack of the end time's rounding (FastStepper.substeps) */
+    double f = fabs(s), hmax = L->max_step, u = py_ulp(t1);
+    if (f * L->rate > 0) {
+        double v = L->max_phase_step / (2.0 * PI * f * L->rate);
+        if (v < hmax)
+            hmax = v;
+    }
+    double nf = ceil((dt - (1e-12 * dt + 4.0 * u)) / hmax);
+    if (!(nf < 1e9))
+        return 1;
+    long n_sub = nf < 1.0 ? 1 : (long)nf;
     const gbx_hot *e = NULL;
     long i;
-    for (i = 0; i < L->n_hot; i++)
-        if (L->hot[i].dt == dt && L->hot[i].ulp == u) {
-            e = &L->hot[i];
+    for (i = 0; i < L->n_hot; i++) {
+        const gbx_hot *c = &L->hot[i];
+        if (c->dt == dt && c->ulp == u && c->n_sub == n_sub
+            && (L->speed_free || memcmp(&c->speed, &s, sizeof s) == 0)) {
+            e = c;
             break;
         }
+    }
     if (e == NULL)
         return 1;
     const long nm = L->n_mesh, g = L->g, seg = L->n2 + 10 * nm;
     double *io = L->io, *x = io + 6 + nm + g, *w = x + L->n2 + 6 * nm;
     io[0] = py_mod(L->theta, e->period);
-    io[1] = e->a;
-    io[2] = e->c;
+    io[1] = 2.0 * PI * s;        /* a, c of FastStepper._step_impl at a held speed */
+    io[2] = 0.0;
     io[3] = e->hn;
     io[4] = (double)e->n_sub;
     io[5] = (double)L->mode;
@@ -570,8 +602,7 @@ long gbx_lane_step(gbx_lane *L, double t, double h)
             memcpy(x, L->backup, sizeof(double) * seg);
             return 1;
         }
-    double s = L->inputs[0];
-    L->theta = L->theta + 3.141592653589793 * dt * (s + s);
+    L->theta = L->theta + PI * dt * (s + s);
     L->t = t1;
     L->steps += e->n_sub;
     L->rhs += e->ns;
@@ -621,8 +652,8 @@ long gbx_lane_get(const gbx_lane *L, const unsigned int *vr, size_t n, double *v
     return 0;
 }
 
-/* setReal of inputs: finite torques and STEs, and the speed it was armed with (another speed
- * needs other sub-step matrices and the speed limit's check: Python). All or nothing. */
+/* setReal of inputs: finite torques and STEs, and a finite speed within speed_max (with
+ * speed-dependent matrices: the speed it was armed with). All or nothing. */
 long gbx_lane_set(gbx_lane *L, const unsigned int *vr, size_t n, const double *value)
 {
     size_t i;
@@ -630,7 +661,8 @@ long gbx_lane_set(gbx_lane *L, const unsigned int *vr, size_t n, const double *v
         long s = vr[i] < (unsigned long)L->n_vr ? L->slot[vr[i]] : -1;
         if (s > -2 || !isfinite(value[i]))
             return 1;
-        if (s == -2 && memcmp(&value[i], &L->inputs[0], sizeof(double)) != 0)
+        if (s == -2 && (L->speed_free ? fabs(value[i]) > L->speed_max
+                                      : memcmp(&value[i], &L->inputs[0], sizeof(double)) != 0))
             return 1;
     }
     for (i = 0; i < n; i++)
