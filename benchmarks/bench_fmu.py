@@ -15,6 +15,8 @@ side by side in one run:
   through the slave in Python (the FMU's native step off), for the before/after comparison;
 - fmpy / C host, logged (and Python per step): the same with ``log_path`` set, every step
   written to an MCAP file;
+- stepper / fmpy / C host, run-up: a new speed every step (30 Hz + RAMP per step), the native
+  step on and off;
 - fmpy, pythonfmu binary: the fmpy path with pythonfmu's prebuilt binary in place of the native
   layer (the FMU's binary before the native layer), for the before/after comparison.
 
@@ -58,7 +60,8 @@ from gearbox.transient.methods import create_stepper
 from gearbox.transient.step_io import StepInputs  # noqa: E402
 
 SPEED, STEP, DAMPING = 30.0, 1e-4, 1e-4
-NATIVE_ENV = "GEARBOX_FMU_NATIVE_STEP"   # "0": every FMI call through Python (gearbox.fmi.native_step)
+RAMP = 1e-3                              # Hz per step of the run-up rows (30 -> 42 Hz)
+NATIVE_ENV = "GEARBOX_FMU_NATIVE_STEP"   # "0": every FMI call through Python (native_step.py)
 OUTPUTS = output_names(("pinion", "gear"), ("mesh",))
 
 CHILD = textwrap.dedent('''
@@ -67,7 +70,7 @@ CHILD = textwrap.dedent('''
     from fmpy.fmi2 import FMU2Slave
     path, case, n, step = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
     outputs, warmup, repeats = json.loads(sys.argv[5]), int(sys.argv[6]), int(sys.argv[7])
-    log = sys.argv[8]
+    log, ramp = sys.argv[8], float(sys.argv[9])
     md = read_model_description(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
@@ -83,7 +86,7 @@ CHILD = textwrap.dedent('''
     for run in range(repeats + 1):
         wall = time.perf_counter()
         for _ in range(warmup if run == 0 else n):
-            s.setReal(speed_vr, [30.0])
+            s.setReal(speed_vr, [30.0 + ramp * k])
             s.doStep(k * step, step)
             values = s.getReal(out_vrs)
             k += 1
@@ -93,7 +96,7 @@ CHILD = textwrap.dedent('''
 ''')
 
 
-def bench_stepper(case, n, warmup, repeats):
+def bench_stepper(case, n, warmup, repeats, ramp=0.0):
     system = model.build(description_io.load("config1"),
                          model.ModelSettings(model="LTV", damping=DAMPING, case=case))
     stepper = create_stepper(system, "fast")
@@ -102,6 +105,8 @@ def bench_stepper(case, n, warmup, repeats):
     for run in range(repeats + 1):
         wall = time.perf_counter()
         for _ in range(warmup if run == 0 else n):
+            if ramp:                                   # a run-up: the host's new speed
+                inputs = StepInputs(SPEED + ramp * k)
             stepper.advance(k * STEP + STEP, inputs)  # as the FMU: t_k + h
             o = stepper.outputs()
             k += 1
@@ -140,12 +145,13 @@ def bench_slave(case, n, resources, warmup, repeats, log_path=None):
     return min(walls[1:]), np.array(values)
 
 
-def bench_fmpy(case, n, fmu, work, warmup, repeats, native=True, log=""):
+def bench_fmpy(case, n, fmu, work, warmup, repeats, native=True, log="", ramp=0.0):
     script = Path(work) / "child.py"
     script.write_text(CHILD)
     env = {**os.environ, NATIVE_ENV: "1" if native else "0"}
     done = subprocess.run([sys.executable, "-I", str(script), str(fmu), case, str(n), str(STEP),
-                           json.dumps(OUTPUTS), str(warmup), str(repeats), str(log)],
+                           json.dumps(OUTPUTS), str(warmup), str(repeats), str(log),
+                           repr(ramp)],
                           capture_output=True, text=True, timeout=900, env=env)
     if done.returncode != 0:
         raise RuntimeError(done.stdout + done.stderr)
@@ -170,7 +176,7 @@ def with_pythonfmu_binary(fmu, dest):
     return out
 
 
-def bench_c_host(case, n, fmu, work, warmup, repeats, native=True, log=""):
+def bench_c_host(case, n, fmu, work, warmup, repeats, native=True, log="", ramp=0.0):
     import re
     import zipfile
     work = Path(work)
@@ -184,7 +190,8 @@ def bench_c_host(case, n, fmu, work, warmup, repeats, native=True, log=""):
     from fmpy import read_model_description
     md = read_model_description(str(fmu))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    command = [str(host), "--bench", f"{vr['speed']}={SPEED!r}", "--warmup", str(warmup),
+    command = [str(host), "--bench", f"{vr['speed']}={SPEED!r}", "--ramp", repr(ramp),
+               "--warmup", str(warmup),
                "--repeats", str(repeats), str(folder), md.coSimulation.modelIdentifier,
                md.guid, str(n), repr(STEP), f"s:{vr['case']}={case}",
                f"r:{vr['damping']}={DAMPING!r}",
@@ -259,6 +266,15 @@ def main(argv=None) -> int:
                                                     log.with_suffix(".c.mcap"))
                         assert np.array_equal(ref, out_fl) and np.array_equal(ref, out_cl)
                         rows += [(f"fmpy, logged{tag}", t_fl), (f"C host, logged{tag}", t_cl)]
+                    # a run-up: a new speed every step (RAMP Hz a step)
+                    t_ru, ru_ref, _ = bench_stepper(case, n, w, r, RAMP)
+                    rows.append(("stepper, run-up", t_ru))
+                    for native in (True, False):
+                        tag = "" if native else ", Python per step"
+                        t_fr, out_fr = bench_fmpy(case, n, fmu, work, w, r, native, ramp=RAMP)
+                        t_cr, out_cr = bench_c_host(case, n, fmu, work, w, r, native, ramp=RAMP)
+                        assert np.array_equal(ru_ref, out_fr) and np.array_equal(ru_ref, out_cr)
+                        rows += [(f"fmpy, run-up{tag}", t_fr), (f"C host, run-up{tag}", t_cr)]
                     t_old, old_out = bench_fmpy(case, n, old, work, w, r)
                     assert np.array_equal(ref, old_out), "pythonfmu binary differs"
                     rows.append(("fmpy, pythonfmu binary", t_old))
@@ -282,6 +298,10 @@ def main(argv=None) -> int:
                     lines.append(f"  logged, native step on / off: through fmpy x"
                                  f"{d['fmpy, logged'] / d['fmpy' + py]:5.2f}, in the C host "
                                  f"x{d['C host, logged'] / d['C host' + py]:5.2f}")
+                    py = ", run-up, Python per step"
+                    lines.append(f"  run-up, native step on / off: through fmpy x"
+                                 f"{d['fmpy, run-up'] / d['fmpy' + py]:5.2f}, in the C host "
+                                 f"x{d['C host, run-up'] / d['C host' + py]:5.2f}")
                     lines.append(f"  native layer / pythonfmu binary through fmpy: "
                                  f"x{t_fmpy / t_old:5.2f}")
                 print("\n".join(lines[start:]), flush=True)

@@ -7,7 +7,8 @@
  *   --instances N (N instances stepped alternately, outputs of the last one printed),
  *   --bench VR=VALUE: set this Real input before every doStep (as a master does), print only
  *   the last row, and "WALL <s>" for the fastest of --repeats R (default 5) runs of N_STEPS
- *   steps after --warmup W (default 200) untimed ones, one instance.
+ *   steps after --warmup W (default 200) untimed ones, one instance; --ramp DV: the value set
+ *   before step k is VALUE + DV k (a run-up).
  *
  * Prints "t=<%a> <%a>..." after exitInitializationMode and after every step (hex floats: bit
  * exact), the FMU's log lines as "LOG <status> <category> <message>", and exits 0 when every call
@@ -55,12 +56,13 @@ int main(int argc, char **argv)
 {
     int cycles = 1, instances = 1, a = 1, repeats = 5, warmup = 200, bench = 0;
     fmi2ValueReference bench_vr = 0;
-    double bench_value = 0.0;
+    double bench_value = 0.0, ramp = 0.0;
     while (a + 1 < argc && strncmp(argv[a], "--", 2) == 0 && argv[a][2]) {
         if (strcmp(argv[a], "--cycles") == 0) cycles = atoi(argv[a + 1]);
         if (strcmp(argv[a], "--instances") == 0) instances = atoi(argv[a + 1]);
         if (strcmp(argv[a], "--repeats") == 0) repeats = atoi(argv[a + 1]);
         if (strcmp(argv[a], "--warmup") == 0) warmup = atoi(argv[a + 1]);
+        if (strcmp(argv[a], "--ramp") == 0) ramp = strtod(argv[a + 1], NULL);
         if (strcmp(argv[a], "--bench") == 0) {
             bench = 1;
             bench_vr = (fmi2ValueReference)strtoul(argv[a + 1], NULL, 10);
@@ -141,7 +143,8 @@ int main(int argc, char **argv)
                 struct timespec t0, t1;
                 clock_gettime(CLOCK_MONOTONIC, &t0);
                 for (int i = 0; i < (run == 0 ? warmup : n_steps); ++i, ++k) {
-                    check(fmi2SetReal(c[0], &bench_vr, 1, &bench_value), "fmi2SetReal");
+                    double v = bench_value + ramp * (double)k;
+                    check(fmi2SetReal(c[0], &bench_vr, 1, &v), "fmi2SetReal");
                     check(fmi2DoStep(c[0], k * h, h, fmi2True), "fmi2DoStep");
                     check(fmi2GetReal(c[0], out, n_out, values), "fmi2GetReal");
                 }
