@@ -38,6 +38,7 @@ import numpy as np
 
 from ..core.errors import Problem, SpecError
 from . import harmonic_balance as hb
+from .galerkin import force_matrix, spill_over
 from .harmonic_sets import HarmonicSet, paper_harmonic_set
 from .periodic import excitation_orders, stiffness_orders
 
@@ -119,6 +120,21 @@ def _difference(q_small, hs_small, q_big, hs_big):
     return diff, rms
 
 
+def _spill_estimate(prep, period_revs, speeds, hs, dof_indices, reduced, rows, r):
+    """e_spill of the speeds ``rows`` (a mask of the speeds ``reduced`` holds): the largest over
+    the outputs of the first-order r.m.s. outside the set (:func:`gearbox.solve.galerkin.spill_over`)
+    relative to the set's r.m.s. ``r`` (n, n_dofs)."""
+    part = {"orders": reduced.get("orders"), "z": None}
+    if reduced.get("z") is not None:
+        part["z"] = reduced["z"][rows]
+    w0 = 2.0 * np.pi * speeds / period_revs
+    spill = spill_over(prep, hs, w0, prep.elastic[np.asarray(list(dof_indices))],
+                       force_matrix(prep, hs), part)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(r > 0, spill / np.where(r > 0, r, 1.0), np.where(spill > 0, np.inf, 0.0))
+    return rel.max(axis=1)
+
+
 def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep=None,
                   statistics: dict | None = None, tolerance_solver=hb.SPEED_MAP_TOLERANCE,
                   progress=None, coefficients: dict | None = None):
@@ -170,6 +186,14 @@ def converged_rms(system, speeds_hz, family: ConvergedSets, dof_indices, *, prep
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = np.where(r > 0, diff / np.where(r > 0, r, 1.0), np.where(diff > 0, np.inf, 0.0))
         e = rel.max(axis=1)
+        # the guard: where the pair agrees (and at the last set, for the report), the first-order
+        # response the accepted set leaves out; agreement of two sets that miss the same orders
+        # says nothing about those orders
+        check = np.ones(e.size, dtype=bool) if j == len(sets) - 1 else e <= family.tolerance
+        if np.any(check):
+            e[check] = np.maximum(e[check], _spill_estimate(prep, system.period_revs,
+                                                            speeds[pending[check]], hs,
+                                                            dof_indices, reduced, check, r[check]))
         rms[pending] = r
         set_index[pending] = j
         estimate[pending] = e

@@ -251,7 +251,7 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
     solved by LU. ``statistics`` (a dict) receives the counts.
 
     ``reduced`` (a dict), when given, receives the mesh deflections z of this solve as
-    ``orders`` (sorted two-sided orders of the coupled classes solved, conjugate classes left
+    ``orders`` (sorted two-sided orders of the forced classes solved, conjugate classes left
     out) and ``z`` (S, n_orders, r) (r: the mesh rows :func:`forced_part` keeps).
     When it already holds such a solve for the same speeds (a smaller harmonic set, see
     :func:`gearbox.solve.converged.converged_rms`), GMRES starts from it (orders it lacks start
@@ -298,8 +298,9 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
         chunk = max(1, _MEMORY_ELEMENTS // max(1, per_speed))
         if not iterative and not prep.speed_dependent:
             chunk = max(1, min(chunk, _CACHE_ELEMENTS // max(1, idx.size * prep.n_elastic * 2)))
-        z_all = np.zeros((S, idx.size, r), dtype=complex) if reduced is not None and coupled \
-            else None
+        # kept for every forced class (uncoupled ones too: their z = P is what spills out of
+        # the set through the stiffness, see spill_over)
+        z_all = np.zeros((S, idx.size, r), dtype=complex) if reduced is not None else None
         guess = _guess(start, ks) if iterative and coupled else None
         for s0 in range(0, S, chunk):
             w = w0[s0:s0 + chunk]
@@ -328,6 +329,7 @@ def solve_reduced(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndar
                 vals = Yf - np.einsum("snkob,snkb->snko", Yg, g, optimize=True)
             else:
                 vals = Yf
+                z = P
             if z_all is not None:
                 z_all[s0:s0 + chunk] = z.reshape(w.size, idx.size, r)
             block = vals.transpose(0, 3, 1, 2).reshape(w.size, o, -1)    # (s, o, n c)
@@ -388,3 +390,57 @@ def force_matrix(prep: Prepared, orders: np.ndarray) -> np.ndarray:
 
 def one_sided(hs: np.ndarray, H: np.ndarray) -> np.ndarray:
     return np.searchsorted(hs, H)
+
+
+def spill_over(prep: Prepared, hs: np.ndarray, w0: np.ndarray, C_out: np.ndarray,
+               F_hs: np.ndarray, reduced: dict) -> np.ndarray:
+    """First-order response outside a harmonic set: r.m.s. of each output at the orders the
+    time-varying stiffness couples to the set but the set leaves out, shape (S, o).
+
+    With z_l (l in hs) the mesh deflections of the truncated solve (``reduced`` of
+    :func:`solve_reduced` for the same speeds, set and force), the reduced equation of an order
+    k outside the set with no force there (every excitation order is in the set) is, to first
+    order in what the set misses,
+
+        z_k = -R_k g_k,   g_k = sum_l dS_{k-l} (I + i l w0 D) z_l,
+
+    and the outputs' response there y_k = -C_out H_k B^T g_k (the same receptances as the
+    solve). The r.m.s. is over the two-sided orders (y_{-k} = conj y_k, Parseval) [m or rad].
+    Orders two or more coupling steps from the set (reached only through orders outside it)
+    are not in the estimate.
+    """
+    from scipy import sparse  # here: importing gearbox costs no scipy
+    w0 = np.asarray(w0, dtype=float)
+    S, o = w0.size, C_out.shape[0]
+    prep = forced_part(prep, (prep.elastic.T @ F_hs).T)
+    r = prep.rank
+    s = np.array([k for k, Sk in prep.S.items() if k > 0 and np.any(Sk)], dtype=np.int64)
+    if S == 0 or r == 0 or s.size == 0 or reduced.get("z") is None or reduced["z"].size == 0:
+        return np.zeros((S, o))
+    # the truncated solution on every two-sided order (conjugate classes by conjugation,
+    # classes without force are zero)
+    zf = np.zeros((S, hs.size, r), dtype=complex)
+    known = reduced["orders"]
+    zf[:, np.searchsorted(hs, -known)] = np.conj(reduced["z"])
+    zf[:, np.searchsorted(hs, known)] = reduced["z"]
+    Ez = zf + 1j * (w0[:, None, None] * hs[None, :, None]) * (prep.D * zf)
+    reach = np.unique(np.abs((hs[:, None] + s[None, :]).ravel()))
+    out = reach[~np.isin(reach, hs)]                      # positive orders outside the set
+    if out.size == 0:
+        return np.zeros((S, o))
+    union = np.union1d(hs, out)
+    A = sparse_toeplitz(prep, union)
+    rows = (np.searchsorted(union, out)[:, None] * r + np.arange(r)).ravel()
+    cols = (np.searchsorted(union, hs)[:, None] * r + np.arange(r)).ravel()
+    A = sparse.csr_matrix(A[rows][:, cols])
+    g = (A @ Ez.reshape(S, -1).T).T.reshape(S, out.size, r)
+    f_eta = np.zeros((1, out.size, prep.n_elastic))
+    ms = np.zeros((S, o))
+    chunk = max(1, _MEMORY_ELEMENTS // max(1, out.size * (2 * prep.n_elastic + o * r)))
+    for s0 in range(0, S, chunk):
+        w = w0[s0:s0 + chunk]
+        _, _, _, Yg = _receptances(prep, w[:, None, None] * out[None, :], f_eta, C_out, w,
+                                   out[None, :])
+        y = np.einsum("skob,skb->sko", Yg[:, 0], g[s0:s0 + chunk], optimize=True)
+        ms[s0:s0 + chunk] = 2.0 * np.sum(np.abs(y) ** 2, axis=1)
+    return np.sqrt(ms)
