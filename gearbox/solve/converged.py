@@ -19,10 +19,27 @@ the larger set, with e_j as its error estimate. e_j is the error of the smaller 
 sets converge (geometrically, as the harmonics of a damped response do away from an
 instability) the larger set's true error is smaller still, so e_j over-estimates it. Measured
 against exact shooting over the full period (tests/test_converged_sets.py, docs/forced_response.md)
-the true error is below e_j at every checked point; the documented guarantee is that it does
-not exceed :data:`ESTIMATE_FACTOR` e_j. It fails below the checked speeds: at 1.35-1.45 Hz in
-case III two small sets that miss the same high mesh harmonics (those reaching the first
-natural frequency) agree to 3e-6 while both are 1e-3 off (docs/forced_response.md). Speeds that
+the true error is below e_j at every checked point. But two sets that miss the same orders
+can agree while both are off (at 1.35-4 Hz in case III the n_m = n_s = 2 and 4 sets agree to
+2.5e-6-2.2e-5 while the (4, 4) set is 1e-3-0.23 off: the high mesh harmonics that reach the first
+natural frequency are in neither). So a pair's agreement is guarded: for the set about to be
+accepted, the first-order response it leaves out, the spill-over of its mesh deflections z_l
+through the stiffness variation into the orders k = l + m outside it,
+
+    z_k ~ -R_k sum_m dS_m (I + i (k - m) w0 D) z_{k-m},   y_k = -C_out H_k B^T (...),
+
+(:func:`gearbox.solve.galerkin.spill_over`), gives e_spill = rms(y outside) / rms(q_{j+1}), and
+the speed is accepted only when max(e_j, e_spill) <= tolerance, which is then its estimate.
+Against exact shooting e_spill is 0.82-0.85 of the exact response outside the set and the true
+error 1.2 times e_spill at 1.35-1.45 Hz (tests/test_spill_guard.py); at 3 Hz, where the
+resonant orders are two couplings from the (4, 4) set, it sees 0.18 of them (still 9x over the
+tolerance, so the set is rejected). The documented guarantee
+is true error <= :data:`ESTIMATE_FACTOR` x estimate, checked at 8.14-660 Hz
+(tests/test_converged_sets.py) and at 1.35-9.49 Hz where the pairs alone broke it. The guard is
+first order: orders reached only through other orders outside the set are not in it. On the
+default case III map (2000 speeds) 416 speeds take a larger set, 209 of them unconverged at
+the largest (220 in all, at 1.96-6.1 Hz), at twice the cost; case I does not change
+(docs/forced_response.md). Speeds that
 do not converge by the last set keep it and are counted in the result (``unconverged``).
 
 Speeds are solved together per set (one batched solve per set and per class of harmonics),
@@ -122,8 +139,8 @@ def _difference(q_small, hs_small, q_big, hs_big):
 
 def _spill_estimate(prep, period_revs, speeds, hs, dof_indices, reduced, rows, r):
     """e_spill of the speeds ``rows`` (a mask of the speeds ``reduced`` holds): the largest over
-    the outputs of the first-order r.m.s. outside the set (:func:`gearbox.solve.galerkin.spill_over`)
-    relative to the set's r.m.s. ``r`` (n, n_dofs)."""
+    the outputs of the first-order r.m.s. outside the set
+    (:func:`gearbox.solve.galerkin.spill_over`) relative to the set's r.m.s. ``r`` (n, n_dofs)."""
     part = {"orders": reduced.get("orders"), "z": None}
     if reduced.get("z") is not None:
         part["z"] = reduced["z"][rows]
