@@ -91,13 +91,17 @@ def differences(a, b) -> str:
     return f"r.m.s. within {rel:.1e} (relative), {flags} flags differ, {ends}"
 
 
+#: the revision measured as the baseline ("main" unless $GEARBOX_BENCH_BASELINE names another)
+BASELINE = os.environ.get("GEARBOX_BENCH_BASELINE", "main")
+
+
 def baseline_tree(tmp: Path):
-    """The main branch's gearbox package in tmp, or None."""
-    ok = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "-q", "main"],
+    """The baseline revision's gearbox package in tmp, or None."""
+    ok = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "-q", BASELINE],
                         capture_output=True).returncode == 0
     if not ok:
         return None
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", "main", "gearbox", "fmu_src"],
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", BASELINE, "gearbox", "fmu_src"],
                              capture_output=True, check=True).stdout
     subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive, check=True)
     return tmp
@@ -148,9 +152,9 @@ def main(cases):
     with tempfile.TemporaryDirectory() as tmp:
         base = baseline_tree(Path(tmp))
         if base is not None:
-            rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "main"],
+            rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", BASELINE],
                                  capture_output=True, text=True).stdout.strip()
-            out(f"main branch at {rev}")
+            out(f"baseline ({BASELINE}) at {rev}")
         for case in cases:
             runs = [(["--case", case], env, None),
                     (["--case", case, "--mesh-harmonics", "4", "--shaft-harmonics", "4"], env,
