@@ -302,104 +302,80 @@ class TransientLog:
                                      None)])
         dte, force = stepper.outputs_of(grid.x, grid.mesh_values, [held] * k)
         now = _perf_counter()
-        a, b, c, n, nm = self._slices
         with self._lock:
             self._drain()
-            if self._dt_ns is None:
-                times = np.rint(grid.t * 1e9).astype(np.int64)
-            else:
-                times = self._t0_ns + (self.points + np.arange(k, dtype=np.int64)) * self._dt_ns
-                off = np.abs(grid.t * 1e9 - times) > 0.5 + 1e-12 * times
-                if off.any():
-                    i = int(np.argmax(off))
-                    self.points += i
-                    self._time_ns(float(grid.t[i]))    # raises
-            t = grid.t
             end = held.speed_hz_end
-            block = np.empty((k, c + 1))
-            block[:, 0] = t
-            block[:, 1] = held.speed_hz
-            block[:, 2] = math.nan if end is None else end
-            block[:, a:b] = held.torque
-            block[:, b:c] = held.ste
-            block[:, c] = held.ste_mode != "add"
-            self._inputs.write_many(times, block)
-            block = np.empty((k, 3 + n + 2 * nm))
-            block[:, 0], block[:, 1] = t, grid.theta
-            block[:, 2] = held.speed_hz if end is None else end
-            block[:, 3:3 + n] = grid.x[:, :n]
-            block[:, 3 + n::2], block[:, 4 + n::2] = dte, force
-            self._outputs.write_many(times, block)
-            block = np.empty((k, 1 + 2 * n))
-            block[:, 0], block[:, 1:] = t, grid.x
-            self._state.write_many(times, block)
-            block = np.empty((k, len(STATS_FIELDS)))
-            block[:, 0] = t
-            block[:, 1], block[:, 2], block[:, 3] = (grid.steps, grid.rhs_evaluations,
-                                                     grid.rejected_steps)
             wall = now - self._wall_last if wall_time_s is None else wall_time_s
-            block[:, 4] = wall / k
-            block[:, 5] = (now - self._wall_start) - wall * (k - 1 - np.arange(k)) / k
-            self._stats.write_many(times, block)
+            self._write_block(grid.t, grid.theta, held.speed_hz, math.nan if end is None else end,
+                              np.concatenate([held.torque, held.ste]), held.ste_mode != "add",
+                              held.speed_hz if end is None else end, grid.x, dte, force,
+                              (grid.steps, grid.rhs_evaluations, grid.rejected_steps),
+                              wall / k,
+                              (now - self._wall_start) - wall * (k - 1 - np.arange(k)) / k)
             self._wall_last = now
-            self.points += k
-            self.t = float(t[-1])
             if now >= self._next_flush:
                 self.flush()
 
-    def record_rows(self, rows, rejected_steps: int, ste_mode: str) -> None:
+    def _write_rows(self, rows, rejected_steps: int, ste_mode: str) -> None:
         """Log the points of an FMU's native step (``rows``, a
-        :class:`~gearbox.transient.step_lane.LogRows`) as :meth:`record` logs each, one block
-        per topic: the same messages, with the inputs held over each step, the outputs the host
+        :class:`~gearbox.transient.step_lane.LogRows`; the lock held, the kept points drained)
+        as :meth:`record` logs each: the inputs held over each step, the outputs the host
         received (those of ``Stepper.outputs()``, bit for bit), the stepper's counters and each
         step's wall time. ``rejected_steps``: the stepper's (the lane rejects none)."""
-        with self._lock:
-            self._drain()
-            self._write_rows(rows, rejected_steps, ste_mode)
-            if _perf_counter() >= self._next_flush:
-                self.flush()
-
-    def _write_rows(self, rows, rejected_steps: int, ste_mode: str) -> None:
-        """:meth:`record_rows` with the lock held and the kept points drained."""
-        k = len(rows.t)
-        a, b, c, n, nm = self._slices
-        if k:
-            t = rows.t
-            if self._dt_ns is None:
-                times = np.rint(t * 1e9).astype(np.int64)
-            else:
-                times = self._t0_ns + (self.points + np.arange(k, dtype=np.int64)) * self._dt_ns
-                off = np.abs(t * 1e9 - times) > 0.5 + 1e-12 * times
-                if off.any():
-                    i = int(np.argmax(off))
-                    self.points += i
-                    self._time_ns(float(t[i]))    # raises
+        if len(rows.t):
             speed = rows.held[:, 0]
-            block = np.empty((k, c + 1))
-            block[:, 0], block[:, 1], block[:, 2] = t, speed, math.nan
-            block[:, a:c] = rows.held[:, 1:]
-            block[:, c] = ste_mode != "add"
-            self._inputs.write_many(times, block)
-            block = np.empty((k, 3 + n + 2 * nm))
-            block[:, 0], block[:, 1], block[:, 2] = t, rows.theta, speed
-            block[:, 3:3 + n] = rows.x[:, :n]
-            block[:, 3 + n::2], block[:, 4 + n::2] = rows.dte, rows.force
-            self._outputs.write_many(times, block)
-            block = np.empty((k, 1 + 2 * n))
-            block[:, 0], block[:, 1:] = t, rows.x
-            self._state.write_many(times, block)
-            block = np.empty((k, len(STATS_FIELDS)))
-            block[:, 0], block[:, 1], block[:, 2] = t, rows.steps, rows.rhs_evaluations
-            block[:, 3], block[:, 4] = rejected_steps, rows.wall
-            block[:, 5] = rows.clock - self._wall_start
-            self._stats.write_many(times, block)
+            self._write_block(rows.t, rows.theta, speed, math.nan, rows.held[:, 1:],
+                              ste_mode != "add", speed, rows.x, rows.dte, rows.force,
+                              (rows.steps, rows.rhs_evaluations, rejected_steps), rows.wall,
+                              rows.clock - self._wall_start)
             self._wall_last = float(rows.clock[-1])
-            self.points += k
-            self.t = float(t[-1])
+
+    def _write_block(self, t, theta, speed, speed_end, held, mode, speed_out, x, dte, force,
+                     counters, wall, elapsed) -> None:
+        """Write k points, one block per topic (the lock held, the kept points drained).
+
+        t, theta : (k,) [s], [rad];  x : (k, 2 n_dof);  dte, force : (k, n_mesh)
+        speed, speed_end, speed_out, mode : the inputs' speeds [Hz], the outputs' speed and
+            the STE mode (1 replace), each (k,) or one value for every point
+        held : (k, n_gears + n_mesh) or (n_gears + n_mesh,): torques [N m], then STEs [m]
+        counters : (steps, rhs evaluations, rejected steps), each (k,) or one value
+        wall, elapsed : [s] each point's wall time and the time since the log started
+        """
+        k = len(t)
+        a, _, c, n, nm = self._slices
+        if self._dt_ns is None:
+            times = np.rint(t * 1e9).astype(np.int64)
+        else:
+            times = self._t0_ns + (self.points + np.arange(k, dtype=np.int64)) * self._dt_ns
+            off = np.abs(t * 1e9 - times) > 0.5 + 1e-12 * times
+            if off.any():
+                i = int(np.argmax(off))
+                self.points += i
+                self._time_ns(float(t[i]))    # raises
+        block = np.empty((k, c + 1))
+        block[:, 0], block[:, 1], block[:, 2] = t, speed, speed_end
+        block[:, a:c] = held
+        block[:, c] = mode
+        self._inputs.write_many(times, block)
+        block = np.empty((k, 3 + n + 2 * nm))
+        block[:, 0], block[:, 1], block[:, 2] = t, theta, speed_out
+        block[:, 3:3 + n] = x[:, :n]
+        block[:, 3 + n::2], block[:, 4 + n::2] = dte, force
+        self._outputs.write_many(times, block)
+        block = np.empty((k, 1 + 2 * n))
+        block[:, 0], block[:, 1:] = t, x
+        self._state.write_many(times, block)
+        block = np.empty((k, len(STATS_FIELDS)))
+        block[:, 0] = t
+        block[:, 1], block[:, 2], block[:, 3] = counters
+        block[:, 4], block[:, 5] = wall, elapsed
+        self._stats.write_many(times, block)
+        self.points += k
+        self.t = float(t[-1])
 
     def set_source(self, source) -> None:
         """Points kept elsewhere (an FMU's native step): ``source()`` returns the next
-        (rows, rejected_steps, ste_mode) of :meth:`record_rows`, or None. Called with the lock
+        (rows, rejected_steps, ste_mode) of :meth:`_write_rows`, or None. Called with the lock
         held by the flush thread's deadline write and by :meth:`finish`, so that those points
         reach the file within the same flush interval as the points of :meth:`record`.
         None: no source."""
