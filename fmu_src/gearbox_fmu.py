@@ -159,9 +159,8 @@ class Gearbox(Fmi2Slave):
         self._speed, self._torque, self._ste = current[0], current[1:1 + g], current[1 + g:]
         if point is None:
             return None
-        if point.held == current:
-            held = self._inputs()           # the object the next step passes: its fast check
-        self._stepper.adopt(point, held)
+        # the current inputs: the object the next step passes (its fast check)
+        self._stepper.adopt(point, self._inputs() if held is None else held)
         self._out = point.outputs
         return point.t
 

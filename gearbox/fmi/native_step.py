@@ -83,7 +83,8 @@ class NativeStep:
 
     def pull(self, ste_mode: str):
         """(the lane's current inputs [speed, torques..., STEs...] or None, the point it
-        reached as a LanePoint or None, the StepInputs held over its last step or None)."""
+        reached as a LanePoint or None, the StepInputs held over its last step or None; None
+        too when they are the current inputs: the caller holds those)."""
         lane = self._lane
         if lane is None:
             return None, None, None
@@ -91,4 +92,5 @@ class NativeStep:
         if point is None:
             return current, None, None
         self.lane_steps += point.advanced
-        return current, point, held_inputs(point.held, self.n_gears, ste_mode)
+        held = None if point.held == current else held_inputs(point.held, self.n_gears, ste_mode)
+        return current, point, held

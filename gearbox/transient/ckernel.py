@@ -135,7 +135,7 @@ def load():
         for name, args in (("gbx_lane_step", [vp, ctypes.c_double, ctypes.c_double]),
                            ("gbx_lane_get", [vp, vp, ctypes.c_size_t, vp]),
                            ("gbx_lane_set", [vp, vp, ctypes.c_size_t, vp]),
-                           ("gbx_lane_outputs", [vp]), ("gbx_lane_version", []),
+                           ("gbx_lane_version", []),
                            ("gbx_lane_take", [vp, vp, lp])):
             getattr(lib, name).restype = lp
             getattr(lib, name).argtypes = args

@@ -23,17 +23,17 @@ import ctypes
 
 import numpy as np
 
-from .step_io import StepInputs
+from .step_io import StepInputs, frozen
 
 HOT = 8                          # GBX_LANE_HOT: intervals the lane keeps matrices for
-LANE_VERSION = 3                 # GBX_LANE_VERSION of the kernel source
+LANE_VERSION = 4                 # GBX_LANE_VERSION of the kernel source
 
 _c_long, _c_double, _vp = ctypes.c_long, ctypes.c_double, ctypes.c_void_p
 
 
 class _Hot(ctypes.Structure):
     _fields_ = ([("model", _vp)]
-                + [(n, _c_double) for n in ("dt", "ulp", "period", "a", "c", "hn", "hs")]
+                + [(n, _c_double) for n in ("dt", "ulp", "period", "hn", "hs")]
                 + [("n_sub", _c_long), ("ns", _c_long), ("speed", _c_double)])
 
 
@@ -198,10 +198,11 @@ class StepLane:
         if not hot:
             return False
         self._models = []
-        for i, (dt, ulp, s0, (kernel, period, a, c, hn, n_sub, ns, hs)) in enumerate(hot):
+        # (a and c of the entry: the kernel forms them from the held speed)
+        for i, (dt, ulp, s0, (kernel, period, _, _, hn, n_sub, ns, hs)) in enumerate(hot):
             e = L.hot[i]
             e.model = kernel.ptr
-            e.dt, e.ulp, e.period, e.a, e.c, e.hn, e.hs = dt, ulp, period, a, c, hn, hs
+            e.dt, e.ulp, e.period, e.hn, e.hs = dt, ulp, period, hn, hs
             e.n_sub, e.ns, e.speed = n_sub, ns, s0
             self._models.append(kernel)
         L.n_hot = len(hot)
@@ -251,7 +252,5 @@ class StepLane:
 
 def held_inputs(values: list, n_gears: int, ste_mode: str) -> StepInputs:
     """StepInputs of the lane's [speed, torques..., STEs...] (read-only arrays)."""
-    torque = np.array(values[1:1 + n_gears], dtype=float)
-    ste = np.array(values[1 + n_gears:], dtype=float)
-    torque.flags.writeable = ste.flags.writeable = False
-    return StepInputs(float(values[0]), torque, ste, ste_mode)
+    return StepInputs(float(values[0]), frozen(values[1:1 + n_gears]),
+                      frozen(values[1 + n_gears:]), ste_mode)

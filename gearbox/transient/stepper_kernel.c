@@ -426,12 +426,12 @@ long gbx_step(const gbx_model *m, double *io)
  * value that is refused, a failing or diverging step. A call that returns 1 changes nothing
  * but scratch (the argument header of the kernel call).
  * ------------------------------------------------------------------------------------------- */
-#define GBX_LANE_VERSION 3
+#define GBX_LANE_VERSION 4
 #define GBX_LANE_HOT 8
 
 typedef struct {                 /* one interval of the stepper's hot table */
     const gbx_model *model;
-    double dt, ulp, period, a, c, hn, hs;
+    double dt, ulp, period, hn, hs;
     long n_sub, ns;
     double speed;                /* the speed [Hz] it was taken at (matrices that depend on it) */
 } gbx_hot;
@@ -522,12 +522,6 @@ static void lane_outputs(gbx_lane *L)
         out[2 + 2 * G + 2 * k] = a0 * d + a1 * w[2 * k + 1]
                                  + L->cd[k] * (a0 * w[r + 2 * k] + a1 * w[r + 2 * k + 1]);
     }
-}
-
-long gbx_lane_outputs(gbx_lane *L)
-{
-    lane_outputs(L);
-    return 0;
 }
 
 /* doStep(t, h): the checks of the Python path (a finite h > 0, t the FMU's time within
