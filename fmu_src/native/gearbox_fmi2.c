@@ -269,6 +269,9 @@ static void lane_yield(Component *c)
         status_of(c, py.PyObject_CallMethod(c->bridge, "lane_sync", NULL), "fmi2DoStep");
 }
 
+/* Every call into Python of an instance: the GIL, then the lane yields. */
+#define ENTER_C ENTER; lane_yield(c)
+
 static PyObject *vr_list(const fmi2ValueReference vr[], size_t n);
 
 /* A list of the value references (new reference), reused from *cached when they are the same. */
@@ -700,8 +703,7 @@ void fmi2FreeInstance(fmi2Component component)
 {
     Component *c = component;
     if (c == NULL) return;
-    ENTER;
-    lane_yield(c);           /* the lane's last points reach the slave (and its log) */
+    ENTER_C;                 /* the lane's last points reach the slave (and its log) */
     c->lane = NULL;          /* the bridge's memory: gone with it */
     status_of(c, py.PyObject_CallMethod(c->bridge, "free", NULL), "fmi2FreeInstance");
     py.Py_DecRef(c->m_get_real);
@@ -721,8 +723,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component component, fmi2Boolean loggingOn, s
     CHECK_C(c, "fmi2SetDebugLogging");
     (void)n;
     (void)categories;
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     fmi2Status s = status_of(c, py.PyObject_CallMethod(c->bridge, "set_debug_logging", "i",
                                                        (int)loggingOn), "fmi2SetDebugLogging");
     LEAVE;
@@ -735,8 +736,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDef
 {
     Component *c = component;
     CHECK_C(c, "fmi2SetupExperiment");
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     fmi2Status s = status_of(c, py.PyObject_CallMethod(c->bridge, "setup_experiment", "iddid",
                                                        (int)toleranceDefined, tolerance, startTime,
                                                        (int)stopTimeDefined, stopTime),
@@ -750,8 +750,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDef
     {                                                                                      \
         Component *c = component;                                                          \
         CHECK_C(c, #fmi_name);                                                             \
-        ENTER;                                                                             \
-        lane_yield(c);                                                                 \
+        ENTER_C;                                                                           \
         fmi2Status s = status_of(c, py.PyObject_CallMethod(c->bridge, method, NULL), #fmi_name); \
         LEAVE;                                                                             \
         return s;                                                                          \
@@ -780,8 +779,7 @@ fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], s
     Lane *L = c->lane;
     if (L != NULL && L->armed && L->get(L->data, vr, nvr, value) == 0)
         return fmi2OK;
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *vrs = cached_vr_list(vr, nvr, &c->get_vr, &c->n_get_vr, &c->get_list);
     PyObject *r = vrs ? py.PyObject_CallFunctionObjArgs(c->m_get_real, vrs, NULL) : NULL;
     if (vrs) py.Py_DecRef(vrs);
@@ -804,8 +802,7 @@ fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], s
 static fmi2Status get_ints(Component *c, const char *call, const char *method,
                            const fmi2ValueReference vr[], size_t nvr, int value[])
 {
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *vrs = vr_list(vr, nvr);
     PyObject *r = vrs ? py.PyObject_CallMethod(c->bridge, method, "O", vrs) : NULL;
     if (vrs) py.Py_DecRef(vrs);
@@ -849,8 +846,7 @@ fmi2Status fmi2GetString(fmi2Component component, const fmi2ValueReference vr[],
     Component *c = component;
     CHECK_C(c, "fmi2GetString");
     NULL_ARRAYS(c, "fmi2GetString", nvr, vr, value);
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *vrs = vr_list(vr, nvr);
     PyObject *r = vrs ? py.PyObject_CallMethod(c->bridge, "get_string", "O", vrs) : NULL;
     if (vrs) py.Py_DecRef(vrs);
@@ -893,8 +889,7 @@ fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], s
         L->dirty = 1;
         return fmi2OK;
     }
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *vrs = cached_vr_list(vr, nvr, &c->set_vr, &c->n_set_vr, &c->set_list);
     PyObject *values = py.PyList_New((Py_ssize_t)nvr);
     fmi2Status s;
@@ -914,8 +909,7 @@ fmi2Status fmi2SetReal(fmi2Component component, const fmi2ValueReference vr[], s
 static fmi2Status set_ints(Component *c, const char *call, const char *method,
                            const fmi2ValueReference vr[], size_t nvr, const int value[])
 {
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *vrs = vr_list(vr, nvr), *values = py.PyList_New((Py_ssize_t)nvr);
     fmi2Status s;
     if (vrs == NULL || values == NULL) {
@@ -961,8 +955,7 @@ fmi2Status fmi2SetString(fmi2Component component, const fmi2ValueReference vr[],
             return fmi2Error;
         }
     }
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *vrs = vr_list(vr, nvr), *values = py.PyList_New((Py_ssize_t)nvr);
     fmi2Status s = fmi2OK;
     if (vrs == NULL || values == NULL) {
@@ -1008,8 +1001,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component component, fmi2FMUstate *FMUstate)
         log_c(c, fmi2Error, "fmi2GetFMUstate: null state pointer");
         return fmi2Error;
     }
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *r = py.PyObject_CallMethod(c->bridge, "get_state", NULL);
     fmi2Status s = list_status(c, r, "fmi2GetFMUstate");
     if (r != NULL && s <= fmi2Warning) {
@@ -1044,8 +1036,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component component, fmi2FMUstate FMUstate)
         log_c(c, fmi2Error, "fmi2SetFMUstate: null state");
         return fmi2Error;
     }
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     fmi2Status s = status_of(c, py.PyObject_CallMethod(c->bridge, "set_state", "O", st->state),
                              "fmi2SetFMUstate");
     LEAVE;
@@ -1095,8 +1086,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component component, fmi2FMUstate FMUs
         log_c(c, fmi2Error, "fmi2SerializedFMUstateSize: null state or size pointer");
         return fmi2Error;
     }
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     fmi2Status s = ensure_bytes(c, st);
     LEAVE;
     if (s <= fmi2Warning) *size = st->size;
@@ -1113,8 +1103,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component component, fmi2FMUstate FMUstate,
         log_c(c, fmi2Error, "fmi2SerializeFMUstate: null state or buffer");
         return fmi2Error;
     }
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     fmi2Status s = ensure_bytes(c, st);
     LEAVE;
     if (s > fmi2Warning) return s;
@@ -1136,8 +1125,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component component, const fmi2Byte seria
         log_c(c, fmi2Error, "fmi2DeSerializeFMUstate: null buffer or state pointer");
         return fmi2Error;
     }
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *data = py.PyBytes_FromStringAndSize(serializedState ? serializedState : "",
                                                   (Py_ssize_t)size);
     PyObject *r = data ? py.PyObject_CallMethod(c->bridge, "deserialize", "O", data) : NULL;
@@ -1214,8 +1202,7 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
         L->dirty = 1;
         return fmi2OK;
     }
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *t = py.PyFloat_FromDouble(currentCommunicationPoint);
     PyObject *h = py.PyFloat_FromDouble(communicationStepSize);
     PyObject *r = t && h ? py.PyObject_CallFunctionObjArgs(c->m_do_step, t, h, NULL) : NULL;
@@ -1243,8 +1230,7 @@ fmi2Status fmi2GetRealStatus(fmi2Component component, const fmi2StatusKind s, fm
         log_c(c, fmi2Discard, "fmi2GetRealStatus: only fmi2LastSuccessfulTime is provided");
         return fmi2Discard;
     }
-    ENTER;
-    lane_yield(c);
+    ENTER_C;
     PyObject *r = py.PyObject_CallMethod(c->bridge, "last_successful_time", NULL);
     fmi2Status st = list_status(c, r, "fmi2GetRealStatus");
     if (r != NULL && st <= fmi2Warning) *value = py.PyFloat_AsDouble(py.PyList_GetItem(r, 1));
