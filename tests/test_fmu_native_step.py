@@ -29,18 +29,24 @@ from gearbox.fmi.build import build_fmu
 
 pytestmark = pytest.mark.fmu
 
-SCRIPT = r"""
-import json, math, sys
+# what every child script starts with: the FMU (argv[1]) instantiated as s, its value
+# references vr and outputs; the script's own arguments follow in argv[2:]
+PRELUDE = r"""
+import json, math, os, random, sys, time
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
-path, case, log, restore = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4] == "1"
+path = sys.argv[1]
 md = read_model_description(path)
 vr = {v.name: v.valueReference for v in md.modelVariables}
 outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
-lines = []
 s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
-              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="lane")
+              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="child")
 s.instantiate(loggingOn=True)
+lines = []
+"""
+
+SCRIPT = PRELUDE + r"""
+case, log, restore = sys.argv[2], sys.argv[3], sys.argv[4] == "1"
 def call(name, *args):
     try:
         r = getattr(s, name)(*args)
@@ -97,15 +103,21 @@ def fmu(tmp_path_factory):
     return build_fmu(tmp_path_factory.mktemp("native_step_fmu"))
 
 
-def transcript(fmu, case, native, log="", restore=True):
+def run_child(script, fmu, *args, native=None):
+    """(the transcript the script printed or None, its stdout); ``native``: the native step
+    on or off in the child (None: the environment's)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("GEARBOX_FMU_NATIVE")}
-    env["GEARBOX_FMU_NATIVE_STEP"] = "1" if native else "0"
-    done = subprocess.run([sys.executable, "-c", SCRIPT, str(fmu), case, str(log),
-                           "1" if restore else "0"],
+    if native is not None:
+        env["GEARBOX_FMU_NATIVE_STEP"] = "1" if native else "0"
+    done = subprocess.run([sys.executable, "-c", script, str(fmu), *map(str, args)],
                           capture_output=True, text=True, timeout=600, env=env)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    line = next(x for x in done.stdout.splitlines() if x.startswith("TRANSCRIPT "))
-    return json.loads(line[len("TRANSCRIPT "):]), done.stdout
+    line = next((x for x in done.stdout.splitlines() if x.startswith("TRANSCRIPT ")), None)
+    return (None if line is None else json.loads(line[len("TRANSCRIPT "):])), done.stdout
+
+
+def transcript(fmu, case, native, log="", restore=True):
+    return run_child(SCRIPT, fmu, case, log, "1" if restore else "0", native=native)
 
 
 @pytest.mark.parametrize("case", ["I", "IV"])
@@ -172,16 +184,8 @@ def test_a_logged_run_logs_the_same_points_and_replays(fmu, tmp_path, restore):
     assert report.bit_identical, report.format()
 
 
-IDLE = r"""
-import os, sys, time
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
-path, log, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
-md = read_model_description(path)
-vr = {v.name: v.valueReference for v in md.modelVariables}
-s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
-              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="idle")
-s.instantiate()
+IDLE = PRELUDE + r"""
+log, n = sys.argv[2], int(sys.argv[3])
 s.setReal([vr["speed"]], [30.0])
 s.setString([vr["log_path"]], [log])
 s.setupExperiment(startTime=0.0)
@@ -201,30 +205,18 @@ def test_points_of_an_idle_host_reach_the_log_within_the_flush_interval(fmu, tmp
     from gearbox.io.log_reader import read_log
     from gearbox.io.log_salvage import recover
     log, fixed = tmp_path / "idle.mcap", tmp_path / "recovered.mcap"
-    done = subprocess.run([sys.executable, "-c", IDLE, str(fmu), str(log), "150"],
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    run_child(IDLE, fmu, log, 150)
     recover(log, fixed)
     state = read_log(fixed).topics["/gear/state"]
     assert len(state.column("t")) == 151                   # the initial point and every step
     assert state.column("t")[-1] == pytest.approx(0.015, abs=1e-12)
 
 
-RANDOM = r"""
-import json, math, random, sys
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
-path, seed = sys.argv[1], int(sys.argv[2])
-rng = random.Random(seed)
-md = read_model_description(path)
-vr = {v.name: v.valueReference for v in md.modelVariables}
+RANDOM = PRELUDE + r"""
+rng = random.Random(int(sys.argv[2]))
 real = [v.valueReference for v in md.modelVariables if v.type == "Real"]
 inputs = [vr["pinion.torque"], vr["gear.torque"], vr["mesh.ste"]]
 scale = [0.05, 0.05, 1e-6]                     # N m, N m, m
-s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
-              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="fuzz")
-s.instantiate(loggingOn=True)
-lines = []
 def call(name, *args):
     try:
         r = getattr(s, name)(*args)
@@ -264,7 +256,7 @@ for k in range(400):
     call("doStep", t, h)
     if lines[-1].startswith("doStep ok"):
         t += h
-    call("getReal", [v.valueReference for v in md.modelVariables if v.causality == "output"])
+    call("getReal", outputs)
 call("terminate")
 print("TRANSCRIPT " + json.dumps(lines))
 """
@@ -277,17 +269,11 @@ def test_random_call_sequences_equal_the_python_path(fmu, seed):
     time): the same transcript, every value and status, with and without the native step."""
     out = {}
     for native in (False, True):
-        env = {k: v for k, v in os.environ.items() if not k.startswith("GEARBOX_FMU_NATIVE")}
-        env["GEARBOX_FMU_NATIVE_STEP"] = "1" if native else "0"
-        done = subprocess.run([sys.executable, "-c", RANDOM, str(fmu), str(seed)],
-                              capture_output=True, text=True, timeout=600, env=env)
-        assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-        line = next(x for x in done.stdout.splitlines() if x.startswith("TRANSCRIPT "))
-        out[native] = json.loads(line[len("TRANSCRIPT "):])
+        out[native], stdout = run_child(RANDOM, fmu, seed, native=native)
         assert sum(x.startswith("doStep ok") for x in out[native]) > 300
         if native:
             # both paths in turn: the lane takes most steps, Python those after its calls
-            count = next(x for x in done.stdout.splitlines() if "taken by the native" in x)
+            count = next(x for x in stdout.splitlines() if "taken by the native" in x)
             taken, total = (int(v) for v in count.split("communication steps")[0].split()[-3::2])
             assert total / 2 < taken < total, count
     assert out[True] == out[False]
